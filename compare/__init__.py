@@ -1,0 +1,1 @@
+"""shadecmp's comparisons, reports and command line (DESIGN.md section 5)."""

@@ -1,0 +1,109 @@
+"""The ``shadecmp`` command line.
+
+    shadecmp render SCENE [--mode flat|gouraud|phong] [-o out.png|out.exr] [--set name=value ...]
+    shadecmp scenes
+
+Errors in the user's input (a bad scene, a bad ``--set``, an unwritable output) print one
+line and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+class UsageError(Exception):
+    """A command-line mistake: printed as one line, exit status 2."""
+
+
+def _parse_sets(items: list[str]) -> dict[str, float]:
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise UsageError(f"--set {item!r}: expected name=value")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise UsageError(f"--set {item!r}: value must be a number") from None
+    return out
+
+
+def _check_output(path: str) -> None:
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".png", ".exr"):
+        raise UsageError(f"-o {path}: output must end in .png (sRGB, 8-bit) or .exr (linear float)")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise UsageError(f"-o {path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise UsageError(f"-o {path}: folder {folder} is not writable")
+
+
+def cmd_render(args) -> int:
+    import localmodel
+    from localmodel.imageio import write_image
+
+    out = args.output or f"{os.path.splitext(os.path.basename(args.scene))[0]}-{args.mode}.png"
+    _check_output(out)
+    scene = localmodel.load_scene(args.scene, **_parse_sets(args.set))
+    t0 = time.perf_counter()
+    img = localmodel.render(scene, mode=args.mode, precision=args.precision, samples=args.samples)
+    seconds = time.perf_counter() - t0
+    write_image(out, img)
+    print(f"{out}: {scene.name}, {args.mode}, {img.shape[1]}x{img.shape[0]}, "
+          f"{args.precision}, {args.samples}x{args.samples} samples/pixel, {seconds:.2f} s")
+    return 0
+
+
+def cmd_scenes(args) -> int:
+    import localmodel
+
+    for name in localmodel.builtin_scenes():
+        scene = localmodel.load_scene(name)
+        params = ", ".join(f"{k}={v:g}" for k, v in scene.parameters.items())
+        print(f"{name:20s} {scene.document.get('description', '')}" + (f"  [{params}]" if params else ""))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="shadecmp", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render a scene with the local model (flat, Gouraud or Phong)")
+    r.add_argument("scene", help="a TOML scene file or a built-in name (see `shadecmp scenes`)")
+    r.add_argument("--mode", choices=("flat", "gouraud", "phong"), default="phong")
+    r.add_argument("-o", "--output", help="out.png (sRGB 8-bit) or out.exr (linear); default SCENE-MODE.png")
+    r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a scene parameter, e.g. --set spin_angle=45 (repeatable)")
+    r.add_argument("--precision", choices=("float32", "float64"), default="float32")
+    r.add_argument("--samples", type=int, default=1, metavar="K",
+                   help="KxK stratified samples per pixel, box filtered (default 1: pixel centres)")
+    r.set_defaults(func=cmd_render)
+
+    s = sub.add_parser("scenes", help="list the built-in scenes and their parameters")
+    s.set_defaults(func=cmd_scenes)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from localmodel.errors import SceneError
+
+    try:
+        if getattr(args, "samples", 1) < 1:
+            raise UsageError(f"--samples must be >= 1 (got {args.samples})")
+        return args.func(args)
+    except (SceneError, UsageError) as e:
+        print(f"shadecmp: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("shadecmp: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

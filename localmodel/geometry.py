@@ -1,0 +1,329 @@
+"""Triangle geometry: GLUT's solids, PLY/OBJ meshes, inline arrays, vertex normals.
+
+All positions and normals are in *object space* (before the modelview), float64.
+Faces are int64 index triples in the order they are drawn; each face's *last* vertex is
+its provoking vertex (``GL_LAST_VERTEX_CONVENTION``) and counter-clockwise seen from
+outside is the front.
+
+The GLUT solids follow freeglut 3's ``fg_geometry.c`` exactly: the same vertices, the
+same triangle strips (turned into triangles with the strip's winding and provoking
+vertex kept), with 32-bit indices instead of freeglut's wrapping 16-bit ones. Strip
+triangles that repeat an index (the pole caps of the sphere) are dropped, as GL draws
+nothing for them.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .errors import SceneError
+
+Weighting = Literal["average", "area", "angle"]
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """An indexed triangle mesh in object space.
+
+    Attributes
+    ----------
+    positions : (N, 3) float64
+    normals : (N, 3) float64, vertex normals (unit for the GLUT solids)
+    faces : (M, 3) int64, vertex indices; the last of each row is the provoking vertex
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+
+    def __post_init__(self):
+        for a in (self.positions, self.normals, self.faces):
+            a.setflags(write=False)
+
+    @property
+    def face_normals(self) -> np.ndarray:
+        """(M, 3) unit geometric normals from the winding (zero for degenerate faces)."""
+        p = self.positions[self.faces]
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        return _normalize_rows(n)
+
+
+def _normalize_rows(v: np.ndarray) -> np.ndarray:
+    length = np.linalg.norm(v, axis=1, keepdims=True)
+    return np.divide(v, length, out=np.zeros_like(v), where=length > 0)
+
+
+def _strips_to_triangles(strips: np.ndarray) -> np.ndarray:
+    """Triangles of ``GL_TRIANGLE_STRIP`` index rows, in draw order.
+
+    Triangle k of a strip is (s[k], s[k+1], s[k+2]) for even k and (s[k+1], s[k], s[k+2])
+    for odd k (OpenGL 2.1 section 2.6.1): the winding alternates back and the provoking
+    vertex s[k+2] stays last. Triangles with a repeated index are dropped.
+    """
+    n = strips.shape[1] - 2
+    k = np.arange(n)
+    a = np.where(k % 2 == 0, strips[:, k], strips[:, k + 1])
+    b = np.where(k % 2 == 0, strips[:, k + 1], strips[:, k])
+    c = strips[:, k + 2]
+    tris = np.stack([a, b, c], axis=-1).reshape(-1, 3)
+    keep = (tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])
+    return tris[keep].astype(np.int64)
+
+
+def _circle_table(n: int, half: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """freeglut's ``fghCircleTable``: sin/cos of |n|+1 angles, negative n runs clockwise."""
+    size = abs(n)
+    angle = (1 if half else 2) * np.pi / n
+    t = angle * np.arange(size + 1)
+    s, c = np.sin(t), np.cos(t)
+    s[0], c[0] = 0.0, 1.0
+    if half:
+        s[size], c[size] = 0.0, -1.0
+    else:
+        s[size], c[size] = 0.0, 1.0
+    return s, c
+
+
+def sphere(radius: float = 1.0, slices: int = 16, stacks: int = 16) -> Mesh:
+    """``glutSolidSphere(radius, slices, stacks)``: poles on ±z, analytic unit normals.
+
+    ``slices*(stacks-1)+2`` vertices, ``2*slices*(stacks-1)`` triangles.
+    """
+    if slices < 3 or stacks < 2:
+        raise ValueError("sphere needs slices >= 3 and stacks >= 2")
+    sint1, cost1 = _circle_table(-slices)
+    sint2, cost2 = _circle_table(stacks, half=True)
+    i = np.arange(1, stacks)[:, None]
+    j = np.arange(slices)[None, :]
+    ring = np.stack(
+        [cost1[j] * sint2[i], sint1[j] * sint2[i], np.broadcast_to(cost2[i], (stacks - 1, slices))],
+        axis=-1,
+    ).reshape(-1, 3)
+    normals = np.concatenate([[[0.0, 0.0, 1.0]], ring, [[0.0, 0.0, -1.0]]])
+    n_vert = len(normals)
+    strips = []
+    jj = np.arange(slices)
+    top = np.empty(2 * (slices + 1), np.int64)
+    top[0:-2:2], top[1:-2:2], top[-2], top[-1] = jj + 1, 0, 1, 0
+    strips.append(top)
+    for s in range(stacks - 2):
+        off = 1 + s * slices
+        row = np.empty(2 * (slices + 1), np.int64)
+        row[0:-2:2], row[1:-2:2] = off + jj + slices, off + jj
+        row[-2], row[-1] = off + slices, off
+        strips.append(row)
+    off = 1 + (stacks - 2) * slices
+    bottom = np.empty(2 * (slices + 1), np.int64)
+    bottom[0:-2:2], bottom[1:-2:2], bottom[-2], bottom[-1] = n_vert - 1, off + jj, n_vert - 1, off
+    strips.append(bottom)
+    faces = _strips_to_triangles(np.stack(strips))
+    return Mesh(normals * radius, normals.copy(), faces)
+
+
+def torus(inner: float = 0.3, outer: float = 0.6, sides: int = 16, rings: int = 16) -> Mesh:
+    """``glutSolidTorus(inner, outer, sides, rings)``: axis z, tube radius ``inner``.
+
+    ``sides*rings`` vertices, ``2*sides*rings`` triangles.
+    """
+    if sides < 3 or rings < 3:
+        raise ValueError("torus needs sides >= 3 and rings >= 3")
+    spsi, cpsi = _circle_table(rings)
+    sphi, cphi = _circle_table(-sides)
+    j = np.arange(rings)[:, None]
+    i = np.arange(sides)[None, :]
+    r = outer + cphi[i] * inner
+    shape = (rings, sides)
+    pos = np.stack([cpsi[j] * r, spsi[j] * r, np.broadcast_to(sphi[i] * inner, shape)], -1)
+    nrm = np.stack([cpsi[j] * cphi[i], spsi[j] * cphi[i], np.broadcast_to(sphi[i], shape)], -1)
+    strips = np.empty((sides, 2 * (rings + 1)), np.int64)
+    for s in range(sides):
+        ioff = -s if s == sides - 1 else 1
+        offset = np.arange(rings) * sides + s
+        strips[s, 0:-2:2], strips[s, 1:-2:2] = offset, offset + ioff
+        strips[s, -2], strips[s, -1] = s, s + ioff
+    return Mesh(pos.reshape(-1, 3), nrm.reshape(-1, 3), _strips_to_triangles(strips))
+
+
+_CUBE_V = np.array(
+    [[.5, .5, .5], [-.5, .5, .5], [-.5, -.5, .5], [.5, -.5, .5],
+     [.5, -.5, -.5], [.5, .5, -.5], [-.5, .5, -.5], [-.5, -.5, -.5]]
+)
+_CUBE_N = np.array([[0, 0, 1], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], float)
+_CUBE_VI = np.array([[0, 1, 2, 3], [0, 3, 4, 5], [0, 5, 6, 1], [1, 6, 7, 2], [7, 4, 3, 2], [4, 7, 6, 5]])
+
+
+def cube(size: float = 1.0) -> Mesh:
+    """``glutSolidCube(size)``: 24 vertices with face normals, quads split (0,1,2), (0,2,3)."""
+    pos = _CUBE_V[_CUBE_VI.reshape(-1)] * size
+    nrm = np.repeat(_CUBE_N, 4, axis=0)
+    base = 4 * np.arange(6)[:, None]
+    faces = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]], axis=1).reshape(-1, 3)
+    return Mesh(pos, nrm, faces.astype(np.int64))
+
+
+# ---- Vertex normals --------------------------------------------------------------------
+
+def vertex_normals(positions: np.ndarray, faces: np.ndarray, weighting: Weighting = "average") -> np.ndarray:
+    """Vertex normals from the adjacent faces.
+
+    ``"average"``: the seed's n = (n1 + ... + nk) / |n1 + ... + nk| over unit face normals;
+    ``"area"``: unnormalised cross products (area-weighted); ``"angle"``: unit face normals
+    weighted by the corner angle (Thürmer and Wüthrich 1998). Degenerate faces add
+    nothing; a vertex whose normals cancel gets (0, 0, 0).
+    """
+    p = positions[faces]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    if weighting == "area":
+        w = np.repeat(cross[:, None, :], 3, axis=1)
+    else:
+        unit = _normalize_rows(cross)
+        if weighting == "average":
+            w = np.repeat(unit[:, None, :], 3, axis=1)
+        elif weighting == "angle":
+            e1 = np.roll(p, -1, axis=1) - p
+            e2 = np.roll(p, 1, axis=1) - p
+            cosang = np.einsum("fki,fki->fk", _normalize_rows(e1.reshape(-1, 3)).reshape(e1.shape),
+                               _normalize_rows(e2.reshape(-1, 3)).reshape(e2.shape))
+            w = unit[:, None, :] * np.arccos(np.clip(cosang, -1.0, 1.0))[..., None]
+        else:
+            raise ValueError(f"unknown weighting {weighting!r}")
+    acc = np.zeros_like(positions)
+    np.add.at(acc, faces.reshape(-1), w.reshape(-1, 3))
+    return _normalize_rows(acc)
+
+
+# ---- Files and arrays ------------------------------------------------------------------
+
+def from_arrays(positions, faces, normals=None, weighting: Weighting = "average",
+                source: str = "<dict>", field: str = "mesh") -> Mesh:
+    """A mesh from inline arrays, validated: finite values, indices in range."""
+    try:
+        pos = np.asarray(positions, dtype=np.float64)
+        fac = np.asarray(faces)
+    except (TypeError, ValueError) as e:
+        raise SceneError(source, field, f"positions and faces must be numeric arrays ({e})") from None
+    if pos.ndim != 2 or pos.shape[1] != 3 or len(pos) == 0:
+        raise SceneError(source, f"{field}.positions", f"must be a non-empty list of [x, y, z] (got shape {pos.shape})")
+    if fac.ndim != 2 or fac.shape[1] != 3 or len(fac) == 0:
+        raise SceneError(source, f"{field}.faces", f"must be a non-empty list of [i, j, k] (got shape {fac.shape})")
+    if not np.issubdtype(fac.dtype, np.integer):
+        if not np.all(np.mod(fac, 1) == 0):
+            raise SceneError(source, f"{field}.faces", "indices must be integers")
+    fac = fac.astype(np.int64)
+    if not np.all(np.isfinite(pos)):
+        bad = int(np.argwhere(~np.isfinite(pos))[0, 0])
+        raise SceneError(source, f"{field}.positions[{bad}]", "must be finite (found NaN or Inf)")
+    if fac.min() < 0 or fac.max() >= len(pos):
+        bad = int(np.argwhere((fac < 0) | (fac >= len(pos)))[0, 0])
+        raise SceneError(source, f"{field}.faces[{bad}]",
+                         f"indices must be in [0, {len(pos) - 1}] (got {fac[bad].tolist()})")
+    if normals is None:
+        nrm = vertex_normals(pos, fac, weighting)
+    else:
+        nrm = np.asarray(normals, dtype=np.float64)
+        if nrm.shape != pos.shape:
+            raise SceneError(source, f"{field}.normals", f"must have one [nx, ny, nz] per position (got shape {nrm.shape}, expected {pos.shape})")
+        if not np.all(np.isfinite(nrm)):
+            raise SceneError(source, f"{field}.normals", "must be finite (found NaN or Inf)")
+    return Mesh(pos, nrm, fac)
+
+
+def load_mesh(path: str, weighting: Weighting = "average", source: str | None = None,
+              field: str = "mesh") -> Mesh:
+    """Read a PLY (ASCII or binary, via ``plyfile``) or OBJ file.
+
+    Polygons with more than three vertices are split into a fan (v0, vi, vi+1), so the
+    provoking vertex of each piece is its last. OBJ corners with different normals at one
+    position become separate vertices. Missing normals are computed with ``weighting``.
+    """
+    src = source or path
+    if not os.path.isfile(path):
+        raise SceneError(src, f"{field}.path", f"mesh file not found: {path}")
+    ext = os.path.splitext(path)[1].lower()
+    try:
+        if ext == ".ply":
+            pos, nrm, polys = _read_ply(path)
+        elif ext == ".obj":
+            pos, nrm, polys = _read_obj(path)
+        else:
+            raise SceneError(src, f"{field}.path", f"must end in .ply or .obj (got {ext or 'no extension'})")
+    except SceneError:
+        raise
+    except Exception as e:  # noqa: BLE001 - any parser failure is a malformed file
+        raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: {type(e).__name__}: {e}") from None
+    faces = []
+    for poly in polys:
+        if len(poly) < 3:
+            raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: a face has {len(poly)} vertices")
+        for k in range(1, len(poly) - 1):
+            faces.append((poly[0], poly[k], poly[k + 1]))
+    if not faces:
+        raise SceneError(src, f"{field}.path", f"mesh file {path} has no faces")
+    return from_arrays(pos, np.array(faces, dtype=np.int64), nrm, weighting, source=src, field=field)
+
+
+def _read_ply(path: str):
+    import plyfile
+
+    ply = plyfile.PlyData.read(path)
+    v = ply["vertex"].data
+    pos = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
+    names = v.dtype.names
+    nrm = None
+    if all(k in names for k in ("nx", "ny", "nz")):
+        nrm = np.stack([v["nx"], v["ny"], v["nz"]], axis=1).astype(np.float64)
+    f = ply["face"].data
+    key = "vertex_indices" if "vertex_indices" in f.dtype.names else "vertex_index"
+    polys = [list(map(int, row)) for row in f[key]]
+    return pos, nrm, polys
+
+
+def _read_obj(path: str):
+    vs, vns, polys_raw = [], [], []
+    with open(path, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            parts = line.split()
+            if not parts or parts[0].startswith("#"):
+                continue
+            if parts[0] == "v":
+                vs.append([float(x) for x in parts[1:4]])
+                if len(vs[-1]) != 3:
+                    raise ValueError(f"line {lineno}: a vertex needs 3 coordinates")
+            elif parts[0] == "vn":
+                vns.append([float(x) for x in parts[1:4]])
+            elif parts[0] == "f":
+                corners = []
+                for c in parts[1:]:
+                    fields = c.split("/")
+                    vi = int(fields[0])
+                    ni = int(fields[2]) if len(fields) >= 3 and fields[2] else None
+                    vi = vi - 1 if vi > 0 else len(vs) + vi
+                    if ni is not None:
+                        ni = ni - 1 if ni > 0 else len(vns) + ni
+                    corners.append((vi, ni))
+                polys_raw.append(corners)
+    if not vs:
+        raise ValueError("no vertices")
+    pos = np.array(vs, dtype=np.float64)
+    has_n = vns and all(ni is not None for poly in polys_raw for _, ni in poly)
+    if not has_n:
+        return pos, None, [[vi for vi, _ in poly] for poly in polys_raw]
+    nrm_table = np.array(vns, dtype=np.float64)
+    index, out_p, out_n, polys = {}, [], [], []
+    for poly in polys_raw:
+        row = []
+        for vi, ni in poly:
+            if not (0 <= vi < len(pos)) or not (0 <= ni < len(nrm_table)):
+                raise ValueError(f"face index out of range ({vi + 1}/{ni + 1})")
+            key = (vi, ni)
+            if key not in index:
+                index[key] = len(out_p)
+                out_p.append(pos[vi])
+                out_n.append(nrm_table[ni])
+            row.append(index[key])
+        polys.append(row)
+    return np.array(out_p), np.array(out_n), polys

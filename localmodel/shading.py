@@ -1,0 +1,195 @@
+"""Flat, Gouraud and Phong shading: where the one lighting function is evaluated.
+
+The three modes are compositions of three pieces, as in nvdiffrast:
+:func:`~localmodel.visibility.visibility` → :func:`interpolate` →
+:func:`~localmodel.lighting.light`:
+
+- ``flat``: light at the vertices, take the provoking (last) vertex of the face
+  (OpenGL's ``GL_FLAT``); or, with ``options.flat = "centroid"`` (the seed), light at the
+  face centroid with the geometric face normal;
+- ``gouraud``: light at the vertices (clamped), interpolate the colours
+  perspective-correctly (OpenGL's ``GL_SMOOTH``);
+- ``phong``: interpolate position and normal perspective-correctly, renormalise the
+  normal, light per sample.
+
+All colours are linear RGB, eye space geometry.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+
+from ._platform import dr, jit
+from .lighting import LightingSetup, MaterialArrays, color_sum, light, precision_types
+from .scene import Scene, load_scene
+from .visibility import VisibilityBuffer, geometry_key, visibility
+
+__all__ = ["MODES", "interpolate", "shade", "resolve", "render"]
+
+Mode = Literal["flat", "gouraud", "phong"]
+MODES: tuple[str, ...] = ("flat", "gouraud", "phong")
+
+
+def interpolate(attr, vis: VisibilityBuffer, T):
+    """Perspective-correct interpolation of a per-vertex attribute at every sample.
+
+    ``attr`` is an Array3 with one value per vertex of ``vis.geometry``; the result has one
+    value per sample: (1 − b1 − b2)·a0 + b1·a1 + b2·a2 for the sample's triangle.
+    """
+    f = vis.geometry.device(T)["faces"]
+    a0, a1, a2 = (dr.gather(type(attr), attr, dr.gather(jit.UInt32, fk, vis.prim), vis.valid) for fk in f)
+    b1, b2 = T.Float(vis.b1), T.Float(vis.b2)
+    return (1.0 - b1 - b2) * a0 + b1 * a1 + b2 * a2
+
+
+class _Materials:
+    """Front and back materials of the scene's objects, uniform when all lit objects share one."""
+
+    def __init__(self, scene: Scene, setup: LightingSetup):
+        self.scene, self.setup = scene, setup
+        self.front = [o.material for o in scene.objects]
+        self.back = [o.back_material for o in scene.objects]
+        lit = [k for k, o in enumerate(scene.objects) if o.lit]
+        self.uniform_front = len({self.front[k] for k in lit}) <= 1
+        self.uniform_back = len({self.back[k] for k in lit}) <= 1
+        self.first_lit = lit[0] if lit else 0
+
+    def at(self, index, back: bool = False) -> MaterialArrays:
+        mats = self.back if back else self.front
+        if (self.uniform_back if back else self.uniform_front):
+            return self.setup.uniform_material(mats[self.first_lit])
+        return self.setup.gathered_material(mats, index)
+
+
+def _select_material(front_mask, mf: MaterialArrays, mb: MaterialArrays) -> MaterialArrays:
+    pick = lambda a, b: None if a is None else dr.select(front_mask, a, b)  # noqa: E731
+    return MaterialArrays(*(pick(getattr(mf, k), getattr(mb, k))
+                            for k in ("ambient", "diffuse", "specular", "emission", "shininess")))
+
+
+def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: str = "float32"):
+    """Shade every sample of a visibility buffer.
+
+    Parameters
+    ----------
+    scene : Scene
+        Lights and materials may differ from the scene ``vis`` was computed for; the
+        geometry and camera may not (checked).
+    vis : VisibilityBuffer
+    mode : "flat" | "gouraud" | "phong"
+    precision : "float32" | "float64"
+
+    Returns
+    -------
+    Array3 (Dr.Jit, one value per sample)
+        Linear RGB; 0 where no object is covered. Use :func:`resolve` for an image.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {', '.join(MODES)} (got {mode!r})")
+    if geometry_key(scene) != vis.geometry.key:
+        raise ValueError("the visibility buffer was computed for another geometry or camera; "
+                         "compute it again with localmodel.visibility(scene)")
+    T = precision_types(precision)
+    setup = LightingSetup(scene, T)
+    g = vis.geometry.device(T)
+    mats = _Materials(scene, setup)
+    two_side = scene.light_model.two_side
+    clamp = scene.options.clamp
+    front = dr.gather(jit.Bool, g["face_front"], vis.prim, vis.valid) if two_side else None
+
+    if mode == "phong" or (mode == "flat" and scene.options.flat == "centroid"):
+        # ---- Light where the colour is used: per sample (phong) or per face (centroid) ----
+        if mode == "phong":
+            V = interpolate(g["positions"], vis, T)
+            n = dr.normalize(interpolate(g["normals"], vis, T))
+            index = vis.object
+        else:
+            V, n, index = g["face_centroids"], g["face_normals"], g["face_object"]
+        if two_side:
+            facing = front if mode == "phong" else g["face_front"]
+            m = _select_material(facing, mats.at(index), mats.at(index, back=True))
+            n = dr.select(facing, n, -n)
+        else:
+            m = mats.at(index)
+        primary, secondary = light(V, n, m, setup)
+        if mode == "flat":
+            primary = dr.gather(T.Array3, primary, vis.prim, vis.valid)
+            if secondary is not None:
+                secondary = dr.gather(T.Array3, secondary, vis.prim, vis.valid)
+    else:
+        # ---- Light at the vertices, then interpolate (gouraud) or take the provoking vertex ----
+        P, N = g["positions"], g["normals"]
+        sides = [(mats.at(g["vertex_object"]), N)]
+        if two_side:
+            sides.append((mats.at(g["vertex_object"], back=True), -N))
+        per_side = []
+        for m, n in sides:
+            primary, secondary = light(P, n, m, setup)
+            if mode == "gouraud":
+                per_side.append([None if c is None else interpolate(c, vis, T) for c in (primary, secondary)])
+            else:
+                last = dr.gather(jit.UInt32, g["faces"][2], vis.prim, vis.valid)
+                per_side.append([None if c is None else dr.gather(T.Array3, c, last, vis.valid)
+                                 for c in (primary, secondary)])
+        primary, secondary = per_side[0]
+        if two_side:
+            (pb, sb) = per_side[1]
+            primary = dr.select(front, primary, pb)
+            secondary = None if secondary is None else dr.select(front, secondary, sb)
+
+    c = color_sum(primary, secondary, clamp)
+
+    # ---- Unlit objects (glDisable(GL_LIGHTING)) take their colour ----
+    lit = [o.lit for o in scene.objects]
+    if not all(lit):
+        colors = np.array([o.color[:3] for o in scene.objects], dtype=T.np)
+        table = T.Array3(*(T.Float(colors[:, k]) for k in range(3)))
+        unlit_c = dr.gather(T.Array3, table, vis.object, vis.valid)
+        if clamp:
+            unlit_c = dr.clip(unlit_c, 0.0, 1.0)
+        if any(lit):
+            is_lit = dr.gather(jit.Bool, jit.Bool(np.array(lit)), vis.object, vis.valid)
+            c = dr.select(is_lit, c, unlit_c)
+        else:
+            c = unlit_c
+    return dr.select(vis.valid, c, 0.0)
+
+
+def resolve(vis: VisibilityBuffer, colour) -> np.ndarray:
+    """Box-filter the samples into an image: numpy (height, width, 3), row 0 at the top."""
+    k2 = vis.samples ** 2
+    img = np.stack([np.asarray(colour[k]) for k in range(3)], axis=-1)
+    img = img.reshape(vis.height, vis.width, k2, 3)
+    return img[:, :, 0, :].copy() if k2 == 1 else img.mean(axis=2)
+
+
+def render(scene, mode: Mode = "phong", precision: str = "float32", samples: int = 1) -> np.ndarray:
+    """Render a scene with the local model.
+
+    Parameters
+    ----------
+    scene : Scene, or anything :func:`~localmodel.scene.load_scene` takes
+    mode : "flat" | "gouraud" | "phong"
+    precision : "float32" | "float64"
+        Arithmetic of the lighting and interpolation (visibility is float32, as GL's).
+    samples : int
+        k×k stratified samples per pixel, box filtered (1: pixel centres).
+
+    Returns
+    -------
+    numpy.ndarray, (height, width, 3)
+        Linear RGB (``float32`` or ``float64``), row 0 at the top; 0 where nothing is drawn.
+
+    Examples
+    --------
+    >>> img = render("seed-example-2", mode="gouraud")
+    >>> img.shape
+    (500, 500, 3)
+    """
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    vis = visibility(scene, samples)
+    return resolve(vis, shade(scene, vis, mode, precision))

@@ -1,0 +1,91 @@
+"""OpenGL's matrix calls, in float64 numpy.
+
+Every function returns a 4x4 ``numpy.float64`` matrix that multiplies column vectors,
+exactly as the corresponding GL/GLU call multiplies the current matrix on the right.
+
+References: OpenGL 2.1 specification, section 2.11.2 (glRotate, glTranslate, glScale);
+GLU 1.3 specification, sections 4.1 (gluPerspective) and 4.2 (gluLookAt).
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Mapping
+
+import numpy as np
+
+
+def translate(x: float, y: float, z: float) -> np.ndarray:
+    """``glTranslatef(x, y, z)``."""
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+def scale(x: float, y: float, z: float) -> np.ndarray:
+    """``glScalef(x, y, z)``."""
+    return np.diag([x, y, z, 1.0])
+
+
+def rotate(angle: float, x: float, y: float, z: float) -> np.ndarray:
+    """``glRotatef(angle, x, y, z)``: ``angle`` in degrees, counter-clockwise about (x, y, z).
+
+    The axis is normalised as GL does; a zero axis gives the identity (Mesa's choice).
+    """
+    axis = np.array([x, y, z], dtype=np.float64)
+    length = np.linalg.norm(axis)
+    if length == 0.0:
+        return np.eye(4)
+    x, y, z = axis / length
+    a = np.radians(angle)
+    c, s = np.cos(a), np.sin(a)
+    m = np.eye(4)
+    m[:3, :3] = [
+        [x * x * (1 - c) + c, x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
+        [y * x * (1 - c) + z * s, y * y * (1 - c) + c, y * z * (1 - c) - x * s],
+        [x * z * (1 - c) - y * s, y * z * (1 - c) + x * s, z * z * (1 - c) + c],
+    ]
+    return m
+
+
+def look_at(eye, center, up) -> np.ndarray:
+    """``gluLookAt(eye, center, up)``: the world-to-eye (view) matrix."""
+    eye, center, up = (np.asarray(v, dtype=np.float64) for v in (eye, center, up))
+    f = center - eye
+    f = f / np.linalg.norm(f)
+    s = np.cross(f, up / np.linalg.norm(up))
+    s = s / np.linalg.norm(s)
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+    return m @ translate(*(-eye))
+
+
+def perspective(fovy: float, aspect: float, near: float, far: float) -> np.ndarray:
+    """``gluPerspective(fovy, aspect, near, far)``: ``fovy`` in degrees, vertical."""
+    f = 1.0 / np.tan(np.radians(fovy) / 2.0)
+    m = np.zeros((4, 4))
+    m[0, 0] = f / aspect
+    m[1, 1] = f
+    m[2, 2] = (far + near) / (near - far)
+    m[2, 3] = 2.0 * far * near / (near - far)
+    m[3, 2] = -1.0
+    return m
+
+
+def compose(ops: Iterable[Mapping[str, tuple]]) -> np.ndarray:
+    """Product of a transform list, in call order.
+
+    ``ops`` is a sequence of one-key mappings ``{"translate": (x, y, z)}``,
+    ``{"rotate": (angle_degrees, x, y, z)}`` or ``{"scale": (x, y, z)}``; the first
+    is the call made first, so it is the outermost factor: ``M = T0 @ T1 @ ...``.
+    """
+    m = np.eye(4)
+    for op in ops:
+        (kind, args), = op.items()
+        m = m @ {"translate": translate, "rotate": rotate, "scale": scale}[kind](*args)
+    return m
+
+
+def normal_matrix(modelview: np.ndarray) -> np.ndarray:
+    """Inverse transpose of the upper 3x3 of ``modelview`` (how GL transforms normals)."""
+    return np.linalg.inv(modelview[:3, :3]).T

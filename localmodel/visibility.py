@@ -1,0 +1,215 @@
+"""Visibility: which triangle each pixel sample sees (the rasterisation step).
+
+One pass per scene geometry and camera gives, per sample, the primitive id, the
+barycentrics, the eye-space depth and the object; every shading mode and every re-shade
+reads it (nvdiffrast's ``rasterize``). It is computed by casting rays with Mitsuba 3
+through the sample positions of GL's pixel grid, against the scene's triangles
+transformed to eye space:
+
+- pixel (i, j), row 0 at the top, has its centre at (i + 0.5, j + 0.5); with ``samples
+  = k`` each pixel holds a k×k stratified grid at ((a + 0.5)/k, (b + 0.5)/k);
+- the ray through window point (x, y) is ``d = (x_ndc·aspect·tan(fovy/2),
+  y_ndc·tan(fovy/2), −1)``, started on the near plane (``o = near·d``) and ended on the
+  far plane, so clipping is GL's: z_eye ∈ [−far, −near];
+- barycentrics of a ray hit are the perspective-correct ones GL interpolates with.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from ._platform import dr, jit, mi
+from .scene import Scene
+
+__all__ = ["EyeGeometry", "VisibilityBuffer", "eye_geometry", "geometry_key", "visibility", "pixel_rays"]
+
+
+def geometry_key(scene: Scene) -> str:
+    """Hash of what decides visibility: the camera and every object's shape and transform."""
+    d = scene.to_dict()
+    keep = {"camera": d["camera"],
+            "objects": [{k: o[k] for k in ("shape", "params", "transform", "mesh_data")} for o in d["objects"]]}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class EyeGeometry:
+    """All objects' triangles in eye space, concatenated (float64 numpy).
+
+    Attributes
+    ----------
+    positions, normals : (N, 3)
+        Vertex positions (modelview applied) and normals (inverse transpose of the
+        modelview's upper 3x3 applied, *not* renormalised), eye space.
+    faces : (M, 3) int64
+        Global vertex indices; the last is the provoking vertex.
+    face_object, vertex_object : (M,), (N,) int32
+        Object index of each face and vertex.
+    face_front : (M,) bool
+        Counter-clockwise in window coordinates (GL's front face).
+    face_normals : (M, 3)
+        Unit geometric normals from the winding, eye space.
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    face_object: np.ndarray
+    vertex_object: np.ndarray
+    face_front: np.ndarray
+    face_normals: np.ndarray
+    key: str = ""
+    _device: dict = field(default_factory=dict, repr=False)
+
+    def device(self, T):
+        """The arrays as Dr.Jit arrays of precision ``T`` (uploaded once and kept)."""
+        if T.name not in self._device:
+            def a3(a):
+                a = np.ascontiguousarray(a, dtype=T.np)
+                return T.Array3(T.Float(a[:, 0]), T.Float(a[:, 1]), T.Float(a[:, 2]))
+            f = self.faces.astype(np.uint32)
+            p = self.positions[self.faces]
+            arrays = dict(
+                positions=a3(self.positions), normals=a3(self.normals),
+                faces=[jit.UInt32(np.ascontiguousarray(f[:, k])) for k in range(3)],
+                face_object=jit.UInt32(self.face_object.astype(np.uint32)),
+                vertex_object=jit.UInt32(self.vertex_object.astype(np.uint32)),
+                face_front=jit.Bool(self.face_front),
+                face_normals=a3(self.face_normals),
+                face_centroids=a3(p.mean(axis=1)),
+            )
+            dr.eval(arrays)
+            self._device[T.name] = arrays
+        return self._device[T.name]
+
+
+def eye_geometry(scene: Scene) -> EyeGeometry:
+    """Transform every object of ``scene`` to eye space (float64)."""
+    view = scene.camera.view
+    P, N, F, fo, vo = [], [], [], [], []
+    base = 0
+    for k, obj in enumerate(scene.objects):
+        mesh = obj.mesh
+        mv = obj.modelview(view)
+        P.append(mesh.positions @ mv[:3, :3].T + mv[:3, 3])
+        N.append(mesh.normals @ np.linalg.inv(mv[:3, :3]))  # (M^-T n) as row vectors
+        F.append(mesh.faces + base)
+        fo.append(np.full(len(mesh.faces), k, np.int32))
+        vo.append(np.full(len(mesh.positions), k, np.int32))
+        base += len(mesh.positions)
+    P, N, F = np.concatenate(P), np.concatenate(N), np.concatenate(F)
+    p = P[F]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    # Front when counter-clockwise on screen: the winding normal faces the eye at the origin.
+    front = np.einsum("ij,ij->i", cross, p[:, 0]) <= 0.0
+    length = np.linalg.norm(cross, axis=1, keepdims=True)
+    fn = np.divide(cross, length, out=np.zeros_like(cross), where=length > 0)
+    return EyeGeometry(P, N, F, np.concatenate(fo), np.concatenate(vo), front, fn, key=geometry_key(scene))
+
+
+@dataclass(frozen=True, eq=False)
+class VisibilityBuffer:
+    """Per-sample visibility, as Dr.Jit arrays of length ``height*width*samples²``.
+
+    Sample s = (row·width + column)·samples² + sub, sub = b·samples + a for the
+    stratum (a, b). ``valid`` is coverage; where it is false the other fields are 0.
+
+    Attributes
+    ----------
+    valid : Bool
+    prim : UInt32        global face index (into ``geometry.faces``)
+    b1, b2 : Float       barycentrics of vertices 1 and 2 (vertex 0 has 1 − b1 − b2)
+    depth : Float        distance along −z in eye space (−z_eye), scene units
+    object : UInt32      object index
+    seconds : float      wall time of the pass (synchronised)
+    """
+
+    width: int
+    height: int
+    samples: int
+    geometry: EyeGeometry
+    valid: object
+    prim: object
+    b1: object
+    b2: object
+    depth: object
+    object: object
+    seconds: float
+
+    @cached_property
+    def coverage(self) -> np.ndarray:
+        """(height, width) float: the covered fraction of each pixel."""
+        v = np.array(self.valid, dtype=np.float64)
+        return v.reshape(self.height, self.width, self.samples ** 2).mean(axis=2)
+
+
+def pixel_rays(camera, samples: int = 1):
+    """Origins (on the near plane) and directions (z = −1) of GL's sample rays, eye space.
+
+    Returns Dr.Jit ``(o, d, tmax)`` with Array3f o, d and tmax = far − near.
+    """
+    W, H, k = camera.width, camera.height, samples
+    n = W * H * k * k
+    idx = dr.arange(jit.UInt32, n)
+    sub = idx % (k * k)
+    pix = idx // (k * k)
+    col, row = pix % W, pix // W
+    ox = (jit.Float(sub % k) + 0.5) / k
+    oy = (jit.Float(sub // k) + 0.5) / k
+    # float64 here: pixel positions of a 16k image are exact and the ray direction is
+    # rounded once to float32.
+    x = (jit.Float64(col) + jit.Float64(ox)) / W * 2.0 - 1.0
+    y = 1.0 - (jit.Float64(row) + jit.Float64(oy)) / H * 2.0
+    tan_half = np.tan(np.radians(camera.fovy) / 2.0)
+    aspect = W / H
+    d = mi.Vector3f(jit.Float(x * (aspect * tan_half)), jit.Float(y * tan_half), -1.0)
+    o = mi.Point3f(d * camera.near)
+    return o, d, float(camera.far - camera.near)
+
+
+def _mitsuba_scene(geo: EyeGeometry):
+    mesh = mi.Mesh("shadecmp", len(geo.positions), len(geo.faces), has_vertex_normals=False)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = jit.Float(np.ascontiguousarray(geo.positions, dtype=np.float32).ravel())
+    params["faces"] = jit.UInt32(np.ascontiguousarray(geo.faces, dtype=np.uint32).ravel())
+    params.update()
+    return mi.load_dict({"type": "scene", "mesh": mesh})
+
+
+def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = None) -> VisibilityBuffer:
+    """Cast one ray per sample and record what it hits first.
+
+    Parameters
+    ----------
+    scene : Scene
+    samples : int
+        k for a k×k stratified grid per pixel (1: pixel centres, as GL samples).
+    geometry : EyeGeometry, optional
+        Reuse an already transformed geometry (``eye_geometry(scene)``).
+    """
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1 (got {samples})")
+    t0 = time.perf_counter()
+    geo = geometry if geometry is not None else eye_geometry(scene)
+    mscene = _mitsuba_scene(geo)
+    o, d, tmax = pixel_rays(scene.camera, samples)
+    pi = mscene.ray_intersect_preliminary(mi.Ray3f(o, d, tmax))
+    valid = pi.is_valid()
+    prim = dr.select(valid, pi.prim_index, 0)
+    faces_obj = jit.UInt32(geo.face_object.astype(np.uint32))
+    fields_ = dict(
+        valid=valid, prim=prim,
+        b1=dr.select(valid, pi.prim_uv.x, 0.0), b2=dr.select(valid, pi.prim_uv.y, 0.0),
+        depth=dr.select(valid, pi.t + scene.camera.near, 0.0),
+        object=dr.gather(jit.UInt32, faces_obj, prim, valid),
+    )
+    dr.eval(fields_)
+    dr.sync_thread()
+    return VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
+                            geometry=geo, seconds=time.perf_counter() - t0, **fields_)
