@@ -51,3 +51,24 @@ else:
     import drjit.llvm.ad as jit  # noqa: E402
 
 __all__ = ["dr", "mi", "jit", "VARIANT"]
+
+
+def to_jit(Type, array):
+    """A Dr.Jit array of ``Type`` holding a copy of ``array``, 64-byte aligned.
+
+    Dr.Jit maps numpy memory without copying and bakes the pointer's alignment into the
+    kernel's IR, so the same computation on an unaligned numpy buffer compiles a new
+    kernel. Copying into an aligned buffer first keeps one kernel across a sweep.
+    """
+    import numpy as np
+
+    dtype = {jit.Float: np.float32, jit.Float64: np.float64, jit.UInt32: np.uint32, jit.Bool: np.bool_}[Type]
+    a = np.asarray(array, dtype=dtype).ravel()
+    buf = np.empty(a.size + 64 // a.itemsize, dtype)
+    off = (-buf.ctypes.data % 64) // a.itemsize
+    out = buf[off:off + a.size]
+    out[...] = a
+    return Type(out)
+
+
+__all__.append("to_jit")

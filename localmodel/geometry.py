@@ -211,7 +211,7 @@ def from_arrays(positions, faces, normals=None, weighting: Weighting = "average"
     if fac.ndim != 2 or fac.shape[1] != 3 or len(fac) == 0:
         raise SceneError(source, f"{field}.faces", f"must be a non-empty list of [i, j, k] (got shape {fac.shape})")
     if not np.issubdtype(fac.dtype, np.integer):
-        if not np.all(np.mod(fac, 1) == 0):
+        if not np.issubdtype(fac.dtype, np.number) or not np.all(np.mod(fac, 1) == 0):
             raise SceneError(source, f"{field}.faces", "indices must be integers")
     fac = fac.astype(np.int64)
     if not np.all(np.isfinite(pos)):
@@ -224,7 +224,10 @@ def from_arrays(positions, faces, normals=None, weighting: Weighting = "average"
     if normals is None:
         nrm = vertex_normals(pos, fac, weighting)
     else:
-        nrm = np.asarray(normals, dtype=np.float64)
+        try:
+            nrm = np.asarray(normals, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise SceneError(source, f"{field}.normals", f"must be a numeric array of [nx, ny, nz] ({e})") from None
         if nrm.shape != pos.shape:
             raise SceneError(source, f"{field}.normals", f"must have one [nx, ny, nz] per position (got shape {nrm.shape}, expected {pos.shape})")
         if not np.all(np.isfinite(nrm)):
@@ -263,7 +266,11 @@ def load_mesh(path: str, weighting: Weighting = "average", source: str | None = 
             faces.append((poly[0], poly[k], poly[k + 1]))
     if not faces:
         raise SceneError(src, f"{field}.path", f"mesh file {path} has no faces")
-    return from_arrays(pos, np.array(faces, dtype=np.int64), nrm, weighting, source=src, field=field)
+    try:
+        return from_arrays(pos, np.array(faces, dtype=np.int64), nrm, weighting, source=src, field=field)
+    except SceneError as e:  # name the mesh file: the scene has no inline positions/faces here
+        sub = e.field[len(field) + 1:] if e.field.startswith(f"{field}.") else e.field
+        raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: {sub}: {e.rule}") from None
 
 
 def _read_ply(path: str):

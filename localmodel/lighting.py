@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ._platform import dr, jit
+from ._platform import dr, jit, to_jit
 from .scene import Light, Material, Scene
 
 __all__ = ["Precision", "precision_types", "MaterialArrays", "LightingSetup", "light", "color_sum"]
@@ -152,9 +152,9 @@ class LightingSetup:
 
         def table3(attr):
             a = np.array([getattr(m, attr)[:3] for m in materials], dtype=T.np)
-            return dr.gather(T.Array3, T.Array3(*(T.Float(a[:, c]) for c in range(3))), index)
+            return dr.gather(T.Array3, T.Array3(*(to_jit(T.Float, a[:, c]) for c in range(3))), index)
 
-        shin = T.Float(np.array([m.shininess for m in materials], dtype=T.np))
+        shin = to_jit(T.Float, [m.shininess for m in materials])
         return MaterialArrays(
             ambient=table3("ambient") if self.any_ambient else None,
             diffuse=table3("diffuse"),

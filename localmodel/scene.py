@@ -541,7 +541,7 @@ def _transform(r: _Reader, key: str) -> tuple:
             r.fail(where, "must be one of { translate = [x, y, z] }, { rotate = [angle, x, y, z] }, { scale = [x, y, z] }")
         (kind, args), = op.items()
         if kind not in sizes:
-            close = difflib.get_close_matches(kind, list(sizes), n=1)
+            close = difflib.get_close_matches(str(kind), list(sizes), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             r.fail(f"{where}.{kind}", f"unknown transform{hint} (allowed: translate, rotate, scale)")
         sub = _Reader(r.source, r.where(where), op, [kind])
@@ -563,7 +563,7 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
     if not isinstance(d, Mapping):
         raise SceneError(source, path, f"must be a table (got {_typename(d)})")
     shape = d.get("shape", "sphere")
-    if shape not in _SHAPES:
+    if not isinstance(shape, str) or shape not in _SHAPES:
         close = difflib.get_close_matches(str(shape), list(_SHAPES), n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise SceneError(source, f"{path}.shape", f"must be one of {', '.join(_SHAPES)}{hint} (got {shape!r})")

@@ -22,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._platform import dr, jit
+from ._platform import dr, jit, to_jit
 from .lighting import LightingSetup, MaterialArrays, color_sum, light, precision_types
 from .scene import Scene, load_scene
 from .visibility import VisibilityBuffer, geometry_key, visibility
@@ -146,12 +146,12 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
     lit = [o.lit for o in scene.objects]
     if not all(lit):
         colors = np.array([o.color[:3] for o in scene.objects], dtype=T.np)
-        table = T.Array3(*(T.Float(colors[:, k]) for k in range(3)))
+        table = T.Array3(*(to_jit(T.Float, colors[:, k]) for k in range(3)))
         unlit_c = dr.gather(T.Array3, table, vis.object, vis.valid)
         if clamp:
             unlit_c = dr.clip(unlit_c, 0.0, 1.0)
         if any(lit):
-            is_lit = dr.gather(jit.Bool, jit.Bool(np.array(lit)), vis.object, vis.valid)
+            is_lit = dr.gather(jit.Bool, to_jit(jit.Bool, lit), vis.object, vis.valid)
             c = dr.select(is_lit, c, unlit_c)
         else:
             c = unlit_c

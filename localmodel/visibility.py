@@ -24,7 +24,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ._platform import dr, jit, mi
+from ._platform import dr, jit, mi, to_jit
 from .scene import Scene
 
 __all__ = ["EyeGeometry", "VisibilityBuffer", "eye_geometry", "geometry_key", "visibility", "pixel_rays"]
@@ -71,16 +71,15 @@ class EyeGeometry:
         """The arrays as Dr.Jit arrays of precision ``T`` (uploaded once and kept)."""
         if T.name not in self._device:
             def a3(a):
-                a = np.ascontiguousarray(a, dtype=T.np)
-                return T.Array3(T.Float(a[:, 0]), T.Float(a[:, 1]), T.Float(a[:, 2]))
-            f = self.faces.astype(np.uint32)
+                return T.Array3(*(to_jit(T.Float, a[:, k]) for k in range(3)))
+            f = self.faces
             p = self.positions[self.faces]
             arrays = dict(
                 positions=a3(self.positions), normals=a3(self.normals),
-                faces=[jit.UInt32(np.ascontiguousarray(f[:, k])) for k in range(3)],
-                face_object=jit.UInt32(self.face_object.astype(np.uint32)),
-                vertex_object=jit.UInt32(self.vertex_object.astype(np.uint32)),
-                face_front=jit.Bool(self.face_front),
+                faces=[to_jit(jit.UInt32, f[:, k]) for k in range(3)],
+                face_object=to_jit(jit.UInt32, self.face_object),
+                vertex_object=to_jit(jit.UInt32, self.vertex_object),
+                face_front=to_jit(jit.Bool, self.face_front),
                 face_normals=a3(self.face_normals),
                 face_centroids=a3(p.mean(axis=1)),
             )
@@ -202,7 +201,7 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     pi = mscene.ray_intersect_preliminary(mi.Ray3f(o, d, tmax))
     valid = pi.is_valid()
     prim = dr.select(valid, pi.prim_index, 0)
-    faces_obj = jit.UInt32(geo.face_object.astype(np.uint32))
+    faces_obj = to_jit(jit.UInt32, geo.face_object)
     fields_ = dict(
         valid=valid, prim=prim,
         b1=dr.select(valid, pi.prim_uv.x, 0.0), b2=dr.select(valid, pi.prim_uv.y, 0.0),

@@ -1,0 +1,156 @@
+"""Flat, Gouraud and Phong over one visibility buffer (DESIGN.md section 3, shading modes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import localmodel as lm
+
+from numpy_model import gl_color, sphere_hits
+
+
+def sphere_scene(slices, stacks, size=96, **light):
+    return lm.load_scene({
+        "camera": {"width": size, "height": size, "fovy": 30.0},
+        "lights": [{"position": [2.0, 2.0, 1.0, 1.0], "diffuse": [0.8, 0.7, 0.6], "specular": [1, 1, 1],
+                    "ambient": [0.1, 0.1, 0.1], **light}],
+        "objects": [{"shape": "sphere", "radius": 1.0, "slices": slices, "stacks": stacks,
+                     "transform": [{"translate": [0.0, 0.0, -4.0]}, {"rotate": [70.0, 1.0, 0.3, 0.0]}],
+                     "material": {"diffuse": [0.7, 0.6, 0.5], "specular": [0.8, 0.8, 0.8], "shininess": 40.0}}],
+    })
+
+
+def exact_sphere(scene):
+    hit, P, N = sphere_hits(scene.camera, (0.0, 0.0, -4.0), 1.0)
+    img = np.zeros(P.shape)
+    img[hit] = gl_color(P[hit], N[hit], scene.objects[0].material, scene)
+    return hit, img
+
+
+def test_phong_converges_to_the_per_pixel_evaluation_on_the_exact_sphere():
+    levels = [6, 12, 24, 48, 96]
+    errors = []
+    for k in levels:
+        scene = sphere_scene(k, k)
+        img = lm.render(scene, "phong", precision="float64")
+        hit, ref = exact_sphere(scene)
+        covered = hit & (lm.visibility(scene).coverage > 0)
+        errors.append(np.abs(img - ref)[covered].mean())
+    assert all(b < a for a, b in zip(errors, errors[1:])), f"not decreasing: {errors}"
+    assert errors[-1] < 0.1 * errors[0], errors
+    assert errors[-1] < 2e-3, errors
+
+
+def test_gouraud_misses_the_highlight_that_phong_keeps_at_low_tessellation():
+    # light and view both along the z axis of a coarse sphere: the highlight falls inside a face
+    scene = lm.load_scene({
+        "camera": {"width": 128, "height": 128, "fovy": 30.0},
+        "lights": [{"position": [0.0, 0.0, 1.0, 0.0], "specular": [1, 1, 1]}],
+        # stacks = 5 puts the equator mid-band, the z turn by half a slice puts it mid-face
+        "objects": [{"shape": "sphere", "slices": 8, "stacks": 5,
+                     "transform": [{"translate": [0.0, 0.0, -4.0]}, {"rotate": [90.0, 1.0, 0.0, 0.0]},
+                                   {"rotate": [22.5, 0.0, 0.0, 1.0]}],
+                     "material": {"diffuse": [0.3, 0.3, 0.3], "specular": [1, 1, 1], "shininess": 100.0}}],
+    })
+    phong, gouraud = lm.render(scene, "phong"), lm.render(scene, "gouraud")
+    hit, ref = exact_sphere(scene)
+    centre = (slice(60, 68), slice(60, 68))
+    assert ref[centre].max() > 0.95                       # the true highlight is there
+    assert phong[centre].max() > 0.95                      # per-pixel lighting keeps it
+    assert gouraud[centre].max() < 0.7                     # vertex lighting misses it
+
+
+def test_flat_provoking_takes_the_last_vertex_colour_of_each_face():
+    scene = sphere_scene(10, 8)
+    vis = lm.visibility(scene)
+    flat = lm.resolve(vis, lm.shade(scene, vis, "flat"))
+    geo = vis.geometry
+    vcol = gl_color(geo.positions, geo.normals, scene.objects[0].material, scene)
+    prim = np.asarray(vis.prim).reshape(scene.camera.height, scene.camera.width)
+    covered = vis.coverage > 0
+    expected = vcol[geo.faces[prim[covered], 2]]
+    np.testing.assert_allclose(flat[covered], expected, atol=2e-5)
+    # and it is not the first vertex's colour (the test can tell the difference)
+    first = vcol[geo.faces[prim[covered], 0]]
+    assert np.abs(flat[covered] - first).max() > 0.05
+
+
+def test_flat_centroid_lights_the_face_centre_with_the_face_normal():
+    d = sphere_scene(10, 8).document
+    d["options"] = {"flat": "centroid"}
+    scene = lm.load_scene(d)
+    vis = lm.visibility(scene)
+    flat = lm.resolve(vis, lm.shade(scene, vis, "flat", "float64"))
+    geo = vis.geometry
+    centroids = geo.positions[geo.faces].mean(axis=1)
+    fcol = gl_color(centroids, geo.face_normals, scene.objects[0].material, scene)
+    prim = np.asarray(vis.prim).reshape(scene.camera.height, scene.camera.width)
+    covered = vis.coverage > 0
+    np.testing.assert_allclose(flat[covered], fcol[prim[covered]], atol=1e-9)
+
+
+def test_one_visibility_buffer_serves_every_mode_and_many_reshades():
+    scene = sphere_scene(16, 12)
+    vis = lm.visibility(scene)
+    images = {}
+    for shininess in (5.0, 40.0):
+        d = scene.document
+        d["objects"][0]["material"]["shininess"] = shininess
+        s = lm.load_scene(d)
+        for mode in lm.MODES:
+            images[mode, shininess] = lm.resolve(vis, lm.shade(s, vis, mode))
+            np.testing.assert_array_equal(images[mode, shininess], lm.render(s, mode))
+    assert not np.array_equal(images["phong", 5.0], images["phong", 40.0])
+
+
+def test_shade_refuses_a_visibility_buffer_of_another_geometry():
+    vis = lm.visibility(sphere_scene(16, 12))
+    with pytest.raises(ValueError, match="another geometry or camera"):
+        lm.shade(sphere_scene(17, 12), vis, "phong")
+
+
+def test_render_returns_height_width_3_linear_rgb_row_0_at_the_top():
+    scene = lm.load_scene({
+        "camera": {"width": 40, "height": 30},
+        "objects": [{"shape": "cube", "size": 0.5, "lit": False, "color": [0.25, 0.5, 0.75],
+                     "transform": [{"translate": [0.0, 0.6, -3.0]}]}],
+    })
+    img = lm.render(scene, "gouraud")
+    assert img.shape == (30, 40, 3) and img.dtype == np.float32
+    rows = np.nonzero(img.any(axis=(1, 2)))[0]
+    assert rows.max() < 15                                  # the cube is above the centre: top rows
+    np.testing.assert_allclose(img[rows[0] + 1, 20], [0.25, 0.5, 0.75])  # linear, not sRGB-encoded
+
+
+def test_supersampling_box_filters_a_stratified_grid():
+    scene = sphere_scene(24, 16, size=48)
+    one = lm.render(scene, "phong", samples=1)
+    four = lm.render(scene, "phong", samples=4)
+    vis4 = lm.visibility(scene, samples=4)
+    edge = (vis4.coverage > 0) & (vis4.coverage < 1)
+    assert edge.sum() > 10
+    # edge pixels are blended with the black background, interior pixels stay close
+    inner = vis4.coverage == 1
+    assert np.abs(four[inner] - one[inner]).mean() < 0.01
+    assert (four[edge].sum(-1) < one[edge].sum(-1) + 1e-6).mean() > 0.5
+
+
+def test_two_sided_lighting_uses_the_back_material_and_the_flipped_normal():
+    sheet = {"shape": "mesh", "positions": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+             "faces": [[0, 1, 2], [0, 2, 3]], "normals": [[0, 0, 1]] * 4,
+             "transform": [{"translate": [0, 0, -3]}, {"rotate": [180.0, 0, 1, 0]}],
+             "material": {"diffuse": [1, 0, 0]}, "back": {"diffuse": [0, 0, 1]}}
+    base = {"camera": {"width": 16, "height": 16}, "light_model": {"ambient": [0, 0, 0]},
+            "lights": [{"position": [0, 0, 1, 0]}], "objects": [sheet]}
+    one = lm.render(base, "phong")
+    two = lm.render({**base, "light_model": {"ambient": [0, 0, 0], "two_side": True}}, "phong")
+    assert one[8, 8].max() == 0.0                              # back face, front normal points away
+    np.testing.assert_allclose(two[8, 8], [0, 0, 1.0], atol=1e-6)  # back material, n flipped
+
+
+@pytest.mark.parametrize("mode", lm.MODES)
+def test_unlit_objects_take_their_colour(mode):
+    scene = lm.load_scene("seed-example-2", slices=24, stacks=24)
+    img = lm.render(scene, mode)
+    np.testing.assert_allclose(img[250, 250], [0.9, 0.9, 0.9], atol=1e-6)  # the marker, in front
