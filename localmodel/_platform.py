@@ -25,10 +25,6 @@ def _find_libllvm() -> str | None:
             hits = sorted(glob.glob(os.path.join(prefix, pattern)))
             if hits:
                 return hits[0]
-    try:  # the wheel may also be importable as a package
-        import karellen_llvm_core  # type: ignore  # noqa: F401
-    except ImportError:
-        return None
     return None
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -88,6 +89,7 @@ def _circle_table(n: int, half: bool = False) -> tuple[np.ndarray, np.ndarray]:
     return s, c
 
 
+@lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
 def sphere(radius: float = 1.0, slices: int = 16, stacks: int = 16) -> Mesh:
     """``glutSolidSphere(radius, slices, stacks)``: poles on ±z, analytic unit normals.
 
@@ -124,6 +126,7 @@ def sphere(radius: float = 1.0, slices: int = 16, stacks: int = 16) -> Mesh:
     return Mesh(normals * radius, normals.copy(), faces)
 
 
+@lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
 def torus(inner: float = 0.3, outer: float = 0.6, sides: int = 16, rings: int = 16) -> Mesh:
     """``glutSolidTorus(inner, outer, sides, rings)``: axis z, tube radius ``inner``.
 
@@ -156,6 +159,7 @@ _CUBE_N = np.array([[0, 0, 1], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [0,
 _CUBE_VI = np.array([[0, 1, 2, 3], [0, 3, 4, 5], [0, 5, 6, 1], [1, 6, 7, 2], [7, 4, 3, 2], [4, 7, 6, 5]])
 
 
+@lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
 def cube(size: float = 1.0) -> Mesh:
     """``glutSolidCube(size)``: 24 vertices with face normals, quads split (0,1,2), (0,2,3)."""
     pos = _CUBE_V[_CUBE_VI.reshape(-1)] * size

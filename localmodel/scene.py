@@ -22,6 +22,7 @@ import json
 import math
 import os
 import tomllib
+from types import MappingProxyType
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from importlib import resources
@@ -454,7 +455,7 @@ def _build(doc: dict, source: str, overrides: Mapping[str, float], base_dir: str
         top.fail("objects", "a scene needs at least one object")
     objects = tuple(_object(source, f"objects[{i}]", d, options, base_dir) for i, d in enumerate(objects_doc))
 
-    return Scene(name=name, source=source, parameters=dict(params), camera=camera,
+    return Scene(name=name, source=source, parameters=MappingProxyType(dict(params)), camera=camera,
                  light_model=light_model, options=options, lights=lights, objects=objects,
                  _doc=doc, base_dir=base_dir)
 
@@ -529,7 +530,7 @@ def _light(source: str, path: str, d: Any, index: int, options: Options) -> Ligh
     for k, a in enumerate(light.attenuation):
         if a < 0:
             r.fail(f"attenuation[{k}]", f"must be >= 0 (got {a})")
-    if False:
+    if all(a == 0 for a in light.attenuation):
         r.fail("attenuation", "constant, linear and quadratic attenuation must not all be zero")
     return light
 
@@ -550,7 +551,7 @@ def _transform(r: _Reader, key: str) -> tuple:
             hint = f"; did you mean {close[0]!r}?" if close else ""
             r.fail(f"{where}.{kind}", f"unknown transform{hint} (allowed: translate, rotate, scale)")
         sub = _Reader(r.source, r.where(where), op, [kind])
-        out.append({kind: sub.vector(kind, (), (sizes[kind],))})
+        out.append(MappingProxyType({kind: sub.vector(kind, (), (sizes[kind],))}))
     return tuple(out)
 
 

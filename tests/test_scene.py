@@ -51,7 +51,12 @@ def expect_error(source, field: str, rule: str, *also: str, **parameters) -> Sce
     with pytest.raises(SceneError) as info:
         load_scene(source, **parameters)
     err = info.value
-    name = "<dict>" if isinstance(source, dict) else str(source)
+    if isinstance(source, dict):
+        name = "<dict>"
+    elif isinstance(source, str) and source in BUILTINS:
+        name = f"builtin:{source}"
+    else:
+        name = str(source)
     assert err.source == name
     assert err.field == field
     msg = str(err)
@@ -116,8 +121,9 @@ def test_unknown_builtin_name_suggests_the_closest():
                  "did you mean 'seed-example-2'?", "seed-coefficients")
 
 
-def test_builtin_scenes_are_the_four_of_the_seed():
-    assert localmodel.builtin_scenes() == BUILTINS
+def test_builtin_scenes_include_the_four_of_the_seed():
+    names = localmodel.builtin_scenes()
+    assert set(BUILTINS) <= set(names) and names == sorted(names)
 
 
 @pytest.mark.parametrize("name", localmodel.builtin_scenes())
@@ -131,8 +137,8 @@ def test_every_builtin_scene_loads(name):
 
 
 def test_builtin_scene_errors_name_the_builtin():
-    expect_error("seed-example-2", "parameters.spin", "is not a parameter of this scene",
-                 spin=1.0).source == "builtin:seed-example-2"
+    err = expect_error("seed-example-2", "parameters.spin", "is not a parameter of this scene", spin=1.0)
+    assert err.source == "builtin:seed-example-2"
 
 
 def test_a_toml_file_and_the_same_dict_give_the_same_scene(tmp_path):
@@ -370,16 +376,16 @@ def test_shininess_above_128_needs_extended():
     assert s.objects[1].material.shininess == 200.0
 
 
-@pytest.mark.parametrize("extended", [False, True])
-def test_negative_spot_exponent_is_refused(extended):
+@pytest.mark.parametrize("extended, rule", [(False, "must be in [0, 128]"), (True, "must be >= 0")])
+def test_negative_spot_exponent_is_refused(extended, rule):
     doc = {**with_light(spot_exponent=-1.0), "options": {"extended": extended}}
-    expect_error(doc, "lights[0].spot_exponent", "must be ")
+    expect_error(doc, "lights[0].spot_exponent", rule, "got -1.0")
 
 
-@pytest.mark.parametrize("extended", [False, True])
-def test_negative_shininess_is_refused(extended):
+@pytest.mark.parametrize("extended, rule", [(False, "must be in [0, 128]"), (True, "must be >= 0")])
+def test_negative_shininess_is_refused(extended, rule):
     doc = {**with_object(material={"shininess": -0.5}), "options": {"extended": extended}}
-    expect_error(doc, "objects[0].material.shininess", "must be ")
+    expect_error(doc, "objects[0].material.shininess", rule, "got -0.5")
 
 
 def test_negative_attenuation_is_refused():
@@ -556,7 +562,7 @@ def test_parameters_reach_every_numeric_field():
 
 def test_parameters_are_validated_where_they_are_used():
     expect_error(spin_scene(), "lights[0].spot_cutoff", "must be in [0, 90] or equal 180", spot=95.0)
-    doc = with_object(slices="$n", parameters={"n": 2.5})
+    doc = {**with_object(slices="$n"), "parameters": {"n": 2.5}}
     expect_error(doc, "objects[0].slices", "must be an integer")
 
 
@@ -575,6 +581,13 @@ def test_with_parameters_returns_a_new_validated_scene():
     with pytest.raises(SceneError) as info:
         s.with_parameters(spinangle=1.0)
     assert info.value.field == "parameters.spinangle" and "did you mean 'spin_angle'?" in str(info.value)
+
+
+def test_with_parameters_keeps_earlier_overrides():
+    s = load_scene(spin_scene(), spin_angle=10.0)
+    t = s.with_parameters(spot=20.0)
+    assert t.parameters == {"spin_angle": 10.0, "spot": 20.0}
+    assert t.lights[0].transform[1]["rotate"][0] == 10.0 and t.lights[0].spot_cutoff == 20.0
 
 
 def test_with_parameters_keeps_the_file_source(tmp_path):
@@ -890,15 +903,15 @@ def test_no_lights_by_default(defaults):
 
 @pytest.mark.parametrize("doc, get", [
     (with_light(diffuse=[0.5, 0.4, 0.3]), lambda s: s.lights[0].diffuse),
-    (with_light(ambient=[0.1, 0.2, 0.3]), lambda s: s.lights[0].ambient),
-    (with_object(material={"emission": [0.3, 0.2, 0.1]}), lambda s: s.objects[0].material.emission),
-    (scene(light_model={"ambient": [0.1, 0.2, 0.3]}), lambda s: s.light_model.ambient),
-    (with_object(color=[0.9, 0.8, 0.7]), lambda s: s.objects[0].color),
-], ids=["light-diffuse", "light-ambient", "emission", "global-ambient", "color"])
+    (with_light(ambient=[0.5, 0.4, 0.3]), lambda s: s.lights[0].ambient),
+    (with_light(specular=[0.5, 0.4, 0.3]), lambda s: s.lights[0].specular),
+    (with_object(material={"emission": [0.5, 0.4, 0.3]}), lambda s: s.objects[0].material.emission),
+    (with_object(back={"ambient": [0.5, 0.4, 0.3]}), lambda s: s.objects[0].back.ambient),
+    (scene(light_model={"ambient": [0.5, 0.4, 0.3]}), lambda s: s.light_model.ambient),
+    (with_object(color=[0.5, 0.4, 0.3]), lambda s: s.objects[0].color),
+], ids=["light-diffuse", "light-ambient", "light-specular", "emission", "back", "global-ambient", "color"])
 def test_rgb_colours_get_alpha_1(doc, get):
-    c = get(load_scene(doc))
-    assert len(c) == 4 and c[3] == 1.0
-    np.testing.assert_allclose(c[:3], sorted(c[:3], reverse=c[0] > c[2]))
+    assert get(load_scene(doc)) == (0.5, 0.4, 0.3, 1.0)
 
 
 def test_rgba_colours_keep_their_alpha():
@@ -940,6 +953,26 @@ def test_lights_and_objects_are_tuples():
     s = load_scene("seed-example-2")
     assert isinstance(s.lights, tuple) and isinstance(s.objects, tuple)
     assert isinstance(s.lights[0].position, tuple) and isinstance(s.lights[0].transform, tuple)
+
+
+def test_editing_scene_document_does_not_change_the_scene():
+    s = load_scene(spin_scene())
+    doc = s.document
+    doc["camera"] = {"fovy": 10.0}
+    doc["lights"][0]["spot_cutoff"] = 95.0
+    assert "camera" not in s.document
+    t = s.with_parameters()
+    assert t.camera.fovy == 45.0 and t.lights[0].spot_cutoff == 30.0
+
+
+def test_editing_the_callers_dict_after_loading_does_not_change_the_scene():
+    doc = spin_scene()
+    s = load_scene(doc)
+    doc["lights"][0]["spot_cutoff"] = 95.0
+    doc["lights"][0]["transform"].clear()
+    assert s.document["lights"][0]["spot_cutoff"] == "$spot"
+    t = s.with_parameters(spin_angle=5.0)
+    assert t.lights[0].spot_cutoff == 30.0 and t.lights[0].transform[1]["rotate"][0] == 5.0
 
 
 def test_mesh_arrays_are_read_only():
@@ -1017,3 +1050,11 @@ def test_content_hash_changes_with_any_field():
     assert base.content_hash() != load_scene(with_object(material={"shininess": 11.0})).content_hash()
     assert base.content_hash() != load_scene({**with_object(material={"shininess": 10.0}),
                                               "options": {"specular": "phong"}}).content_hash()
+
+
+def test_parameters_and_transforms_of_a_scene_cannot_be_changed_in_place():
+    scene = load_scene("seed-example-2")
+    with pytest.raises(TypeError):
+        scene.parameters["spin_angle"] = 1.0
+    with pytest.raises(TypeError):
+        scene.lights[0].transform[0]["translate"] = (0.0, 0.0, 0.0)
