@@ -15,7 +15,7 @@ from .errors import SceneError
 from .geometry import Mesh, cube, load_mesh, sphere, torus, vertex_normals
 from .lighting import LightingSetup, light, precision_types
 from .scene import Camera, Light, LightModel, Material, Object, Options, Scene, builtin_scenes, load_scene
-from .shading import MODES, interpolate, render, resolve, shade
+from .shading import MODES, interpolate, render, resolve, shade, shade_points
 from .visibility import EyeGeometry, VisibilityBuffer, eye_geometry, visibility
 
 __version__ = "0.1.0"
@@ -24,6 +24,6 @@ __all__ = [
     "SceneError", "Mesh", "cube", "load_mesh", "sphere", "torus", "vertex_normals",
     "LightingSetup", "light", "precision_types",
     "Camera", "Light", "LightModel", "Material", "Object", "Options", "Scene", "builtin_scenes", "load_scene",
-    "MODES", "interpolate", "render", "resolve", "shade",
+    "MODES", "interpolate", "render", "resolve", "shade", "shade_points",
     "EyeGeometry", "VisibilityBuffer", "eye_geometry", "visibility",
 ]

@@ -27,7 +27,7 @@ from .lighting import LightingSetup, MaterialArrays, color_sum, light, precision
 from .scene import Scene, load_scene
 from .visibility import VisibilityBuffer, geometry_key, visibility
 
-__all__ = ["MODES", "interpolate", "shade", "resolve", "render"]
+__all__ = ["MODES", "interpolate", "shade", "shade_points", "resolve", "render"]
 
 Mode = Literal["flat", "gouraud", "phong"]
 MODES: tuple[str, ...] = ("flat", "gouraud", "phong")
@@ -97,28 +97,19 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
     g = vis.geometry.device(T)
     mats = _Materials(scene, setup)
     two_side = scene.light_model.two_side
-    clamp = scene.options.clamp
     front = dr.gather(jit.Bool, g["face_front"], vis.prim, vis.valid) if two_side else None
 
-    if mode == "phong" or (mode == "flat" and scene.options.flat == "centroid"):
-        # ---- Light where the colour is used: per sample (phong) or per face (centroid) ----
-        if mode == "phong":
-            V = interpolate(g["positions"], vis, T)
-            n = dr.normalize(interpolate(g["normals"], vis, T))
-            index = vis.object
-        else:
-            V, n, index = g["face_centroids"], g["face_normals"], g["face_object"]
-        if two_side:
-            facing = front if mode == "phong" else g["face_front"]
-            m = _select_material(facing, mats.at(index), mats.at(index, back=True))
-            n = dr.select(facing, n, -n)
-        else:
-            m = mats.at(index)
-        primary, secondary = light(V, n, m, setup)
-        if mode == "flat":
-            primary = dr.gather(T.Array3, primary, vis.prim, vis.valid)
-            if secondary is not None:
-                secondary = dr.gather(T.Array3, secondary, vis.prim, vis.valid)
+    if mode == "phong":
+        # ---- Interpolate position and normal, renormalise, light per sample ----
+        V = interpolate(g["positions"], vis, T)
+        n = dr.normalize(interpolate(g["normals"], vis, T))
+        primary, secondary = _light_points(V, n, vis.object, front, mats, setup)
+    elif mode == "flat" and scene.options.flat == "centroid":
+        # ---- Light each face at its centroid with its geometric normal, then look it up ----
+        per_face = _light_points(g["face_centroids"], g["face_normals"], g["face_object"],
+                                 g["face_front"] if two_side else None, mats, setup)
+        primary, secondary = (None if c is None else dr.gather(T.Array3, c, vis.prim, vis.valid)
+                              for c in per_face)
     else:
         # ---- Light at the vertices, then interpolate (gouraud) or take the provoking vertex ----
         P, N = g["positions"], g["normals"]
@@ -140,22 +131,50 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
             primary = dr.select(front, primary, pb)
             secondary = None if secondary is None else dr.select(front, secondary, sb)
 
-    c = color_sum(primary, secondary, clamp)
+    return _finish(scene, color_sum(primary, secondary, scene.options.clamp), vis.object, vis.valid, T)
 
-    # ---- Unlit objects (glDisable(GL_LIGHTING)) take their colour ----
+
+def _light_points(V, n, index, front, mats: _Materials, setup: LightingSetup):
+    """Light points of objects ``index``; with two-sided lighting, back-facing points
+    (``front`` false) use the back material and −n."""
+    if front is None:
+        return light(V, n, mats.at(index), setup)
+    m = _select_material(front, mats.at(index), mats.at(index, back=True))
+    return light(V, dr.select(front, n, -n), m, setup)
+
+
+def _finish(scene: Scene, c, index, valid, T):
+    """Unlit objects (``glDisable(GL_LIGHTING)``) take their colour; uncovered samples are 0."""
     lit = [o.lit for o in scene.objects]
     if not all(lit):
         colors = np.array([o.color[:3] for o in scene.objects], dtype=T.np)
         table = T.Array3(*(to_jit(T.Float, colors[:, k]) for k in range(3)))
-        unlit_c = dr.gather(T.Array3, table, vis.object, vis.valid)
-        if clamp:
+        unlit_c = dr.gather(T.Array3, table, index, valid)
+        if scene.options.clamp:
             unlit_c = dr.clip(unlit_c, 0.0, 1.0)
         if any(lit):
-            is_lit = dr.gather(jit.Bool, to_jit(jit.Bool, lit), vis.object, vis.valid)
+            is_lit = dr.gather(jit.Bool, to_jit(jit.Bool, lit), index, valid)
             c = dr.select(is_lit, c, unlit_c)
         else:
             c = unlit_c
-    return dr.select(vis.valid, c, 0.0)
+    return dr.select(valid, c, 0.0)
+
+
+def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "float32"):
+    """The scene's lighting at arbitrary eye-space points (per-pixel, like ``phong``).
+
+    For callers that find the points themselves (the exact reference tier of
+    ``reference``): ``V`` and ``n`` are Array3 of ``precision`` (eye space; ``n`` used as
+    given), ``index`` the UInt32 object of each point, ``front`` a Bool (front-facing;
+    ``None`` when the scene is not two-sided) and ``valid`` a Bool coverage mask.
+    Returns the final linear RGB colour, with GL's clamps, 0 where not ``valid``.
+    """
+    T = precision_types(precision)
+    setup = LightingSetup(scene, T)
+    mats = _Materials(scene, setup)
+    front = front if scene.light_model.two_side else None
+    primary, secondary = _light_points(V, n, index, front, mats, setup)
+    return _finish(scene, color_sum(primary, secondary, scene.options.clamp), index, valid, T)
 
 
 def resolve(vis: VisibilityBuffer, colour) -> np.ndarray:
