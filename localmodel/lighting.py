@@ -164,6 +164,16 @@ class LightingSetup:
         )
 
 
+def _dot(u, v):
+    """u·v as a plain sum of products, without fused multiply-add.
+
+    ``dr.dot`` contracts to FMA, which turns an exact cancellation into a product's
+    rounding error: n = (a, 0, a) against L = (−b, b, b) gives ±6e-10 instead of 0, and
+    the gate f_i = [n·L > 0] flips where GL (Mesa's DP3) gives exactly 0.
+    """
+    return u.x * v.x + u.y * v.y + u.z * v.z
+
+
 def _power(x, e, zero_possible: bool):
     """x^e for x ≥ 0 with OpenGL's 0⁰ = 1 (``dr.power(0, 0)`` is NaN)."""
     p = dr.power(x, e)
@@ -222,14 +232,14 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup):
 
         # ---- Spotlight: (−L·ŝ)^e inside the cone, 0 outside ----
         if t.spot:
-            cos_angle = dr.dot(-L, t.s_hat)
+            cos_angle = -_dot(L, t.s_hat)
             inside = cos_angle >= t.cos_cutoff
             spot = dr.select(inside, 1.0, 0.0) if t.spot_exp is None else \
                 dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True), 0.0)
             att = spot if att is None else att * spot
 
         # ---- Ambient + diffuse ----
-        nL = dr.dot(n, L)
+        nL = _dot(n, L)
         term = None
         if t.has_ambient and m.ambient is not None:
             term = m.ambient * t.ambient
@@ -241,10 +251,10 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup):
         spec = None
         if t.has_specular and setup.any_specular:
             if setup.model == "blinn":
-                cos_s = dr.dot(n, dr.normalize(L + E))
+                cos_s = _dot(n, dr.normalize(L + E))
             else:
                 R = 2.0 * nL * n - L
-                cos_s = dr.dot(R, E)
+                cos_s = _dot(R, E)
             cos_s = dr.maximum(cos_s, 0.0)
             if setup.shininess_zero:
                 power = T.Float(1.0)

@@ -101,7 +101,7 @@ def gl_available() -> tuple[bool, str]:
         from OpenGL import GL
         GL.glGetString(GL.GL_VERSION)
     except Exception as e:  # any failure means: no oracle on this machine
-        _failure = f"{type(e).__name__}: {e}"
+        _failure = " ".join(f"{type(e).__name__}: {e}".split())
         _context = None
         return False, _failure
     return True, ""
@@ -276,8 +276,6 @@ def render_gl(scene, mode: str) -> tuple[np.ndarray, np.ndarray]:
             GL.glDrawElements(GL.GL_TRIANGLES, idx.size, GL.GL_UNSIGNED_INT, idx)
         GL.glDisableClientState(GL.GL_VERTEX_ARRAY)
         GL.glDisableClientState(GL.GL_NORMAL_ARRAY)
-        GL.glEnable(GL.GL_LIGHTING)
-        GL.glFinish()
         img = _read_rgba(W, H)
     return img[:, :, :3], img[:, :, 3] > 0.0
 

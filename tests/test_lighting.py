@@ -137,3 +137,15 @@ def test_float32_and_float64_come_from_the_same_code_and_agree():
     p64, _ = evaluate(scene, V, n, "float64")
     assert np.abs(p32 - p64).max() < 1e-5
     assert np.abs(p32 - p64).max() > 0  # really two precisions
+
+
+def test_an_exactly_perpendicular_light_gets_no_specular_despite_fma():
+    # GLUT's 16x16 sphere normal (0.7071, 0, 0.7071) under the light (-1, 1, 1): n·L = 0
+    # exactly; a fused dot gives a product's rounding error (~6e-10) and would gate it on.
+    scene = lm.load_scene({
+        "light_model": {"ambient": [0, 0, 0]},
+        "lights": [{"position": [-1.0, 1.0, 1.0, 0.0], "diffuse": [0, 0, 0], "specular": [1, 1, 1]}],
+        "objects": [{"material": {"ambient": [0, 0, 0], "specular": [1, 1, 1], "shininess": 5.0}}]})
+    a = float(np.float32(np.sqrt(0.5)))
+    p, _ = evaluate(scene, np.array([[0.0, 0.0, -3.0]]), np.array([[a, 0.0, a]]))
+    assert p.max() == 0.0

@@ -1,0 +1,633 @@
+"""Conformance: localmodel's flat and Gouraud images against real fixed-function OpenGL.
+
+The oracle (``gl_oracle.py``) draws each scene through Mesa's llvmpipe, headless. For
+every scene and mode (``"gouraud"``, ``"flat"``), at pixel centres (``samples=1``):
+
+- colour: over pixels covered in both images where both rasterised the *same* triangle,
+  at least 99.9% have max-channel |difference| <= 1/255 and none has more than 2/255;
+- coverage: a pixel covered in exactly one image must have its centre within
+  ``EDGE_TOL`` pixel of a projected triangle edge (see ``EDGE_TOL`` for its value);
+- triangle ownership: a pixel both cover but with a different triangle in each (GL's
+  tie-break on a shared edge is implementation-defined, OpenGL 2.1 section 3.5.1) is held
+  to the same edge rule, and is left out of the colour comparison (it compares two
+  different triangles' flat colours).
+
+If no GL context can be created the module is skipped, loudly: conformance was NOT
+checked. That is the only allowed skip. Diagnosed discrepancies are strict xfails with
+the diagnosis as the reason (``XFAIL``): the one left is Mesa's.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+import localmodel
+from localmodel import geometry
+
+import gl_oracle
+
+_OK, _WHY = gl_oracle.gl_available()
+if not _OK:
+    _MSG = (f"CONFORMANCE NOT CHECKED: no OpenGL context could be created ({_WHY}); "
+            "localmodel was NOT compared with fixed-function OpenGL")
+    print("\n" + "!" * 78 + f"\n!!! {_MSG}\n" + "!" * 78, file=sys.stderr)
+    warnings.warn(_MSG)
+    pytest.skip(_MSG, allow_module_level=True)
+
+MODES = ("gouraud", "flat")
+TOL_PIXEL = 1.0 / 255.0     # per-pixel max-channel difference ...
+TOL_SHARE = 0.999           # ... met by this share of the compared pixels
+TOL_MAX = 2.0 / 255.0       # and never exceeded
+# Pixels: how close to a projected edge a pixel centre must be for the two renderers to
+# disagree on it (coverage or triangle). 1e-4 px covers a centre exactly on an edge.
+# But GL rasterises with window coordinates snapped to 2^-GL_SUBPIXEL_BITS pixel (the
+# precision is the implementation's; llvmpipe: 8 bits, round to nearest), which moves an
+# edge by up to 2^-bits/sqrt(2) px (each endpoint rounded by half a step in x and y),
+# while localmodel's ray casting sees the exact edge: a disagreement that close to an
+# edge is GL's snapping, not a shading difference. Measured on these scenes: 157 of the
+# 668 disagreeing pixels lie 1e-4 to 0.0018 px from an edge (21 of 23 scenes), and each of
+# them is on opposite sides of an exact edge and of that edge with its endpoints rounded
+# to the 1/256 grid (2 at the image border, where clipping makes new endpoints, aside):
+# 1e-4 px alone cannot be met by GL.
+EDGE_TOL_TIE = 1e-4
+EDGE_TOL = max(EDGE_TOL_TIE, 2.0 ** -gl_oracle.subpixel_bits() / math.sqrt(2.0))
+
+
+# ---- Geometry helpers -------------------------------------------------------------------
+
+def sheet(n: int = 16, size: float = 4.0, bend: float = 0.0) -> dict:
+    """An open n x n grid in the xy plane, front (+z) counter-clockwise; ``bend`` curls it
+    into a trough z = bend·x² (normals from the surface), so both sides can be seen."""
+    t = np.linspace(-size / 2, size / 2, n + 1)
+    x, y = np.meshgrid(t, t, indexing="xy")
+    z = bend * x ** 2
+    pos = np.stack([x, y, z], -1).reshape(-1, 3)
+    nrm = np.stack([-2 * bend * x, np.zeros_like(x), np.ones_like(x)], -1).reshape(-1, 3)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="xy")
+    v00 = (j * (n + 1) + i).ravel()
+    v10, v01, v11 = v00 + 1, v00 + n + 1, v00 + n + 2
+    faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)])
+    return {"shape": "mesh", "positions": pos, "normals": nrm, "faces": faces}
+
+
+def dome(slices: int = 20, stacks: int = 12) -> dict:
+    """The upper half (z >= 0) of glutSolidSphere(1): open at z = 0, its inside visible."""
+    m = geometry.sphere(1.0, slices, stacks)
+    keep = np.all(m.positions[m.faces][:, :, 2] >= -1e-9, axis=1)
+    used = np.unique(m.faces[keep])
+    remap = np.full(len(m.positions), -1)
+    remap[used] = np.arange(len(used))
+    return {"shape": "mesh", "positions": m.positions[used], "normals": m.normals[used],
+            "faces": remap[m.faces[keep]]}
+
+
+def camera(eye, center=(0.0, 0.0, 0.0), size=128, fovy=40.0, **kw) -> dict:
+    return {"eye": list(eye), "center": list(center), "width": size, "height": size, "fovy": fovy, **kw}
+
+
+def mat(diffuse, ambient=None, specular=(0.0, 0.0, 0.0), shininess=0.0, emission=(0.0, 0.0, 0.0)) -> dict:
+    return {"ambient": list(ambient if ambient is not None else np.multiply(diffuse, 0.5)),
+            "diffuse": list(diffuse), "specular": list(specular), "emission": list(emission),
+            "shininess": shininess}
+
+
+# ---- Scenes: each a dict for localmodel.load_scene, with the features it covers ---------
+
+SCENES: dict[str, callable] = {}
+
+
+def scene(fn):
+    SCENES[fn.__name__] = fn
+    return fn
+
+
+@scene
+def ambient_emission():
+    # emission, global ambient, per-light ambient/diffuse/specular, a directional light,
+    # several objects with different materials, an unlit object
+    return {
+        "camera": camera((0.6, 0.9, 5.0), size=128),
+        "light_model": {"ambient": [0.3, 0.25, 0.15, 1.0]},
+        "lights": [{"position": [1.0, 1.5, 1.0, 0.0], "ambient": [0.1, 0.15, 0.3],
+                    "diffuse": [0.7, 0.6, 0.5], "specular": [0.6, 0.6, 0.5]}],
+        "objects": [
+            {"shape": "sphere", "radius": 0.7, "slices": 20, "stacks": 14,
+             "transform": [{"translate": [-0.8, 0.3, 0.0]}],
+             "material": mat((0.6, 0.2, 0.2), specular=(0.5, 0.5, 0.5), shininess=30.0,
+                             emission=(0.1, 0.05, 0.0))},
+            {"shape": "cube", "size": 0.9,
+             "transform": [{"translate": [0.9, 0.4, -0.3]}, {"rotate": [33.0, 0.4, 1.0, 0.2]}],
+             "material": mat((0.2, 0.5, 0.7), ambient=(0.3, 0.3, 0.1), emission=(0.0, 0.1, 0.2))},
+            {"shape": "torus", "inner": 0.15, "outer": 0.45, "sides": 12, "rings": 20,
+             "transform": [{"translate": [0.1, -0.9, 0.2]}, {"rotate": [-60.0, 1.0, 0.1, 0.0]}],
+             "material": mat((0.3, 0.6, 0.2), specular=(0.3, 0.4, 0.3), shininess=8.0)},
+            {"shape": "sphere", "radius": 0.2, "slices": 10, "stacks": 8, "lit": False,
+             "color": [0.9, 0.8, 0.1], "transform": [{"translate": [1.2, -0.9, 0.5]}]},
+        ],
+    }
+
+
+@scene
+def attenuation_w1():
+    # positional lights (w = 1) with constant, linear and quadratic attenuation
+    return {
+        "camera": camera((0.0, 1.0, 5.0), size=128, fovy=45.0),
+        "light_model": {"ambient": [0.05, 0.05, 0.05]},
+        "lights": [
+            {"position": [1.5, 1.0, 1.8, 1.0], "attenuation": [0.4, 0.35, 0.25],
+             "ambient": [0.2, 0.1, 0.1], "diffuse": [1.0, 0.9, 0.8], "specular": [1.0, 1.0, 1.0]},
+            {"position": [-2.0, -0.5, 0.8, 1.0], "attenuation": [0.2, 0.0, 0.6],
+             "diffuse": [0.3, 0.5, 1.0], "specular": [0.4, 0.6, 1.0]},
+        ],
+        "objects": [
+            {"shape": "torus", "inner": 0.3, "outer": 0.8, "sides": 16, "rings": 24,
+             "transform": [{"rotate": [-65.0, 1.0, 0.0, 0.0]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.7, 0.7, 0.7), shininess=20.0)},
+            {"shape": "sphere", "radius": 0.45, "slices": 18, "stacks": 12,
+             "transform": [{"translate": [0.0, 0.0, 0.3]}],
+             "material": mat((0.9, 0.6, 0.3), specular=(0.5, 0.5, 0.5), shininess=50.0)},
+        ],
+    }
+
+
+@scene
+def homogeneous_w():
+    # positional lights with w = 2 and w = 0.5 (divided by w), with attenuation
+    return {
+        "camera": camera((0.3, 0.5, 4.5), size=112),
+        "lights": [
+            {"position": [2.0, 2.0, 4.0, 2.0], "attenuation": [0.3, 0.4, 0.2],
+             "diffuse": [1.0, 0.8, 0.6], "specular": [1.0, 1.0, 1.0]},
+            {"position": [-0.6, -0.25, 0.5, 0.5], "attenuation": [0.5, 0.2, 0.3],
+             "diffuse": [0.4, 0.6, 1.0], "specular": [0.5, 0.5, 1.0]},
+        ],
+        "objects": [
+            {"shape": "sphere", "radius": 1.0, "slices": 24, "stacks": 16,
+             "transform": [{"rotate": [20.0, 1.0, 0.0, 0.0]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.6, 0.6, 0.6), shininess=15.0)},
+        ],
+    }
+
+
+@scene
+def spot_exponent0():
+    # spotlights with cutoff < 90 and exponent 0 (hard cone), on an open sheet
+    return {
+        "camera": camera((0.0, -3.5, 4.0), size=128, fovy=45.0),
+        "light_model": {"ambient": [0.1, 0.1, 0.1]},
+        "lights": [
+            {"position": [0.3, 0.2, 2.0, 1.0], "spot_direction": [0.15, -0.1, -1.0],
+             "spot_cutoff": 30.0, "spot_exponent": 0.0,
+             "diffuse": [1.0, 0.9, 0.7], "specular": [0.8, 0.8, 0.8]},
+            {"position": [-1.0, 0.8, 1.5, 1.0], "spot_direction": [-0.2, 0.3, -1.0],
+             "spot_cutoff": 15.0, "spot_exponent": 0.0, "attenuation": [1.0, 0.1, 0.0],
+             "diffuse": [0.2, 0.5, 1.0], "specular": [0.2, 0.5, 1.0]},
+        ],
+        "objects": [
+            {**sheet(28, 4.0), "transform": [{"rotate": [7.0, 0.0, 0.0, 1.0]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.4, 0.4, 0.4), shininess=10.0)},
+        ],
+    }
+
+
+@scene
+def spot_exponent():
+    # spotlights with exponent > 0 (10 and 64), cutoffs 45 and 60, attenuation
+    return {
+        "camera": camera((0.5, -3.0, 4.0), size=128, fovy=45.0),
+        "light_model": {"ambient": [0.05, 0.05, 0.05]},
+        "lights": [
+            {"position": [0.0, 0.0, 2.5, 1.0], "spot_direction": [0.1, 0.05, -1.0],
+             "spot_cutoff": 45.0, "spot_exponent": 10.0, "attenuation": [0.8, 0.1, 0.05],
+             "diffuse": [1.0, 0.8, 0.6], "specular": [1.0, 1.0, 1.0]},
+            {"position": [1.2, 1.0, 1.2, 1.0], "spot_direction": [-1.0, -0.8, -0.8],
+             "spot_cutoff": 60.0, "spot_exponent": 64.0,
+             "diffuse": [0.3, 1.0, 0.4], "specular": [0.3, 1.0, 0.4]},
+        ],
+        "objects": [
+            {**sheet(24, 4.0), "material": mat((0.7, 0.7, 0.7))},
+            {"shape": "sphere", "radius": 0.5, "slices": 20, "stacks": 14,
+             "transform": [{"translate": [-0.3, 0.2, 0.5]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.8, 0.8, 0.8), shininess=40.0)},
+        ],
+    }
+
+
+@scene
+def spot_directional():
+    # spot cutoff on directional lights (w = 0): one inside its cone (exponent 5), one outside
+    return {
+        "camera": camera((0.4, 0.6, 4.0), size=96),
+        "lights": [
+            {"position": [0.0, 0.0, 1.0, 0.0], "spot_direction": [0.0, 0.3, -1.0],
+             "spot_cutoff": 40.0, "spot_exponent": 5.0,
+             "diffuse": [1.0, 0.7, 0.5], "specular": [1.0, 1.0, 1.0]},
+            {"position": [1.0, 0.0, 0.2, 0.0], "spot_direction": [0.0, 0.0, -1.0],
+             "spot_cutoff": 40.0, "diffuse": [0.0, 1.0, 0.0], "specular": [0.0, 1.0, 0.0]},
+            {"position": [-1.0, 1.0, 0.5, 0.0], "spot_direction": [0.9, -0.8, -0.5],
+             "spot_cutoff": 20.0, "spot_exponent": 0.0, "diffuse": [0.2, 0.3, 0.9]},
+        ],
+        "objects": [
+            {"shape": "sphere", "radius": 1.0, "slices": 24, "stacks": 16,
+             "material": mat((0.8, 0.8, 0.8), specular=(0.6, 0.6, 0.6), shininess=20.0)},
+        ],
+    }
+
+
+def _shininess_row(local_viewer: bool) -> dict:
+    spheres = [
+        {"shape": "sphere", "radius": 0.4, "slices": 20, "stacks": 14,
+         "transform": [{"translate": [x, 0.15 * k - 0.2, -0.2 * k]}, {"rotate": [17.0 * k, 0.3, 1.0, 0.0]}],
+         "material": mat((0.5, 0.3, 0.2), specular=(0.8, 0.8, 0.8), shininess=s)}
+        for k, (x, s) in enumerate(zip((-1.5, -0.5, 0.5, 1.5), (0.0, 3.0, 30.0, 128.0)))
+    ]
+    return {
+        "camera": camera((0.0, 0.4, 3.6), size=160, fovy=60.0),
+        "light_model": {"ambient": [0.1, 0.1, 0.1], "local_viewer": local_viewer},
+        "lights": [
+            {"position": [0.5, 1.0, 1.5, 1.0], "diffuse": [0.8, 0.8, 0.8], "specular": [1.0, 1.0, 1.0]},
+            {"position": [-1.0, 0.3, 0.6, 0.0], "diffuse": [0.2, 0.2, 0.4], "specular": [0.5, 0.5, 0.9]},
+        ],
+        "objects": spheres,
+    }
+
+
+@scene
+def shininess_local_viewer():
+    # Blinn specular with shininess 0, 3, 30, 128 and a local viewer, close camera
+    return _shininess_row(True)
+
+
+@scene
+def shininess_infinite_viewer():
+    # Blinn specular with shininess 0, 3, 30, 128 and an infinite viewer (E = (0, 0, 1))
+    return _shininess_row(False)
+
+
+def _separate(clamp: bool) -> dict:
+    return {
+        "camera": camera((0.0, 0.5, 4.0), size=112),
+        "light_model": {"ambient": [0.2, 0.2, 0.2], "separate_specular": True},
+        "options": {"clamp": clamp},
+        "lights": [
+            {"position": [1.0, 1.5, 2.0, 1.0], "diffuse": [1.0, 0.7, 0.4], "specular": [1.0, 1.0, 1.0]},
+            {"position": [-1.5, 0.0, 1.0, 0.0], "diffuse": [0.3, 0.3, 0.8], "specular": [0.6, 0.6, 1.2]},
+        ],
+        "objects": [
+            {"shape": "sphere", "radius": 0.8, "slices": 24, "stacks": 16,
+             "transform": [{"translate": [-0.5, 0.0, 0.0]}],
+             "material": mat((0.9, 0.5, 0.2), specular=(0.9, 0.9, 0.9), shininess=12.0)},
+            {"shape": "torus", "inner": 0.2, "outer": 0.5, "sides": 12, "rings": 20,
+             "transform": [{"translate": [0.9, 0.1, 0.2]}, {"rotate": [50.0, 1.0, 0.5, 0.0]}],
+             "material": mat((0.2, 0.8, 0.6), specular=(1.0, 0.8, 0.8), shininess=5.0)},
+        ],
+    }
+
+
+@scene
+def separate_specular():
+    # GL_SEPARATE_SPECULAR_COLOR with clamping: specular sum clamped on its own, added last
+    return _separate(True)
+
+
+@scene
+def separate_specular_hdr():
+    # GL_SEPARATE_SPECULAR_COLOR without clamping (clamp = false)
+    return _separate(False)
+
+
+def _two_sided(two_side: bool) -> dict:
+    return {
+        "camera": camera((0.6, -2.2, -1.6), center=(0.0, 0.0, 0.3), size=128, fovy=50.0),
+        "light_model": {"ambient": [0.15, 0.15, 0.15], "two_side": two_side},
+        "lights": [
+            {"position": [0.2, -0.3, 0.4, 1.0], "attenuation": [0.6, 0.3, 0.0],
+             "diffuse": [1.0, 1.0, 0.9], "specular": [1.0, 1.0, 1.0]},
+            {"position": [0.5, -1.0, -1.0, 0.0], "diffuse": [0.4, 0.4, 0.5], "specular": [0.5, 0.5, 0.5]},
+        ],
+        "objects": [
+            {**dome(20, 12), "transform": [{"rotate": [12.0, 0.0, 0.0, 1.0]}],
+             "material": mat((0.8, 0.3, 0.2), specular=(0.6, 0.6, 0.6), shininess=25.0),
+             "back": mat((0.2, 0.4, 0.9), ambient=(0.1, 0.2, 0.4), specular=(0.9, 0.9, 0.3), shininess=6.0,
+                         emission=(0.0, 0.05, 0.0))},
+            {**sheet(10, 1.6, bend=0.6), "transform": [{"translate": [1.4, 0.0, -0.3]},
+                                                       {"rotate": [80.0, 1.0, 0.0, 0.0]}],
+             "material": mat((0.6, 0.7, 0.3)),
+             "back": mat((0.7, 0.2, 0.7), specular=(0.5, 0.5, 0.5), shininess=0.0)},
+        ],
+    }
+
+
+@scene
+def two_sided():
+    # two-sided lighting: back faces of an open dome and a curled sheet use the back material and -n
+    return _two_sided(True)
+
+
+@scene
+def one_sided_back_faces():
+    # two_side off: back faces seen through the opening are lit with the front material and n
+    return _two_sided(False)
+
+
+def _nonuniform(normalize: bool) -> dict:
+    return {
+        "camera": camera((0.5, 0.8, 4.5), size=128),
+        "options": {"normalize": normalize},
+        "lights": [
+            {"position": [1.0, 2.0, 2.0, 1.0], "diffuse": [0.9, 0.8, 0.7], "specular": [0.8, 0.8, 0.8]},
+            {"position": [-1.0, -0.5, 1.0, 0.0], "diffuse": [0.2, 0.3, 0.6], "specular": [0.3, 0.3, 0.6]},
+        ],
+        "objects": [
+            {"shape": "sphere", "radius": 0.7, "slices": 24, "stacks": 16,
+             "transform": [{"translate": [-0.8, 0.2, 0.0]}, {"rotate": [30.0, 0.0, 0.0, 1.0]},
+                           {"scale": [1.6, 0.6, 1.0]}],
+             "material": mat((0.8, 0.6, 0.4), specular=(0.7, 0.7, 0.7), shininess=20.0)},
+            {"shape": "torus", "inner": 0.2, "outer": 0.5, "sides": 14, "rings": 22,
+             "transform": [{"translate": [0.9, -0.3, 0.0]}, {"scale": [0.7, 1.5, 0.5]},
+                           {"rotate": [-50.0, 1.0, 0.0, 0.0]}],
+             "material": mat((0.3, 0.7, 0.8), specular=(0.5, 0.5, 0.5), shininess=10.0)},
+        ],
+    }
+
+
+@scene
+def normalize_on():
+    # GL_NORMALIZE on with non-uniform scale transforms
+    return _nonuniform(True)
+
+
+@scene
+def normalize_off():
+    # GL_NORMALIZE off with non-uniform scale transforms (non-unit normals used as given)
+    return _nonuniform(False)
+
+
+def _bright(clamp: bool) -> dict:
+    return {
+        "camera": camera((0.0, 0.6, 4.5), size=112),
+        "light_model": {"ambient": [0.4, 0.4, 0.4]},
+        "options": {"clamp": clamp},
+        "lights": [
+            {"position": [1.5, 1.5, 2.0, 1.0], "ambient": [0.5, 0.5, 0.5],
+             "diffuse": [2.5, 2.0, 1.5], "specular": [3.0, 3.0, 3.0]},
+            {"position": [-1.0, 0.0, 0.5, 0.0], "diffuse": [0.5, 1.8, 2.2]},
+        ],
+        "objects": [
+            {"shape": "sphere", "radius": 0.8, "slices": 24, "stacks": 16,
+             "transform": [{"translate": [-0.4, 0.0, 0.0]}],
+             "material": mat((0.7, 0.7, 0.7), specular=(0.8, 0.8, 0.8), shininess=10.0,
+                             emission=(0.2, 0.0, 0.0))},
+            {"shape": "cube", "size": 0.5, "lit": False, "color": [1.5, 0.4, 2.0],
+             "transform": [{"translate": [1.1, 0.5, 0.0]}, {"rotate": [30.0, 1.0, 1.0, 0.0]}]},
+            {"shape": "sphere", "radius": 0.3, "slices": 12, "stacks": 8, "lit": False,
+             "color": [0.2, 0.9, 0.4], "transform": [{"translate": [1.0, -0.6, 0.2]}]},
+        ],
+    }
+
+
+@scene
+def clamp_off_hdr():
+    # clamp = false: light colours > 1 give values above 1; an unlit colour above 1
+    return _bright(False)
+
+
+@scene
+def clamp_on_bright():
+    # clamp = true with the same over-bright lights and unlit colour (GL clamps to [0, 1])
+    return _bright(True)
+
+
+@scene
+def light_frames():
+    # light frames: "world" fixed, "world" with its own transform (moving), "eye" (and eye + transform)
+    return {
+        "camera": camera((2.5, 1.8, 4.0), size=128, fovy=35.0),
+        "light_model": {"ambient": [0.1, 0.1, 0.1]},
+        "lights": [
+            {"position": [2.0, 3.0, 2.0, 1.0], "frame": "world",
+             "diffuse": [0.8, 0.2, 0.2], "specular": [1.0, 0.3, 0.3]},
+            {"position": [2.5, 0.5, 0.0, 1.0], "frame": "world",
+             "transform": [{"rotate": [70.0, 0.0, 1.0, 0.0]}, {"translate": [0.0, 0.3, 0.0]}],
+             "spot_direction": [-1.0, -0.2, 0.0], "spot_cutoff": 35.0, "spot_exponent": 2.0,
+             "diffuse": [0.2, 0.8, 0.2], "specular": [0.3, 1.0, 0.3]},
+            {"position": [0.0, 0.0, 0.0, 1.0], "frame": "eye", "attenuation": [0.5, 0.1, 0.02],
+             "diffuse": [0.2, 0.2, 0.8], "specular": [0.3, 0.3, 1.0]},
+            {"position": [0.0, 1.0, 0.3, 0.0], "frame": "eye",
+             "transform": [{"rotate": [-40.0, 0.0, 0.0, 1.0]}],
+             "diffuse": [0.3, 0.3, 0.1], "specular": [0.2, 0.2, 0.1]},
+        ],
+        "objects": [
+            {"shape": "cube", "size": 1.1, "transform": [{"translate": [-0.8, 0.0, 0.0]},
+                                                        {"rotate": [30.0, 0.0, 1.0, 0.0]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.6, 0.6, 0.6), shininess=20.0)},
+            {"shape": "sphere", "radius": 0.6, "slices": 20, "stacks": 14,
+             "transform": [{"translate": [0.8, 0.0, 0.0]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.8, 0.8, 0.8), shininess=40.0)},
+        ],
+    }
+
+
+@scene
+def eight_lights():
+    # 8 lights of every kind at once (directional, w = 1, w = 2, spots, attenuation, frames),
+    # local viewer, separate specular, several objects and materials
+    lights = [
+        {"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.3, 0.2, 0.1], "specular": [0.3, 0.3, 0.3],
+         "ambient": [0.05, 0.05, 0.05]},
+        {"position": [-2.0, 1.0, 1.0, 1.0], "attenuation": [0.5, 0.2, 0.1], "diffuse": [0.1, 0.4, 0.2]},
+        {"position": [4.0, -2.0, 4.0, 2.0], "attenuation": [0.3, 0.1, 0.1], "diffuse": [0.4, 0.1, 0.3],
+         "specular": [0.5, 0.2, 0.4]},
+        {"position": [0.0, 2.0, 1.0, 1.0], "spot_direction": [0.0, -1.0, -0.5], "spot_cutoff": 50.0,
+         "spot_exponent": 3.0, "diffuse": [0.3, 0.3, 0.0], "specular": [0.6, 0.6, 0.0]},
+        {"position": [0.0, 0.0, 0.0, 1.0], "frame": "eye", "attenuation": [1.0, 0.05, 0.0],
+         "diffuse": [0.1, 0.1, 0.3], "specular": [0.2, 0.2, 0.4]},
+        {"position": [0.0, -1.0, 0.3, 0.0], "spot_direction": [0.0, 1.0, -0.2], "spot_cutoff": 60.0,
+         "diffuse": [0.2, 0.0, 0.2]},
+        {"position": [1.5, 0.0, 0.0, 1.0], "transform": [{"rotate": [120.0, 0.0, 1.0, 0.0]}],
+         "ambient": [0.05, 0.0, 0.05], "diffuse": [0.0, 0.3, 0.3], "specular": [0.0, 0.5, 0.5]},
+        {"position": [0.5, 0.5, 3.0, 0.5], "spot_direction": [-0.1, -0.1, -1.0], "spot_cutoff": 12.0,
+         "spot_exponent": 0.0, "attenuation": [0.2, 0.05, 0.01], "diffuse": [0.5, 0.5, 0.5],
+         "specular": [0.5, 0.5, 0.5]},
+    ]
+    return {
+        "camera": camera((0.4, 0.9, 4.2), size=128),
+        "light_model": {"ambient": [0.1, 0.1, 0.1], "local_viewer": True, "separate_specular": True},
+        "lights": lights,
+        "objects": [
+            {"shape": "torus", "inner": 0.25, "outer": 0.7, "sides": 16, "rings": 24,
+             "transform": [{"rotate": [-70.0, 1.0, 0.0, 0.0]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.7, 0.7, 0.7), shininess=16.0)},
+            {"shape": "sphere", "radius": 0.35, "slices": 16, "stacks": 12,
+             "material": mat((0.9, 0.9, 0.5), specular=(1.0, 1.0, 1.0), shininess=60.0)},
+            {"shape": "cube", "size": 0.4, "transform": [{"translate": [1.2, 0.7, 0.0]},
+                                                        {"rotate": [40.0, 1.0, 1.0, 1.0]}],
+             "material": mat((0.5, 0.5, 0.9), specular=(0.5, 0.5, 0.5), shininess=4.0)},
+        ],
+    }
+
+
+_MESA_SHININESS0 = (
+    "ORACLE (Mesa 22.3) BUG, not localmodel: with material shininess 0 and a light that is "
+    "attenuated (k != (1,0,0)) or a spotlight, Mesa's ffvertex_prog.c build_lighting writes "
+    "DP3 n.L into all four components of `dots` and then emits LIT (not emit_degenerate_lit), "
+    "so LIT's exponent is n.L: the specular factor is (n.L)^(n.L) instead of GL 2.1's "
+    "(n.h)^0 = 1. Confirmed to 4e-8 per vertex; localmodel follows the GL 2.1 specification.")
+
+
+@scene
+def shininess0_attenuated():
+    # shininess 0 under an attenuated positional light and a spotlight (0^0 = 1: specular
+    # is s_m*s_l wherever n.L > 0) -- see _MESA_SHININESS0
+    return {
+        "camera": camera((0.5, 0.8, 4.0), size=96),
+        "lights": [
+            {"position": [1.0, 1.5, 2.0, 1.0], "attenuation": [1.0, 0.2, 0.05],
+             "diffuse": [0.5, 0.5, 0.5], "specular": [0.8, 0.8, 0.8]},
+            {"position": [-1.5, 0.5, 1.5, 1.0], "spot_direction": [1.5, -0.5, -1.5],
+             "spot_cutoff": 40.0, "spot_exponent": 2.0, "diffuse": [0.2, 0.2, 0.5],
+             "specular": [0.4, 0.4, 0.8]},
+        ],
+        "objects": [
+            {"shape": "sphere", "radius": 0.9, "slices": 20, "stacks": 14,
+             "material": mat((0.5, 0.4, 0.3), specular=(0.6, 0.6, 0.6), shininess=0.0)},
+        ],
+    }
+
+
+# The built-in scenes, at reduced tessellation (their own resolution).
+BUILTINS = {
+    "seed-example-1": {"sides": 40, "rings": 40},
+    "seed-example-2": {"slices": 40, "stacks": 40},
+    "seed-coefficients": {"slices": 16, "stacks": 16},
+    "seed-light-frames": {},
+}
+
+
+# Known, diagnosed discrepancies: (scene) -> xfail reason.
+XFAIL = {"shininess0_attenuated": _MESA_SHININESS0}
+
+
+def load(name: str) -> localmodel.Scene:
+    if name in BUILTINS:
+        return localmodel.load_scene(name, **BUILTINS[name])
+    return localmodel.load_scene({"name": name, **SCENES[name]()})
+
+
+# ---- Edge distances in window coordinates -------------------------------------------------
+
+def window_edges(scene) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end points (E, 2) of every projected triangle edge, window coordinates
+    (x right, y down, row 0 at the top, pixel centres at i + 0.5); only triangles wholly in
+    front of the near plane."""
+    geo = localmodel.eye_geometry(scene)
+    cam = scene.camera
+    clip = np.c_[geo.positions, np.ones(len(geo.positions))] @ cam.projection.T
+    w = clip[:, 3]
+    front = np.all(w[geo.faces] >= cam.near, axis=1)
+    ndc = clip[:, :2] / np.where(w > 0, w, 1.0)[:, None]
+    xy = np.stack([(ndc[:, 0] + 1.0) / 2.0 * cam.width, (1.0 - ndc[:, 1]) / 2.0 * cam.height], -1)
+    tri = xy[geo.faces[front]]
+    return tri.reshape(-1, 2), np.roll(tri, -1, axis=1).reshape(-1, 2)
+
+
+def edge_distance(edges, pixels: np.ndarray) -> np.ndarray:
+    """Distance (pixels) from each pixel centre (rows, cols as (K, 2)) to the nearest edge."""
+    a, b = edges
+    ab = b - a
+    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    out = np.empty(len(pixels))
+    for k, (r, c) in enumerate(pixels):
+        ap = np.array([c + 0.5, r + 0.5]) - a
+        t = np.clip(np.einsum("ij,ij->i", ap, ab) / ab2, 0.0, 1.0)
+        out[k] = np.sqrt(np.min(np.einsum("ij,ij->i", ap - t[:, None] * ab, ap - t[:, None] * ab)))
+    return out
+
+
+# ---- The test --------------------------------------------------------------------------
+
+_CASES = [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=XFAIL[n])) if n in XFAIL else n
+          for n in list(SCENES) + list(BUILTINS)]
+_CACHE: dict = {}
+
+
+def _prepared(name: str):
+    """Scene, localmodel visibility/coverage, GL triangle ownership and edges (per scene)."""
+    if name not in _CACHE:
+        s = load(name)
+        # GL's alpha marks coverage only if every lit diffuse alpha and unlit alpha is 1.
+        alphas = [o.material.diffuse[3] if o.lit else o.color[3] for o in s.objects]
+        alphas += [o.back_material.diffuse[3] for o in s.objects if o.lit]
+        assert all(a == 1.0 for a in alphas), f"{name}: a test scene needs alpha 1 everywhere"
+        vis = localmodel.visibility(s, 1)
+        H, W = s.camera.height, s.camera.width
+        cov = vis.coverage > 0
+        prim = np.where(cov, np.array(vis.prim).astype(np.int64).reshape(H, W), -1)
+        _CACHE.clear()
+        _CACHE[name] = (s, cov, prim, gl_oracle.render_gl_prims(s), window_edges(s))
+    return _CACHE[name]
+
+
+def _where_tied(mask, edges, what: str) -> str | None:
+    """None if every pixel of ``mask`` lies within EDGE_TOL of an edge, else a message."""
+    px = np.argwhere(mask)
+    if len(px) == 0:
+        return None
+    d = edge_distance(edges, px)
+    bad = d > EDGE_TOL
+    if not bad.any():
+        return None
+    k = int(np.argmax(d))
+    return (f"{int(bad.sum())} of {len(px)} {what} pixels lie farther than {EDGE_TOL} px from any "
+            f"triangle edge (worst {d[k]:.3g} px at row {px[k][0]}, col {px[k][1]})")
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("name", _CASES)
+def test_matches_opengl(name, mode):
+    scene, cov_lm, prim_lm, prim_gl, edges = _prepared(name)
+    rgb_gl, cov_gl = gl_oracle.render_gl(scene, mode)
+    img = localmodel.render(scene, mode, samples=1)
+    problems = []
+
+    # ---- Coverage: disagreements only on edges ----
+    assert np.array_equal(cov_gl, prim_gl >= 0), "GL's colour and primitive passes disagree on coverage"
+    if msg := _where_tied(cov_gl ^ cov_lm, edges, "coverage-mismatch"):
+        problems.append(msg)
+
+    # ---- Triangle ownership: ties on shared edges only, left out of the colour check ----
+    both = cov_gl & cov_lm
+    other = both & (prim_gl != prim_lm)
+    if msg := _where_tied(other, edges, "different-triangle"):
+        problems.append(msg)
+    same = both & ~other
+    assert same.sum() > 0.5 * cov_gl.sum(), f"{name}: too few pixels to compare ({same.sum()})"
+
+    # ---- Colour ----
+    diff = np.abs(img.astype(np.float64) - rgb_gl.astype(np.float64)).max(axis=-1)
+    d = diff[same]
+    share = float(np.mean(d <= TOL_PIXEL))
+    r, c = np.unravel_index(int(np.argmax(np.where(same, diff, -1.0))), diff.shape)
+    worst = (f"max {d.max():.3g} (= {d.max() * 255:.2f}/255) at row {r}, col {c}: "
+             f"localmodel {img[r, c].tolist()} vs GL {rgb_gl[r, c].tolist()}")
+    if share < TOL_SHARE or d.max() > TOL_MAX:
+        problems.append(f"colour: {share:.5f} of {d.size} compared pixels within 1/255 "
+                        f"(need {TOL_SHARE}), {worst} (limit 2/255)")
+    assert not problems, f"{name} [{mode}] vs {gl_oracle.gl_info()}:\n  " + "\n  ".join(problems)
+
+
+def test_oracle_refuses_what_gl_does_not_do():
+    """Phong shading, the seed's R.V specular and centroid flat shading are not OpenGL."""
+    s = load("attenuation_w1")
+    with pytest.raises(ValueError):
+        gl_oracle.render_gl(s, "phong")
+    doc = SCENES["attenuation_w1"]()
+    for opt in ({"specular": "phong"}, {"flat": "centroid"}):
+        with pytest.raises(ValueError):
+            gl_oracle.render_gl(localmodel.load_scene({**doc, "options": opt}), "gouraud")
