@@ -121,9 +121,11 @@ class LightingSetup:
         self.any_ambient = any(_nonzero(m.ambient) for m in mats)
         self.any_specular = any(_nonzero(m.specular) for m in mats)
         self.any_emission = any(_nonzero(m.emission) for m in mats)
-        shin = {m.shininess == 0.0 for m in mats if _nonzero(m.specular)}
-        self.shininess_zero = shin == {True}      # every power is 0⁰ = 1: no power at all
-        self.shininess_mixed = shin == {True, False}
+        shiny = {m.shininess == 0.0 for m in mats if _nonzero(m.specular)}
+        self.shininess_zero = shiny == {True}     # every visible power is 0⁰ = 1: no power at all
+        # 0⁰ needs a guard wherever any material has shininess 0, specular or not: a black
+        # specular times NaN is still NaN
+        self.shininess_mixed = not self.shininess_zero and any(m.shininess == 0.0 for m in mats)
         view = scene.camera.view
         self.lights = [_LightTerms(li, view, T, self.any_ambient, self.any_specular) for li in scene.lights]
         self.any_specular = self.any_specular and any(t.has_specular for t in self.lights)

@@ -154,3 +154,18 @@ def test_unlit_objects_take_their_colour(mode):
     scene = lm.load_scene("seed-example-2", slices=24, stacks=24)
     img = lm.render(scene, mode)
     np.testing.assert_allclose(img[250, 250], [0.9, 0.9, 0.9], atol=1e-6)  # the marker, in front
+
+
+@pytest.mark.parametrize("mode", lm.MODES)
+def test_a_black_specular_with_shininess_0_beside_a_shiny_object_stays_finite(mode):
+    # the default material (specular 0, shininess 0) gathered beside a shiny one: 0⁰ must
+    # not become NaN (NaN · 0 is NaN)
+    scene = lm.load_scene({
+        "camera": {"width": 48, "height": 48},
+        "lights": [{"position": [0.0, 0.0, 1.0, 0.0]}],
+        "objects": [{"shape": "sphere", "radius": 0.5, "transform": [{"translate": [-0.6, 0, -3]}],
+                     "material": {"specular": [1, 1, 1], "shininess": 30.0}},
+                    {"shape": "sphere", "radius": 0.5, "transform": [{"translate": [0.6, 0, -3]}]}]})
+    img = lm.render(scene, mode)
+    assert np.isfinite(img).all()
+    assert img[24, 36].max() > 0 and img[24, 12].max() > 0
