@@ -149,3 +149,20 @@ def test_an_exactly_perpendicular_light_gets_no_specular_despite_fma():
     a = float(np.float32(np.sqrt(0.5)))
     p, _ = evaluate(scene, np.array([[0.0, 0.0, -3.0]]), np.array([[a, 0.0, a]]))
     assert p.max() == 0.0
+
+
+def test_zero_power_guard_covers_black_specular_materials_beside_shiny_ones():
+    # point with n·L > 0 and n·h = 0; its material (index 1) has specular 0 and shininess 0,
+    # the other object's is shiny: dr.power(0, 0) = NaN must not leak through NaN · 0
+    h = np.array([np.sqrt(0.5), 0.0, 1.0 + np.sqrt(0.5)])
+    n = np.array([[h[2], 0.0, -h[0]]]) / np.linalg.norm(h)
+    scene = lm.load_scene({
+        "lights": [{"position": [1.0, 0.0, 1.0, 0.0]}],
+        "objects": [{"material": {"specular": [1, 1, 1], "shininess": 10.0}}, {}]})
+    T = precision_types("float32")
+    setup = LightingSetup(scene, T)
+    m = setup.gathered_material([o.material for o in scene.objects], T.UInt32([1]))
+    a3 = lambda a: T.Array3(*(T.Float(a[:, k].astype(np.float32)) for k in range(3)))  # noqa: E731
+    p, _ = light(a3(np.array([[0.0, 0.0, -3.0]])), a3(n), m, setup)
+    ref, _ = gl_light(np.array([[0.0, 0.0, -3.0]]), n, scene.objects[1].material, scene)
+    np.testing.assert_allclose([p[k][0] for k in range(3)], ref[0], atol=1e-6)
