@@ -17,7 +17,6 @@ All colours are linear RGB, eye space geometry.
 
 from __future__ import annotations
 
-import time
 from typing import Literal
 
 import numpy as np

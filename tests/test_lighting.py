@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import localmodel as lm
-from localmodel._platform import dr
 from localmodel.lighting import LightingSetup, light, precision_types
 
 from numpy_model import gl_light
