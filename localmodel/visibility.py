@@ -67,25 +67,34 @@ class EyeGeometry:
     key: str = ""
     _device: dict = field(default_factory=dict, repr=False)
 
-    def device(self, T):
-        """The arrays as Dr.Jit arrays of precision ``T`` (uploaded once and kept)."""
-        if T.name not in self._device:
-            def a3(a):
-                return T.Array3(*(to_jit(T.Float, a[:, k]) for k in range(3)))
-            f = self.faces
-            p = self.positions[self.faces]
+    def indices(self) -> dict:
+        """The precision-independent arrays on the device: ``faces`` (three UInt32, one per
+        corner), ``face_object``, ``vertex_object`` (UInt32) and ``face_front`` (Bool)."""
+        if "indices" not in self._device:
             arrays = dict(
-                positions=a3(self.positions), normals=a3(self.normals),
-                faces=[to_jit(jit.UInt32, f[:, k]) for k in range(3)],
+                faces=[to_jit(jit.UInt32, self.faces[:, k]) for k in range(3)],
                 face_object=to_jit(jit.UInt32, self.face_object),
                 vertex_object=to_jit(jit.UInt32, self.vertex_object),
                 face_front=to_jit(jit.Bool, self.face_front),
+            )
+            dr.eval(arrays)
+            self._device["indices"] = arrays
+        return self._device["indices"]
+
+    def device(self, T):
+        """All arrays on the device, floating-point ones of precision ``T`` (uploaded once
+        and kept), plus :meth:`indices`."""
+        if T.name not in self._device:
+            def a3(a):
+                return T.Array3(*(to_jit(T.Float, a[:, k]) for k in range(3)))
+            arrays = dict(
+                positions=a3(self.positions), normals=a3(self.normals),
                 face_normals=a3(self.face_normals),
-                face_centroids=a3(p.mean(axis=1)),
+                face_centroids=a3(self.positions[self.faces].mean(axis=1)),
             )
             dr.eval(arrays)
             self._device[T.name] = arrays
-        return self._device[T.name]
+        return {**self._device[T.name], **self.indices()}
 
 
 def eye_geometry(scene: Scene) -> EyeGeometry:
@@ -201,12 +210,11 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     pi = mscene.ray_intersect_preliminary(mi.Ray3f(o, d, tmax))
     valid = pi.is_valid()
     prim = dr.select(valid, pi.prim_index, 0)
-    faces_obj = to_jit(jit.UInt32, geo.face_object)
     fields_ = dict(
         valid=valid, prim=prim,
         b1=dr.select(valid, pi.prim_uv.x, 0.0), b2=dr.select(valid, pi.prim_uv.y, 0.0),
         depth=dr.select(valid, pi.t + scene.camera.near, 0.0),
-        object=dr.gather(jit.UInt32, faces_obj, prim, valid),
+        object=dr.gather(jit.UInt32, geo.indices()["face_object"], prim, valid),
     )
     dr.eval(fields_)
     dr.sync_thread()
