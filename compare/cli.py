@@ -1,6 +1,7 @@
 """The ``shadecmp`` command line.
 
     shadecmp render SCENE [--mode flat|gouraud|phong] [-o out.png|out.exr] [--set name=value ...]
+    shadecmp reference SCENE [--tier exact|physical] [--stderr E | --spp N] [-o ref.exr]
     shadecmp scenes
 
 Errors in the user's input (a bad scene, a bad ``--set``, an unwritable output) print one
@@ -59,6 +60,54 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _sidecar(path: str, suffix: str) -> str:
+    return f"{os.path.splitext(path)[0]}.{suffix}"
+
+
+def cmd_reference(args) -> int:
+    import json
+
+    import localmodel
+    import reference
+    from localmodel.imageio import write_image
+
+    out = args.output or f"{os.path.splitext(os.path.basename(args.scene))[0]}-{args.tier}.exr"
+    _check_output(out)
+    if args.spp is not None and args.spp < 2:
+        raise UsageError(f"--spp must be >= 2 (got {args.spp})")
+    if args.stderr is not None and not args.stderr > 0:
+        raise UsageError(f"--stderr must be > 0 (got {args.stderr})")
+    if args.max_spp < 2:
+        raise UsageError(f"--max-spp must be >= 2 (got {args.max_spp})")
+    if args.tier == "exact" and (args.spp is not None or args.stderr is not None):
+        raise UsageError("--spp and --stderr apply to the physical tier only")
+    scene = localmodel.load_scene(args.scene, **_parse_sets(args.set))
+    ref = reference.render(scene, args.tier, spp=args.spp, stderr=args.stderr, seed=args.seed,
+                           samples=args.samples, max_spp=args.max_spp, cache=not args.no_cache)
+    written = [out]
+    write_image(out, ref.image)
+    if ref.variance is not None:
+        var_path = _sidecar(out, "variance.exr")
+        write_image(var_path, ref.variance)
+        written.append(var_path)
+    meta_path = _sidecar(out, "json")
+    tmp = meta_path + ".part"
+    with open(tmp, "w") as f:
+        json.dump({"scene": scene.name, "source": scene.source, "parameters": dict(scene.parameters),
+                   "cached": ref.cached, **ref.meta()}, f, indent=1, default=float)
+    os.replace(tmp, meta_path)
+    written.append(meta_path)
+    quality = ""
+    if ref.tier == "physical":
+        quality = (f", {ref.spp} spp, standard error {ref.stderr['reached']:.3g} "
+                   f"(p{100 * ref.stderr['quantile']:g} over lit pixels)")
+    source = "from the cache" if ref.cached else f"{ref.seconds:.2f} s"
+    print(f"{', '.join(written)}: {scene.name}, {ref.tier} ({ref.integrator}){quality}, {source}")
+    for note in ref.notes:
+        print(f"  note: {note}")
+    return 0
+
+
 def cmd_scenes(args) -> int:
     import localmodel
 
@@ -83,6 +132,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--samples", type=int, default=1, metavar="K",
                    help="KxK stratified samples per pixel, box filtered (default 1: pixel centres)")
     r.set_defaults(func=cmd_render)
+
+    f = sub.add_parser("reference", help="render a reference: exact (local model on the true surface) "
+                                         "or physical (Mitsuba path tracing)")
+    f.add_argument("scene", help="a TOML scene file or a built-in name")
+    f.add_argument("--tier", choices=("exact", "physical"), default="exact")
+    f.add_argument("-o", "--output", help="ref.exr (linear; NaN where undefined) or ref.png; the variance "
+                                          "goes to ref.variance.exr and the metadata to ref.json")
+    f.add_argument("--stderr", type=float, metavar="E",
+                   help="physical: render until the 99th percentile of the per-pixel standard error "
+                        "is at most E (linear RGB; default 0.002)")
+    f.add_argument("--spp", type=int, metavar="N", help="physical: exactly N paths per sample ray")
+    f.add_argument("--max-spp", type=int, default=4096, metavar="N", help="physical: hard cap (default 4096)")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--samples", type=int, default=1, metavar="K", help="KxK sample rays per pixel (default 1)")
+    f.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a scene parameter")
+    f.add_argument("--no-cache", action="store_true", help="neither read nor write the reference cache")
+    f.set_defaults(func=cmd_reference)
 
     s = sub.add_parser("scenes", help="list the built-in scenes and their parameters")
     s.set_defaults(func=cmd_scenes)

@@ -17,8 +17,9 @@ __all__ = ["write_image", "read_image", "to_srgb8"]
 
 
 def to_srgb8(linear: np.ndarray) -> np.ndarray:
-    """Linear RGB (H, W, 3) → sRGB-encoded uint8 (H, W, 3), values clipped to [0, 1] first."""
-    bmp = mi.Bitmap(np.ascontiguousarray(np.clip(linear, 0.0, 1.0), dtype=np.float32),
+    """Linear RGB (H, W, 3) → sRGB-encoded uint8 (H, W, 3), values clipped to [0, 1] first
+    (NaN, an undefined reference pixel, shows as black)."""
+    bmp = mi.Bitmap(np.ascontiguousarray(np.clip(np.nan_to_num(linear), 0.0, 1.0), dtype=np.float32),
                     mi.Bitmap.PixelFormat.RGB)
     return np.array(bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True))
 
@@ -33,6 +34,9 @@ def write_image(path: str, linear: np.ndarray) -> None:
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(suffix=ext, dir=folder)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would outlive the rename
     try:
         if ext == ".exr":
             bmp = mi.Bitmap(np.ascontiguousarray(linear, dtype=np.float32), mi.Bitmap.PixelFormat.RGB)

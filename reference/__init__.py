@@ -1,4 +1,19 @@
 """shadecmp's references: exact and physical ground truth with Mitsuba 3 (DESIGN.md section 4).
 
-Not built yet (issue 3). Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
+    ref = reference.render("seed-example-2", tier="exact")            # shading error's truth
+    ref = reference.render("seed-example-2", tier="physical",         # model error's truth
+                           stderr=0.002)
+    ref.image, ref.variance, ref.spp, ref.mapping
+
+Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
 """
+
+from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant first)
+
+from .exact import Hits, trace
+from .physical import physical_mapping
+from .surfaces import Surface, surfaces
+from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, TIERS, Reference, render
+
+__all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP",
+           "Surface", "surfaces", "Hits", "trace", "physical_mapping"]

@@ -1,0 +1,230 @@
+"""The exact tier: the local model evaluated per sample on the true surfaces.
+
+Rays are GL's sample rays (:func:`localmodel.visibility.pixel_rays`), so the pixel grid
+and the k×k strata are those of ``localmodel.render``. Mitsuba finds which surface each
+ray meets first (its analytic sphere, or a proxy mesh); every hit is then solved again
+in float64 on the true surface, in object space:
+
+- sphere (and ellipsoid): the ray-quadric equation, closed form (the numerically stable
+  root, the one nearest Mitsuba's hit);
+- torus: Newton steps on the signed distance ``sqrt((ρ − R)² + z²) − r`` along the ray,
+  starting at the proxy hit; the normal is its gradient;
+- triangles (cube, reference meshes): the ray-plane intersection and barycentrics.
+
+The lighting is :func:`localmodel.shade_points` in float64 with the unit true normal.
+Hits that do not converge to the true surface (rays grazing a proxy that the true
+surface misses) count as uncovered and are reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from localmodel import Scene, shade_points
+from localmodel._platform import dr, jit, mi, to_jit
+from localmodel.lighting import precision_types
+from localmodel.visibility import pixel_rays
+
+from .surfaces import Surface, mitsuba_shape, surfaces as scene_surfaces
+
+__all__ = ["Hits", "trace", "shade_exact", "NEWTON_STEPS"]
+
+NEWTON_STEPS = 8
+"""Newton steps on the torus (quadratic convergence from a hit within 1e-3 of the tube)."""
+
+
+@dataclass(eq=False)
+class Hits:
+    """What each sample ray meets first, numpy arrays of length height·width·samples².
+
+    ``P`` eye-space points and ``N`` unit outward normals (float64, refined to the true
+    surface), ``t`` the distance from the eye along the unit ray direction, ``object`` the
+    object index, ``front`` whether the outward normal faces the eye, ``valid`` coverage.
+    ``residual`` maps object index → (largest |distance to the true surface| before and
+    after refinement, relative to the object's size: radius or tube radius).
+    """
+
+    width: int
+    height: int
+    samples: int
+    valid: np.ndarray
+    object: np.ndarray
+    t: np.ndarray
+    P: np.ndarray
+    N: np.ndarray
+    front: np.ndarray
+    o: np.ndarray
+    d: np.ndarray
+    unconverged: int = 0
+    residual: dict = field(default_factory=dict)
+
+
+def unit_rays(camera, samples: int):
+    """GL's sample rays with unit directions: Dr.Jit ``(o, d, tmax)`` (eye space)."""
+    o, d, tmax = pixel_rays(camera, samples)
+    length = dr.norm(d)
+    return o, d / length, tmax * length
+
+
+def _mitsuba_scene(surfs: list[Surface]):
+    shapes = [mitsuba_shape(s) for s in surfs]
+    scene = mi.load_dict({"type": "scene", **{f"object{k}": sh for k, sh in enumerate(shapes)}})
+    ids = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(sh))[0]) for sh in shapes]
+    return scene, ids, shapes
+
+
+def _to_object(surface: Surface, o, d):
+    inv = surface.inverse
+    return o @ inv[:3, :3].T + inv[:3, 3], d @ inv[:3, :3].T
+
+
+def _normal_to_eye(surface: Surface, n_obj):
+    n = n_obj @ surface.inverse[:3, :3]  # (M^-T n) as row vectors
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def _sphere(surface: Surface, o, d, t0):
+    """Closed-form ray-sphere hit in object space, the root nearest ``t0``."""
+    r = surface.params["radius"]
+    oo, dd = _to_object(surface, o, d)
+    a = np.einsum("ij,ij->i", dd, dd)
+    b = np.einsum("ij,ij->i", oo, dd)
+    c = np.einsum("ij,ij->i", oo, oo) - r * r
+    disc = b * b - a * c
+    ok = disc >= 0.0
+    q = -(b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = q / a, c / q
+    t1 = np.where(np.isfinite(t1), t1, np.inf)
+    t2 = np.where(np.isfinite(t2), t2, np.inf)
+    t = np.where(np.abs(t1 - t0) <= np.abs(t2 - t0), t1, t2)
+    # One Newton step on |p|² − r² polishes the cancellation in c when the eye is far.
+    p = oo + t[:, None] * dd
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = (np.einsum("ij,ij->i", p, p) - r * r) / (2.0 * np.einsum("ij,ij->i", p, dd))
+    t = np.where(np.isfinite(step), t - step, t)
+    p = oo + t[:, None] * dd
+    before = np.abs(np.linalg.norm(oo + t0[:, None] * dd, axis=1) - r) / r
+    after = np.abs(np.linalg.norm(p, axis=1) - r) / r
+    return t, p, ok & np.isfinite(t), before, after
+
+
+def _torus_sdf(p, R, r):
+    rho = np.hypot(p[:, 0], p[:, 1])
+    q = np.stack([rho - R, p[:, 2]], axis=1)
+    dist = np.linalg.norm(q, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        grad = np.stack([q[:, 0] * p[:, 0] / rho, q[:, 0] * p[:, 1] / rho, q[:, 1]], axis=1) / dist[:, None]
+    return dist - r, grad
+
+
+def _torus(surface: Surface, o, d, t0):
+    """Newton on the torus' signed distance along the ray (object space)."""
+    r, R = surface.params["inner"], surface.params["outer"]
+    oo, dd = _to_object(surface, o, d)
+    t = t0.copy()
+    before = np.abs(_torus_sdf(oo + t[:, None] * dd, R, r)[0]) / r
+    for _ in range(NEWTON_STEPS):
+        g, grad = _torus_sdf(oo + t[:, None] * dd, R, r)
+        slope = np.einsum("ij,ij->i", grad, dd)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = t - g / slope
+    p = oo + t[:, None] * dd
+    g, grad = _torus_sdf(p, R, r)
+    after = np.abs(g) / r
+    # Converged: within 1e-9 of the tube radius (float64 Newton reaches ~1e-16), and still
+    # near the proxy hit. A grazing ray moves far along itself for a small offset normal to
+    # the surface (sagitta / cos θ), so "near" is 5 % of the tube radius, not the sagitta.
+    tube = r * float(np.linalg.norm(surface.modelview[:3, :3], 2))
+    ok = np.isfinite(t) & (after < 1e-9) & (np.abs(t - t0) <= 0.05 * tube)
+    return t, p, grad, ok, before, after
+
+
+def _triangles(surface: Surface, o, d, prim):
+    """Float64 ray-plane hit and barycentrics on the hit triangle (eye space)."""
+    from .surfaces import eye_mesh
+
+    P, N, F = eye_mesh(surface)
+    f = F[prim]
+    p0, p1, p2 = P[f[:, 0]], P[f[:, 1]], P[f[:, 2]]
+    e1, e2 = p1 - p0, p2 - p0
+    cross = np.cross(e1, e2)
+    # Möller-Trumbore in float64.
+    pvec = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, pvec)
+    tvec = o - p0
+    qvec = np.cross(tvec, e1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b1 = np.einsum("ij,ij->i", tvec, pvec) / det
+        b2 = np.einsum("ij,ij->i", d, qvec) / det
+        t = np.einsum("ij,ij->i", e2, qvec) / det
+    x = o + t[:, None] * d
+    n = (1.0 - b1 - b2)[:, None] * N[f[:, 0]] + b1[:, None] * N[f[:, 1]] + b2[:, None] * N[f[:, 2]]
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    front = np.einsum("ij,ij->i", cross, p0) <= 0.0
+    return t, x, n, front, np.isfinite(t) & (length[:, 0] > 0)
+
+
+def trace(scene: Scene, samples: int = 1, surfs: list[Surface] | None = None) -> Hits:
+    """First hit of every sample ray on the scene's true surfaces (see the module notes)."""
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1 (got {samples})")
+    surfs = scene_surfaces(scene) if surfs is None else surfs
+    mscene, ids, _keep = _mitsuba_scene(surfs)
+    o_j, d_j, tmax = unit_rays(scene.camera, samples)
+    pi = mscene.ray_intersect_preliminary(mi.Ray3f(o_j, d_j, tmax))
+    valid = np.array(pi.is_valid())
+    shape_id = np.array(dr.reinterpret_array(mi.UInt32, pi.shape))
+    t0 = np.array(pi.t, dtype=np.float64)
+    prim = np.array(pi.prim_index, dtype=np.int64)
+    n_rays = len(valid)
+    o, d = (np.stack([np.broadcast_to(np.array(v[k], dtype=np.float64), n_rays) for k in range(3)], axis=1)
+            for v in (o_j, d_j))
+    obj = np.zeros(n_rays, np.int64)
+    t = np.zeros(n_rays)
+    P = np.zeros((n_rays, 3))
+    N = np.zeros((n_rays, 3))
+    front = np.ones(n_rays, bool)
+    ok_all = np.zeros(n_rays, bool)
+    residual = {}
+    unconverged = 0
+    for s, sid in zip(surfs, ids):
+        sel = np.flatnonzero(valid & (shape_id == sid))
+        if sel.size == 0:
+            continue
+        oo, dd, tt = o[sel], d[sel], t0[sel]
+        if s.kind == "sphere":
+            ts, p_obj, ok, before, after = _sphere(s, oo, dd, tt)
+            n = _normal_to_eye(s, p_obj)
+            x = oo + ts[:, None] * dd
+            fr = np.einsum("ij,ij->i", n, x) <= 0.0
+            residual[s.index] = (float(before.max()), float(after[ok].max()) if ok.any() else 0.0)
+        elif s.kind == "torus":
+            ts, _p, grad, ok, before, after = _torus(s, oo, dd, tt)
+            n = _normal_to_eye(s, np.where(ok[:, None], grad, 1.0))
+            x = oo + ts[:, None] * dd
+            fr = np.einsum("ij,ij->i", n, x) <= 0.0
+            residual[s.index] = (float(before.max()), float(after[ok].max()) if ok.any() else 0.0)
+        else:
+            ts, x, n, fr, ok = _triangles(s, oo, dd, prim[sel])
+        unconverged += int((~ok).sum())
+        obj[sel], t[sel], P[sel], N[sel], front[sel], ok_all[sel] = s.index, ts, x, n, fr, ok
+    return Hits(scene.camera.width, scene.camera.height, samples, ok_all, obj, t,
+                np.where(ok_all[:, None], P, 0.0), np.where(ok_all[:, None], N, 0.0),
+                front, o, d, unconverged, residual)
+
+
+def shade_exact(scene: Scene, hits: Hits, surfs: list[Surface]):
+    """Per-sample float64 colour (N, 3) on the true surfaces; NaN on undefined objects."""
+    T = precision_types("float64")
+    arr = lambda a: T.Array3(*(to_jit(T.Float, a[:, k]) for k in range(3)))  # noqa: E731
+    c = shade_points(scene, arr(hits.P), arr(hits.N), to_jit(jit.UInt32, hits.object),
+                     to_jit(jit.Bool, hits.front), to_jit(jit.Bool, hits.valid), "float64")
+    colour = np.stack([np.array(c[k]) for k in range(3)], axis=1)
+    undefined = [s.index for s in surfs if not s.defined]
+    if undefined:
+        colour[hits.valid & np.isin(hits.object, undefined)] = np.nan
+    return colour

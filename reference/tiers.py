@@ -1,0 +1,203 @@
+"""``reference.render``: ground truth for a Scene in two tiers (DESIGN.md section 4).
+
+- ``exact``: the local model's own equations per sample on the true surfaces
+  (:mod:`reference.exact`); against it a shading mode's error is its shading error alone.
+- ``physical``: the scene as light transport in Mitsuba 3 (:mod:`reference.physical`);
+  exact against physical is the model error (shadows, interreflection, occluded
+  ambient, 1/d² falloff, normalised lobes).
+
+Both use GL's sample rays: pixel centres (``samples = 1``) or the k×k strata of
+``localmodel.render(..., samples=k)``, box filtered.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from localmodel import Scene, load_scene
+
+from . import cache as _cache
+from .exact import shade_exact, trace
+from .physical import physical_mapping, pixel_stderr, render_physical
+from .surfaces import surfaces
+
+__all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP"]
+
+TIERS = ("exact", "physical")
+
+DEFAULT_STDERR = 0.002
+"""Default standard error of a physical reference (linear RGB; about half an 8-bit step
+of mid grey), used when neither ``spp`` nor ``stderr`` is given."""
+
+DEFAULT_MAX_SPP = 4096
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """A reference image and how it was made.
+
+    Attributes
+    ----------
+    image : ndarray (H, W, 3) float64
+        Linear RGB, row 0 at the top; NaN on pixels where the reference is undefined.
+    variance : ndarray (H, W, 3) or None
+        Variance of each pixel's estimate (physical; None for exact).
+    tier, integrator : str
+    spp : int or None
+        Paths per sample ray (physical).
+    samples : int
+        k of the k×k strata per pixel (1: pixel centres).
+    seconds : float
+        Wall time of the render (not of a cache load).
+    mapping : dict
+        The GL → physical translation (physical) or the exact surfaces used (exact).
+    coverage : ndarray (H, W)
+        Covered fraction of each pixel on the true surfaces.
+    defined : ndarray (H, W) bool
+        Pixels where the reference is defined (False: no finer reference mesh).
+    notes : tuple[str, ...]
+        One line per thing a reader must know (undefined objects, energy clamp, spp cap).
+    stderr : dict
+        Physical: ``target``, ``quantile``, ``reached`` (at that quantile), ``mean``,
+        ``max`` of the per-pixel standard error over lit pixels, ``capped``.
+    """
+
+    image: np.ndarray
+    variance: np.ndarray | None
+    tier: str
+    integrator: str
+    spp: int | None
+    samples: int
+    seed: int
+    seconds: float
+    mapping: dict
+    coverage: np.ndarray
+    defined: np.ndarray
+    notes: tuple = ()
+    stderr: dict = field(default_factory=dict)
+    key: str = ""
+    cached: bool = False
+
+    @property
+    def standard_error(self) -> np.ndarray | None:
+        """(H, W, 3) per-pixel standard error, or None."""
+        return None if self.variance is None else np.sqrt(self.variance)
+
+    def meta(self) -> dict:
+        """Everything but the arrays, as plain data."""
+        return {k: getattr(self, k) for k in ("tier", "integrator", "spp", "samples", "seed", "seconds",
+                                               "mapping", "stderr", "key")} | {"notes": list(self.notes)}
+
+
+def _resolve(per_sample: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
+    k2 = samples * samples
+    return per_sample.reshape(height, width, k2, -1).mean(axis=2)
+
+
+def _exact_mapping(surfs, hits) -> dict:
+    return {"surfaces": [{"object": s.index, "kind": s.kind, "note": s.note, "segments": list(s.segments),
+                          "sagitta_px": s.sagitta_px} for s in surfs],
+            "residual": {str(k): {"before": b, "after": a} for k, (b, a) in hits.residual.items()},
+            "unconverged": hits.unconverged}
+
+
+def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | None = None, seed: int = 0,
+           samples: int = 1, *, max_spp: int = DEFAULT_MAX_SPP, quantile: float = 0.99,
+           cache: bool = True, cache_dir: str | None = None, progress: bool | None = None) -> Reference:
+    """Render a reference of ``scene``.
+
+    Parameters
+    ----------
+    scene : Scene, or anything :func:`localmodel.load_scene` takes
+    tier : "exact" | "physical"
+    spp : int, optional
+        Physical: exactly this many paths per sample ray (overrides ``stderr``).
+    stderr : float, optional
+        Physical: render until the ``quantile`` of the per-pixel standard error over lit
+        pixels is at most this (linear RGB); default :data:`DEFAULT_STDERR` when neither
+        ``spp`` nor ``stderr`` is given. Stops at ``max_spp`` and says so.
+    seed : int
+        Physical: the first batch's seed; batches use independent seeds derived from it.
+    samples : int
+        k×k stratified sample rays per pixel (1: pixel centres), as ``localmodel.render``.
+    cache : bool
+        Look up and store the result in the disk cache (:mod:`reference.cache`).
+    progress : bool, optional
+        Show a progress bar (default: when writing to a terminal).
+
+    Returns
+    -------
+    Reference
+    """
+    if tier not in TIERS:
+        raise ValueError(f"tier must be one of {', '.join(TIERS)} (got {tier!r})")
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1 (got {samples})")
+    if spp is not None and spp < 2:
+        raise ValueError(f"spp must be >= 2, so that the variance can be estimated (got {spp})")
+    if stderr is not None and not stderr > 0:
+        raise ValueError(f"stderr must be > 0 (got {stderr})")
+    if max_spp < 2:
+        raise ValueError(f"max_spp must be >= 2 (got {max_spp})")
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if tier == "physical" and spp is None and stderr is None:
+        stderr = DEFAULT_STDERR
+    settings = {"scene": scene.to_dict(), "tier": tier, "samples": samples}
+    if tier == "physical":
+        settings |= {"spp": spp, "stderr": None if spp is not None else stderr, "seed": seed,
+                     "max_spp": None if spp is not None else max_spp, "quantile": quantile}
+    key = _cache.cache_key(settings)
+    if cache:
+        hit = _cache.load(key, cache_dir)
+        if hit is not None:
+            arrays, meta = hit
+            return Reference(image=arrays["image"], variance=arrays.get("variance"), coverage=arrays["coverage"],
+                             defined=arrays["defined"], notes=tuple(meta.pop("notes")),
+                             cached=True, **{k: meta[k] for k in ("tier", "integrator", "spp", "samples", "seed",
+                                                                  "seconds", "mapping", "stderr", "key")})
+
+    t0 = time.perf_counter()
+    surfs = surfaces(scene)
+    hits = trace(scene, samples, surfs)
+    W, H = scene.camera.width, scene.camera.height
+    coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
+    notes = [s.note for s in surfs if not s.defined]
+    if hits.unconverged:
+        notes.append(f"{hits.unconverged} sample rays met a proxy mesh but not the true surface "
+                     "(grazing); counted as uncovered")
+    if tier == "exact":
+        colour = shade_exact(scene, hits, surfs)
+        image = _resolve(colour, W, H, samples)
+        variance, spp_used, integrator, stderr_info = None, None, "exact local model (float64)", {}
+        mapping = _exact_mapping(surfs, hits)
+    else:
+        mapping = physical_mapping(scene, surfs)
+        res = render_physical(scene, surfs, hits, mapping, spp=spp, stderr=stderr, seed=seed,
+                              max_spp=max_spp, quantile=quantile, progress=progress)
+        image = _resolve(res.mean, W, H, samples)
+        k2 = samples * samples
+        variance = res.variance.reshape(H, W, k2, 3).sum(axis=2) / (k2 * k2)
+        px = pixel_stderr(res.variance, hits)
+        lit = variance.max(axis=2) > 0
+        spp_used, integrator = max(res.spp.values(), default=0), mapping["integrator"]
+        stderr_info = {"target": stderr if spp is None else None, "quantile": quantile,
+                       "reached": res.history[-1]["stderr"] if res.history else 0.0,
+                       "mean": float(px[lit].mean()) if lit.any() else 0.0,
+                       "max": float(px[lit].max()) if lit.any() else 0.0,
+                       "capped": res.capped, "spp_per_component": res.spp, "history": res.history}
+        notes += mapping["approximations"]
+        if res.capped:
+            notes.append(f"stopped at the cap of {max_spp} spp with standard error "
+                         f"{stderr_info['reached']:.3g} (asked {stderr:.3g})")
+    defined = ~np.isnan(image).any(axis=2)
+    ref = Reference(image=image, variance=variance, tier=tier, integrator=integrator, spp=spp_used,
+                    samples=samples, seed=seed, seconds=time.perf_counter() - t0, mapping=mapping,
+                    coverage=coverage, defined=defined, notes=tuple(notes), stderr=stderr_info, key=key)
+    if cache:
+        _cache.store(key, {"image": image, "variance": variance, "coverage": coverage, "defined": defined},
+                     ref.meta(), cache_dir)
+    return ref

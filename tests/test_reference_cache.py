@@ -1,0 +1,123 @@
+"""The reference disk cache and ``shadecmp reference`` (DESIGN.md section 4, caching)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import localmodel as lm
+import reference
+from localmodel.imageio import read_image
+
+SMALL = {"camera": {"width": 24, "height": 24, "fovy": 35.0},
+         "light_model": {"ambient": [0.3, 0.3, 0.3]},
+         "lights": [{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.8, 0.8, 0.8]}],
+         "objects": [{"shape": "sphere", "radius": 1.0, "transform": [{"translate": [0, 0, -4]}]}]}
+
+
+@pytest.fixture()
+def cache(tmp_path):
+    return str(tmp_path / "cache")
+
+
+def entries(folder):
+    return sorted(f for f in os.listdir(folder) if f.endswith(".npz"))
+
+
+def test_second_render_comes_from_the_cache_unchanged(cache):
+    scene = lm.load_scene(SMALL)
+    a = reference.render(scene, "physical", spp=8, cache_dir=cache, progress=False)
+    b = reference.render(scene, "physical", spp=8, cache_dir=cache, progress=False)
+    assert not a.cached and b.cached
+    np.testing.assert_array_equal(a.image, b.image)
+    np.testing.assert_array_equal(a.variance, b.variance)
+    assert a.meta() == b.meta() and a.notes == b.notes
+    assert len(entries(cache)) == 1
+
+
+@pytest.mark.parametrize("change", [
+    {"seed": 1}, {"spp": 16}, {"samples": 2}, {"tier": "exact", "spp": None},
+    {"scene": {"lights": [{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.8, 0.8, 0.81]}]}},
+])
+def test_anything_that_changes_the_image_changes_the_key(cache, change):
+    base = {"tier": "physical", "spp": 8, "seed": 0, "samples": 1}
+    a = reference.render(lm.load_scene(SMALL), cache_dir=cache, progress=False, **base)
+    doc = {**SMALL, **change.pop("scene", {})}
+    b = reference.render(lm.load_scene(doc), cache_dir=cache, progress=False, **{**base, **change})
+    assert a.key != b.key and not b.cached
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "flip", "empty"])
+def test_a_corrupt_entry_is_rendered_again_never_returned(cache, damage):
+    scene = lm.load_scene(SMALL)
+    a = reference.render(scene, "exact", cache_dir=cache)
+    (name,) = entries(cache)
+    path = os.path.join(cache, name)
+    data = open(path, "rb").read()
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    elif damage == "garbage":
+        data = os.urandom(len(data))
+    elif damage == "flip":   # one byte inside the stored image: the zip still opens
+        i = data.index(b"image.npy") + 200
+        data = data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1:]
+    else:
+        data = b""
+    open(path, "wb").write(data)
+    with pytest.warns(UserWarning, match="corrupt reference cache entry"):
+        b = reference.render(scene, "exact", cache_dir=cache)
+    assert not b.cached
+    np.testing.assert_array_equal(a.image, b.image)
+    c = reference.render(scene, "exact", cache_dir=cache)      # stored again, whole
+    assert c.cached
+
+
+def test_no_cache_neither_reads_nor_writes(cache):
+    scene = lm.load_scene(SMALL)
+    reference.render(scene, "exact", cache=False, cache_dir=cache)
+    assert not os.path.exists(cache) or entries(cache) == []
+
+
+def run(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "compare.cli", *args], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})})
+
+
+def test_cli_reference_writes_image_variance_and_metadata(tmp_path, cache):
+    scene_file = tmp_path / "ball.toml"
+    scene_file.write_text(
+        '[camera]\nwidth = 24\nheight = 24\nfovy = 35.0\n[light_model]\nambient = [0.3, 0.3, 0.3]\n'
+        '[[lights]]\nposition = [1.0, 1.0, 1.0, 0.0]\ndiffuse = [0.8, 0.8, 0.8]\n'
+        '[[objects]]\nshape = "sphere"\ntransform = [{translate = [0.0, 0.0, -4.0]}]\n')
+    out = tmp_path / "ref.exr"
+    r = run("reference", str(scene_file), "--tier", "physical", "--spp", "8", "-o", str(out),
+            env={"SHADECMP_CACHE": cache})
+    assert r.returncode == 0, r.stderr
+    assert "physical (direct)" in r.stdout and "8 spp" in r.stdout
+    img, var = read_image(str(out)), read_image(str(tmp_path / "ref.variance.exr"))
+    meta = json.loads((tmp_path / "ref.json").read_text())
+    assert img.shape == var.shape == (24, 24, 3)
+    assert meta["tier"] == "physical" and meta["spp"] == 8 and meta["mapping"]["integrator"] == "direct"
+    direct = reference.render(lm.load_scene(str(scene_file)), "physical", spp=8, cache_dir=cache)
+    assert direct.cached                                     # the CLI stored it
+    np.testing.assert_allclose(img, direct.image, rtol=1e-6)  # EXR is float32
+    r = run("reference", str(scene_file), "-o", str(tmp_path / "exact.exr"), env={"SHADECMP_CACHE": cache})
+    assert r.returncode == 0 and not (tmp_path / "exact.variance.exr").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--tier", "physical", "--spp", "1"], "--spp must be >= 2"),
+    (["--tier", "physical", "--stderr", "0"], "--stderr must be > 0"),
+    (["--spp", "8"], "physical tier only"),
+    (["-o", "/nonexistent/ref.exr"], "does not exist"),
+    (["-o", "ref.jpg"], "must end in .png"),
+])
+def test_cli_reference_refuses_bad_arguments_in_one_line(args, message):
+    r = run("reference", "seed-example-2", *args)
+    assert r.returncode == 2 and message in r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr

@@ -1,0 +1,180 @@
+"""The physical reference tier: calibration, model error, and honest noise (DESIGN.md section 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import localmodel as lm
+import reference
+
+CENTRE = np.array([0.0, 0.0, -4.0])
+
+
+def ball(**material):
+    return {"shape": "sphere", "radius": 1.0, "slices": 24, "stacks": 24,
+            "transform": [{"translate": CENTRE.tolist()}], "material": {"specular": [0, 0, 0], **material}}
+
+
+def scene_of(lights, objects, size=64, ambient=(0.0, 0.0, 0.0), **extra):
+    return lm.load_scene({"camera": {"width": size, "height": size, "fovy": 35.0, **extra.get("camera", {})},
+                          "light_model": {"ambient": list(ambient)}, "lights": lights, "objects": objects})
+
+
+def lit_interior(ref, exact):
+    """Pixels fully covered by the true surface and lit (n·L clearly positive)."""
+    return (ref.coverage == 1) & (exact.image.max(axis=2) > 0.02)
+
+
+def test_lambertian_sphere_under_a_directional_light_equals_exact():
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.9, 0.8, 0.7]}],
+                     [ball(diffuse=[0.7, 0.6, 0.5])])
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    assert phys.integrator == "direct"
+    lit = lit_interior(phys, exact)
+    assert lit.sum() > 500
+    # A delta light under `direct` is noiseless: σ is only the float32 rounding floor
+    # (2^-16 relative), and physical equals exact within 3σ.
+    sigma = phys.standard_error[lit]
+    np.testing.assert_allclose(sigma, 2.0 ** -16 * phys.image[lit], rtol=1e-12)
+    np.testing.assert_array_less(np.abs(phys.image - exact.image)[lit], 3 * sigma)
+
+
+def test_ambient_on_a_convex_sphere_equals_exact():
+    # With ambient = diffuse reflectance, OpenGL's ambient term m_a·A equals the physical
+    # ρd·A of an unoccluded uniform environment: the model error is 0. Cosine sampling of
+    # a Lambertian BSDF under a uniform environment is a zero-variance estimator, so only
+    # float32 rounding remains, which the reported standard error covers.
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.9, 0.8, 0.7]}],
+                     [ball(diffuse=[0.7, 0.6, 0.5], ambient=[0.7, 0.6, 0.5])], ambient=(0.3, 0.3, 0.3))
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    lit = lit_interior(phys, exact)
+    assert phys.spp == 16 and phys.stderr["reached"] < 2 * 2.0 ** -16   # two components at the floor
+    sigma = phys.standard_error[lit]
+    assert np.all(sigma > 0)            # the rounding floor, never a claim of zero error
+    np.testing.assert_array_less(np.abs(phys.image - exact.image)[lit], 3 * sigma + 1e-6 * exact.image[lit])
+
+
+def test_reported_standard_error_is_honest_between_independent_references():
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.5, 0.5, 0.5]}],
+                     [ball(diffuse=[0.6, 0.6, 0.6], specular=[0.3, 0.3, 0.3], shininess=20.0)],
+                     ambient=(0.4, 0.4, 0.4))
+    a = reference.render(scene, "physical", spp=64, seed=1, cache=False, progress=False)
+    b = reference.render(scene, "physical", spp=64, seed=2, cache=False, progress=False)
+    noisy = (a.variance + b.variance) > 0
+    assert noisy.sum() > 3000
+    z = (a.image - b.image)[noisy] / np.sqrt(a.variance + b.variance)[noisy]
+    # The difference of two independent estimates is N(0, va + vb) if the variances are right.
+    assert abs(z.mean()) < 0.05 and 0.9 < z.std() < 1.1, (z.mean(), z.std())
+    assert np.mean(np.abs(z) > 3) < 0.01
+    # And the same seed reproduces the same image.
+    c = reference.render(scene, "physical", spp=64, seed=1, cache=False, progress=False)
+    np.testing.assert_array_equal(a.image, c.image)
+
+
+def test_stderr_target_is_met_or_the_cap_is_reported():
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.5, 0.5, 0.5]}],
+                     [ball(diffuse=[0.6, 0.6, 0.6], specular=[0.3, 0.3, 0.3], shininess=20.0)],
+                     ambient=(0.4, 0.4, 0.4), size=32)
+    ok = reference.render(scene, "physical", stderr=0.01, cache=False, progress=False)
+    assert not ok.stderr["capped"] and ok.stderr["reached"] <= 0.01
+    # The delta light is noiseless after the first round; only the ambient part goes on.
+    assert ok.stderr["spp_per_component"] == {"light 0": 16, "ambient and emission": ok.spp}
+    assert ok.spp > 16
+    capped = reference.render(scene, "physical", stderr=1e-5, max_spp=32, cache=False, progress=False)
+    assert capped.stderr["capped"] and capped.spp == 32
+    assert any("cap of 32 spp" in n for n in capped.notes)
+
+
+@pytest.mark.parametrize("kind", ["point", "spot"])
+def test_point_and_spot_lights_are_calibrated_at_D0(kind):
+    light = {"position": [0.5, 2.0, -1.0, 1.0], "diffuse": [1.0, 1.0, 1.0], "attenuation": [1.0, 0.0, 0.0]}
+    if kind == "spot":
+        light |= {"spot_direction": [-0.1, -1.0, -0.9], "spot_cutoff": 30.0, "spot_exponent": 8.0}
+    scene = scene_of([light], [ball(diffuse=[0.8, 0.8, 0.8])], size=64)
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    (entry,) = phys.mapping["lights"]
+    assert entry["type"] == kind
+    D0 = entry["D0"]
+    np.testing.assert_allclose(D0, np.linalg.norm(np.array([0.5, 2.0, -1.0]) - CENTRE), rtol=1e-12)
+    # OpenGL (no attenuation) and physics (1/d²) differ exactly by (D0/d)² on a Lambertian
+    # surface: check the ratio at every lit pixel from the exact tier's own hit points.
+    hits = reference.trace(scene)
+    d = np.linalg.norm(hits.P - np.array(entry["position"]), axis=1).reshape(64, 64)
+    lit = lit_interior(phys, exact)
+    assert lit.sum() > 200
+    ratio = phys.image[lit] / exact.image[lit] * (d[lit, None] / D0) ** 2
+    np.testing.assert_allclose(ratio, 1.0, rtol=2e-5)
+    if kind == "spot":
+        # Outside the cone both are dark; the cone's edge is where exact turns dark.
+        dark = (exact.coverage == 1) & (exact.image.max(axis=2) == 0)
+        assert dark.sum() > 100 and np.all(phys.image[dark] == 0)
+
+
+def floor_scene():
+    floor = {"shape": "cube", "size": 1.0, "transform": [{"translate": [0.0, -1.05, -4.0]}, {"scale": [6.0, 0.1, 6.0]}],
+             "material": {"diffuse": [0.6, 0.6, 0.6], "specular": [0, 0, 0]}}
+    return scene_of([{"position": [0.6, 1.0, 0.5, 0.0], "diffuse": [1, 1, 1]}],
+                    [ball(diffuse=[0.5, 0.5, 0.5]), floor], size=64,
+                    camera={"eye": [0.0, 1.5, 0.0], "center": CENTRE.tolist()})
+
+
+def test_with_a_floor_the_model_error_is_where_the_shadow_is():
+    scene = floor_scene()
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", spp=64, cache=False, progress=False)
+    assert phys.integrator == "path" and "2 lit objects" in phys.mapping["why"]
+    # Independent shadow test: rays from the floor's hit points toward the light, against
+    # the sphere in eye space.
+    hits = reference.trace(scene)
+    view = scene.camera.view
+    L = view[:3, :3] @ np.array([0.6, 1.0, 0.5])
+    L /= np.linalg.norm(L)
+    c = view[:3, :3] @ CENTRE + view[:3, 3]
+    on_floor = hits.valid & (hits.object == 1)
+    oc = hits.P - c
+    b = oc @ L
+    disc = b * b - (np.einsum("ij,ij->i", oc, oc) - 1.0)
+    shadow = (on_floor & (disc > 0) & (-b - np.sqrt(np.maximum(disc, 0)) > 0)).reshape(64, 64)
+    full = exact.coverage == 1
+    assert (shadow & full).sum() > 100
+    error = np.abs(exact.image - phys.image).max(axis=2)
+    # In the shadow OpenGL lights the floor fully and physics does not: a large model error...
+    assert np.median(error[shadow & full]) > 0.2
+    # ...and on the lit floor away from the sphere, only interreflection and noise remain.
+    lit_floor = full & (hits.object.reshape(64, 64) == 1) & ~shadow
+    assert np.median(error[lit_floor]) < 0.05
+    big = error > 0.15
+    overlap = (big & shadow).sum() / big.sum()
+    assert overlap > 0.8, overlap
+
+
+def test_unlit_markers_neither_block_nor_reflect_light():
+    marker = {"shape": "sphere", "radius": 0.1, "lit": False, "color": [1.0, 1.0, 0.0],
+              "transform": [{"translate": [0.0, 0.0, -2.5]}]}
+    scene = scene_of([{"position": [0.0, 0.0, -2.5, 1.0], "diffuse": [1, 1, 1]}],
+                     [ball(diffuse=[0.5, 0.5, 0.5]), marker], size=48)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    assert phys.integrator == "direct" and phys.mapping["unlit"] == [1]
+    np.testing.assert_allclose(phys.image[24, 24], [1.0, 1.0, 0.0])   # the marker's colour
+    # The light inside the marker still reaches the ball around the marker.
+    assert phys.image[24, 18].max() > 0.1
+
+
+def test_mapping_reports_energy_clamp_and_the_integrators_reason():
+    scene = scene_of([{"position": [0.0, 0.0, 1.0, 0.0], "diffuse": [1, 1, 1], "specular": [1, 1, 1]}],
+                     [ball(diffuse=[0.8, 0.8, 0.8], specular=[0.6, 0.6, 0.6], shininess=10.0)], size=16)
+    m = reference.physical_mapping(scene, reference.surfaces(scene))
+    (mat,) = m["materials"]
+    assert mat["energy_factor"] == pytest.approx(1.4)
+    np.testing.assert_allclose(np.add(mat["diffuse"], mat["specular"]), 1.0)
+    assert any("exceeds 1" in n for n in m["approximations"])
+    assert m["integrator"] == "direct" and "convex" in m["why"]
+    torus = lm.load_scene({"objects": [{"shape": "torus", "transform": [{"translate": [0, 0, -3]}]}],
+                           "lights": [{"diffuse": [1, 1, 1]}]})
+    m = reference.physical_mapping(torus, reference.surfaces(torus))
+    assert m["integrator"] == "path" and "non-convex" in m["why"]
+    assert m["tessellation"][0]["sagitta_px"] <= 0.0101
