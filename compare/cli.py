@@ -99,8 +99,8 @@ def cmd_reference(args) -> int:
     written.append(meta_path)
     quality = ""
     if ref.tier == "physical":
-        quality = (f", {ref.spp} spp, standard error {ref.stderr['reached']:.3g} "
-                   f"(p{100 * ref.stderr['quantile']:g} over lit pixels)")
+        quality = (f", {ref.spp} spp, standard error {ref.stderr['rms']:.3g} RMS, "
+                   f"{ref.stderr['p99']:.3g} p99 over lit pixels")
     source = "from the cache" if ref.cached else f"{ref.seconds:.2f} s"
     print(f"{', '.join(written)}: {scene.name}, {ref.tier} ({ref.integrator}){quality}, {source}")
     for note in ref.notes:
@@ -140,10 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", help="ref.exr (linear; NaN where undefined) or ref.png; the variance "
                                           "goes to ref.variance.exr and the metadata to ref.json")
     f.add_argument("--stderr", type=float, metavar="E",
-                   help="physical: render until the 99th percentile of the per-pixel standard error "
-                        "is at most E (linear RGB; default 0.002)")
+                   help="physical: render until the RMS over lit pixels of the per-pixel standard "
+                        "error is at most E (linear RGB; default 0.005)")
     f.add_argument("--spp", type=int, metavar="N", help="physical: exactly N paths per sample ray")
-    f.add_argument("--max-spp", type=int, default=4096, metavar="N", help="physical: hard cap (default 4096)")
+    f.add_argument("--max-spp", type=int, default=1024, metavar="N", help="physical: hard cap (default 1024)")
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--samples", type=int, default=1, metavar="K", help="KxK sample rays per pixel (default 1)")
     f.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a scene parameter")

@@ -230,11 +230,13 @@ def make_integrator(mapping: dict):
 
 @dataclass(eq=False)
 class PhysicalResult:
-    """Per-sample mean radiance and variance of the mean (numpy (N, 3) float64), paths
-    per sample ray of each component, and whether the spp cap stopped the render."""
+    """Per-sample mean radiance and variance of the mean (numpy (N, 3) float64), the
+    (H, W) pixels with a traced (lit) sample, paths per sample ray of each component,
+    and whether the spp cap stopped the render."""
 
     mean: np.ndarray
     variance: np.ndarray
+    lit_pixels: np.ndarray
     spp: dict
     capped: bool
     seconds: float
@@ -246,6 +248,14 @@ def pixel_stderr(variance: np.ndarray, hits: Hits) -> np.ndarray:
     k2 = hits.samples ** 2
     v = variance.reshape(hits.height, hits.width, k2, 3).sum(axis=2) / (k2 * k2)
     return np.sqrt(v.max(axis=2))
+
+
+def stderr_summary(px: np.ndarray, quantile: float | None = None) -> float:
+    """One number for per-pixel standard errors ``px``: their RMS (the noise an RMSE
+    over those pixels carries), or their ``quantile`` (a stricter, per-pixel bound)."""
+    if px.size == 0:
+        return 0.0
+    return float(np.sqrt(np.mean(px * px))) if quantile is None else float(np.quantile(px, quantile))
 
 
 class _Estimate:
@@ -291,14 +301,14 @@ class _Estimate:
 
 def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, *,
                     spp: int | None = None, stderr: float | None = None, seed: int = 0,
-                    max_spp: int = 4096, min_spp: int = 16, quantile: float = 0.99,
+                    max_spp: int = 1024, min_spp: int = 16, quantile: float | None = None,
                     progress: bool | None = None) -> PhysicalResult:
     """Trace paths along the exact tier's rays until a fixed ``spp`` or a standard error.
 
     Each emitter group (:func:`components`) is estimated on its own. With ``stderr``,
     rendering goes in rounds: every component that is still noisy doubles its paths
-    (each launch with its own seed), until the ``quantile`` of the per-pixel standard
-    error over the lit pixels is at most ``stderr``, or ``max_spp`` is reached
+    (each launch with its own seed), until the standard error over the lit pixels is at
+    most ``stderr`` (:func:`stderr_summary`: the RMS, or a ``quantile`` if given), or ``max_spp`` is reached
     (``capped``). A ray's variance comes from its own paths; a pixel's is the sum over
     its k² rays divided by k⁴, and the components' variances add.
     """
@@ -354,7 +364,7 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                         e.add(x.reshape(len(traced), m, 3))
                         done += m
                     bar.update(max(est.n for est in estimates) - bar.n)
-                reached = float(np.quantile(pixel_stderr(combined_variance(), hits)[lit_px], quantile))
+                reached = stderr_summary(pixel_stderr(combined_variance(), hits)[lit_px], quantile)
                 history.append({"spp": {e.label: e.n for e in estimates}, "stderr": reached,
                                 "seconds": time.perf_counter() - t0})
                 bar.set_postfix(stderr=f"{reached:.2g}")
@@ -374,5 +384,5 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
         colours = np.array([o.color[:3] for o in scene.objects], dtype=np.float64)
         c = colours[hits.object[unlit]]
         mean_all[unlit] = np.clip(c, 0.0, 1.0) if scene.options.clamp else c
-    return PhysicalResult(mean_all, var_all, {e.label: e.n for e in estimates}, capped,
+    return PhysicalResult(mean_all, var_all, lit_px, {e.label: e.n for e in estimates}, capped,
                           time.perf_counter() - t0, history)

@@ -21,18 +21,19 @@ from localmodel import Scene, load_scene
 
 from . import cache as _cache
 from .exact import shade_exact, trace
-from .physical import physical_mapping, pixel_stderr, render_physical
+from .physical import physical_mapping, pixel_stderr, render_physical, stderr_summary
 from .surfaces import surfaces
 
 __all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP"]
 
 TIERS = ("exact", "physical")
 
-DEFAULT_STDERR = 0.002
-"""Default standard error of a physical reference (linear RGB; about half an 8-bit step
-of mid grey), used when neither ``spp`` nor ``stderr`` is given."""
+DEFAULT_STDERR = 0.005
+"""Default standard error of a physical reference: the RMS over lit pixels of the
+per-pixel standard error, linear RGB (about one 8-bit step of mid grey); used when
+neither ``spp`` nor ``stderr`` is given."""
 
-DEFAULT_MAX_SPP = 4096
+DEFAULT_MAX_SPP = 1024
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,8 +62,9 @@ class Reference:
     notes : tuple[str, ...]
         One line per thing a reader must know (undefined objects, energy clamp, spp cap).
     stderr : dict
-        Physical: ``target``, ``quantile``, ``reached`` (at that quantile), ``mean``,
-        ``max`` of the per-pixel standard error over lit pixels, ``capped``.
+        Physical: ``target``, ``measure`` ("rms" or "p99" etc.), ``reached`` (by that
+        measure), ``rms``, ``p99`` and ``max`` of the per-pixel standard error over lit
+        pixels (largest channel), ``capped``, ``spp_per_component``, ``history``.
     """
 
     image: np.ndarray
@@ -105,7 +107,7 @@ def _exact_mapping(surfs, hits) -> dict:
 
 
 def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | None = None, seed: int = 0,
-           samples: int = 1, *, max_spp: int = DEFAULT_MAX_SPP, quantile: float = 0.99,
+           samples: int = 1, *, max_spp: int = DEFAULT_MAX_SPP, quantile: float | None = None,
            cache: bool = True, cache_dir: str | None = None, progress: bool | None = None) -> Reference:
     """Render a reference of ``scene``.
 
@@ -116,9 +118,10 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     spp : int, optional
         Physical: exactly this many paths per sample ray (overrides ``stderr``).
     stderr : float, optional
-        Physical: render until the ``quantile`` of the per-pixel standard error over lit
-        pixels is at most this (linear RGB); default :data:`DEFAULT_STDERR` when neither
-        ``spp`` nor ``stderr`` is given. Stops at ``max_spp`` and says so.
+        Physical: render until the RMS over lit pixels of the per-pixel standard error
+        (or its ``quantile``, e.g. 0.99, if given) is at most this (linear RGB); default
+        :data:`DEFAULT_STDERR` when neither ``spp`` nor ``stderr`` is given. Stops at
+        ``max_spp`` and says so.
     seed : int
         Physical: the first batch's seed; batches use independent seeds derived from it.
     samples : int
@@ -182,11 +185,12 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         k2 = samples * samples
         variance = res.variance.reshape(H, W, k2, 3).sum(axis=2) / (k2 * k2)
         px = pixel_stderr(res.variance, hits)
-        lit = variance.max(axis=2) > 0
+        lit = res.lit_pixels
         spp_used, integrator = max(res.spp.values(), default=0), mapping["integrator"]
-        stderr_info = {"target": stderr if spp is None else None, "quantile": quantile,
+        stderr_info = {"target": stderr if spp is None else None,
+                       "measure": "rms" if quantile is None else f"p{100 * quantile:g}",
                        "reached": res.history[-1]["stderr"] if res.history else 0.0,
-                       "mean": float(px[lit].mean()) if lit.any() else 0.0,
+                       "rms": stderr_summary(px[lit]), "p99": stderr_summary(px[lit], 0.99),
                        "max": float(px[lit].max()) if lit.any() else 0.0,
                        "capped": res.capped, "spp_per_component": res.spp, "history": res.history}
         notes += mapping["approximations"]

@@ -80,6 +80,10 @@ def test_stderr_target_is_met_or_the_cap_is_reported():
                      ambient=(0.4, 0.4, 0.4), size=32)
     ok = reference.render(scene, "physical", stderr=0.01, cache=False, progress=False)
     assert not ok.stderr["capped"] and ok.stderr["reached"] <= 0.01
+    assert ok.stderr["measure"] == "rms" and ok.stderr["reached"] == ok.stderr["rms"]
+    assert ok.stderr["p99"] > ok.stderr["rms"]        # the stricter per-pixel measure is not met
+    strict = reference.render(scene, "physical", stderr=0.01, quantile=0.99, cache=False, progress=False)
+    assert strict.stderr["measure"] == "p99" and strict.stderr["p99"] <= 0.01 and strict.spp > ok.spp
     # The delta light is noiseless after the first round; only the ambient part goes on.
     assert ok.stderr["spp_per_component"] == {"light 0": 16, "ambient and emission": ok.spp}
     assert ok.spp > 16
