@@ -217,6 +217,11 @@ class Scene:
         params = {**self.parameters, **values}
         return _build(self.document, self.source, params, self.base_dir)
 
+    def edited(self, document: Mapping[str, Any], **values: float) -> "Scene":
+        """A scene from an edited :attr:`document`, with this one's source, mesh folder and
+        parameter values (``values`` override them), validated again."""
+        return _build(copy.deepcopy(dict(document)), self.source, {**self.parameters, **values}, self.base_dir)
+
     def to_dict(self) -> dict:
         """Every resolved field as plain JSON-able data (meshes as content hashes)."""
         def conv(v):

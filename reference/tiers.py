@@ -107,7 +107,7 @@ def _exact_mapping(surfs, hits) -> dict:
 
 
 def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | None = None, seed: int = 0,
-           samples: int = 1, *, max_spp: int = DEFAULT_MAX_SPP, quantile: float | None = None,
+           samples: int = 1, *, max_spp: int = DEFAULT_MAX_SPP, min_spp: int = 16, quantile: float | None = None,
            cache: bool = True, cache_dir: str | None = None, progress: bool | None = None) -> Reference:
     """Render a reference of ``scene``.
 
@@ -121,7 +121,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         Physical: render until the RMS over lit pixels of the per-pixel standard error
         (or its ``quantile``, e.g. 0.99, if given) is at most this (linear RGB); default
         :data:`DEFAULT_STDERR` when neither ``spp`` nor ``stderr`` is given. Stops at
-        ``max_spp`` and says so.
+        ``max_spp`` and says so; never stops before ``min_spp``.
     seed : int
         Physical: the first batch's seed; batches use independent seeds derived from it.
     samples : int
@@ -145,6 +145,8 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         raise ValueError(f"stderr must be > 0 (got {stderr})")
     if max_spp < 2:
         raise ValueError(f"max_spp must be >= 2 (got {max_spp})")
+    if not 2 <= min_spp <= max_spp:
+        raise ValueError(f"min_spp must be in [2, max_spp] (got {min_spp})")
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     if tier == "physical" and spp is None and stderr is None:
@@ -152,7 +154,8 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     settings = {"scene": scene.to_dict(), "tier": tier, "samples": samples}
     if tier == "physical":
         settings |= {"spp": spp, "stderr": None if spp is not None else stderr, "seed": seed,
-                     "max_spp": None if spp is not None else max_spp, "quantile": quantile}
+                     "max_spp": None if spp is not None else max_spp,
+                     "min_spp": None if spp is not None else min_spp, "quantile": quantile}
     key = _cache.cache_key(settings)
     if cache:
         hit = _cache.load(key, cache_dir)
@@ -180,7 +183,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     else:
         mapping = physical_mapping(scene, surfs)
         res = render_physical(scene, surfs, hits, mapping, spp=spp, stderr=stderr, seed=seed,
-                              max_spp=max_spp, quantile=quantile, progress=progress)
+                              max_spp=max_spp, min_spp=min_spp, quantile=quantile, progress=progress)
         image = _resolve(res.mean, W, H, samples)
         k2 = samples * samples
         variance = res.variance.reshape(H, W, k2, 3).sum(axis=2) / (k2 * k2)
