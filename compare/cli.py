@@ -2,6 +2,8 @@
 
     shadecmp render SCENE [--mode flat|gouraud|phong] [-o out.png|out.exr] [--set name=value ...]
     shadecmp reference SCENE [--tier exact|physical] [--stderr E | --spp N] [-o ref.exr]
+    shadecmp report [SCENE ...] [-o DIR] [--tier exact,physical] [--modes ...] [--tessellation ...]
+                    [--sweep name=start:stop:step ...] [--quick]
     shadecmp scenes
 
 Errors in the user's input (a bad scene, a bad ``--set``, an unwritable output) print one
@@ -108,6 +110,66 @@ def cmd_reference(args) -> int:
     return 0
 
 
+def _csv(text: str, what: str, choices=None, conv=str) -> list:
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise UsageError(f"--{what}: empty list")
+    out = []
+    for x in items:
+        if choices and x not in choices:
+            raise UsageError(f"--{what}: unknown {x!r} (choose from {', '.join(choices)})")
+        try:
+            out.append(conv(x))
+        except ValueError:
+            raise UsageError(f"--{what}: {x!r} is not a valid value") from None
+    return out
+
+
+def cmd_report(args) -> int:
+    import localmodel
+    from compare import study
+    from compare.report import ReportSettings, report_scenes
+
+    tiers = _csv(args.tier, "tier", ("exact", "physical"))
+    if "exact" not in tiers:
+        tiers.insert(0, "exact")       # the shading error's reference is always needed
+    modes = _csv(args.modes, "modes", localmodel.MODES)
+    levels = None
+    if args.tessellation:
+        levels = _csv(args.tessellation, "tessellation", conv=int)
+        if any(n < 3 for n in levels):
+            raise UsageError("--tessellation: levels must be >= 3")
+    sweeps = []
+    for text in args.sweep:
+        try:
+            sweeps.append(study.parse_sweep(text))
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+    if args.stderr is not None and not args.stderr > 0:
+        raise UsageError(f"--stderr must be > 0 (got {args.stderr})")
+    names = args.scenes or localmodel.builtin_scenes()
+    overrides = _parse_sets(args.set)
+    scenes = [localmodel.load_scene(n, **{k: v for k, v in overrides.items()}) for n in names]
+    for name, _ in sweeps:
+        for sc in scenes:
+            if name not in sc.parameters:
+                raise UsageError(f"--sweep {name}: scene {sc.name} has no parameter {name!r} "
+                                 f"(it has: {', '.join(sc.parameters) or 'none'})")
+    out = args.output or "reports"
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UsageError(f"-o {out}: exists and is not a folder")
+    parent = os.path.dirname(os.path.abspath(out))
+    if not os.access(parent if not os.path.isdir(out) else out, os.W_OK):
+        raise UsageError(f"-o {out}: not writable")
+    settings = ReportSettings(tiers=tiers, modes=modes, levels=levels, sweeps=sweeps, quick=args.quick,
+                              stderr=args.stderr, max_spp=args.max_spp, samples=args.samples)
+    t0 = time.perf_counter()
+    page = report_scenes(scenes, out, settings)
+    print(f"{page}: {len(scenes)} scene{'s' if len(scenes) > 1 else ''}, tiers {', '.join(tiers)}, "
+          f"{time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def cmd_scenes(args) -> int:
     import localmodel
 
@@ -149,6 +211,23 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a scene parameter")
     f.add_argument("--no-cache", action="store_true", help="neither read nor write the reference cache")
     f.set_defaults(func=cmd_reference)
+
+    q = sub.add_parser("report", help="compare flat, Gouraud and Phong against the references: an HTML report")
+    q.add_argument("scenes", nargs="*", metavar="SCENE", help="TOML files or built-in names (default: every built-in)")
+    q.add_argument("-o", "--output", metavar="DIR", help="output folder (default reports/); one sub-folder per scene")
+    q.add_argument("--tier", default="exact,physical", help="references: exact, physical or both (default both)")
+    q.add_argument("--modes", default="flat,gouraud,phong", help="shading modes (default all three)")
+    q.add_argument("--tessellation", metavar="N,N,...", help="tessellation levels to sweep (default: log-spaced, "
+                                                              "4…400 for spheres, 4…800 for tori)")
+    q.add_argument("--sweep", action="append", default=[], metavar="NAME=START:STOP:STEP",
+                   help="sweep a scene parameter, e.g. spin_angle=0:360:15 (repeatable)")
+    q.add_argument("--quick", action="store_true", help="fewer tessellation levels")
+    q.add_argument("--stderr", type=float, metavar="E", help="physical reference's standard error (default: a "
+                                                             "quarter of the model error)")
+    q.add_argument("--max-spp", type=int, default=1024, metavar="N", help="physical reference's spp cap")
+    q.add_argument("--samples", type=int, default=1, metavar="K", help="KxK sample rays per pixel everywhere")
+    q.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a scene parameter")
+    q.set_defaults(func=cmd_report)
 
     s = sub.add_parser("scenes", help="list the built-in scenes and their parameters")
     s.set_defaults(func=cmd_scenes)

@@ -151,10 +151,25 @@ class VisibilityBuffer:
     seconds: float
 
     @cached_property
+    def objects(self) -> np.ndarray:
+        """(height, width) int: the object every sample of a pixel hits; −1 none, −2 several
+        or partly covered (see :func:`pixel_objects`)."""
+        return pixel_objects(np.array(self.valid), np.array(self.object), self.width, self.height, self.samples)
+
+    @cached_property
     def coverage(self) -> np.ndarray:
         """(height, width) float: the covered fraction of each pixel."""
         v = np.array(self.valid, dtype=np.float64)
         return v.reshape(self.height, self.width, self.samples ** 2).mean(axis=2)
+
+
+def pixel_objects(valid: np.ndarray, obj: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
+    """Per-pixel object index from per-sample ``valid`` and ``obj`` (sample order of
+    :class:`VisibilityBuffer`): the object when all k² samples hit it, −1 when none hits
+    anything, −2 when they differ (an edge between objects, or partial coverage)."""
+    o = np.where(valid, obj.astype(np.int64), -1).reshape(height, width, samples * samples)
+    same = (o == o[:, :, :1]).all(axis=2)
+    return np.where(same, o[:, :, 0], -2).astype(np.int32)
 
 
 def pixel_rays(camera, samples: int = 1):

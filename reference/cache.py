@@ -23,7 +23,7 @@ import numpy as np
 
 __all__ = ["cache_dir", "cache_key", "load", "store", "FORMAT"]
 
-FORMAT = 1
+FORMAT = 2
 """Bumped whenever the entry layout or the meaning of a stored field changes."""
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from localmodel import Scene, load_scene
+from localmodel.visibility import pixel_objects
 
 from . import cache as _cache
 from .exact import shade_exact, trace
@@ -59,6 +60,8 @@ class Reference:
         Covered fraction of each pixel on the true surfaces.
     defined : ndarray (H, W) bool
         Pixels where the reference is defined (False: no finer reference mesh).
+    objects : ndarray (H, W) int32
+        The object each pixel shows (−1 none, −2 several or partly covered).
     notes : tuple[str, ...]
         One line per thing a reader must know (undefined objects, energy clamp, spp cap).
     stderr : dict
@@ -78,6 +81,7 @@ class Reference:
     mapping: dict
     coverage: np.ndarray
     defined: np.ndarray
+    objects: np.ndarray
     notes: tuple = ()
     stderr: dict = field(default_factory=dict)
     key: str = ""
@@ -162,7 +166,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         if hit is not None:
             arrays, meta = hit
             return Reference(image=arrays["image"], variance=arrays.get("variance"), coverage=arrays["coverage"],
-                             defined=arrays["defined"], notes=tuple(meta.pop("notes")),
+                             defined=arrays["defined"], objects=arrays["objects"], notes=tuple(meta.pop("notes")),
                              cached=True, **{k: meta[k] for k in ("tier", "integrator", "spp", "samples", "seed",
                                                                   "seconds", "mapping", "stderr", "key")})
 
@@ -171,6 +175,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     hits = trace(scene, samples, surfs)
     W, H = scene.camera.width, scene.camera.height
     coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
+    objects = pixel_objects(hits.valid, hits.object, W, H, samples)
     notes = [s.note for s in surfs if not s.defined]
     if hits.unconverged:
         notes.append(f"{hits.unconverged} sample rays met a proxy mesh but not the true surface "
@@ -203,8 +208,10 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     defined = ~np.isnan(image).any(axis=2)
     ref = Reference(image=image, variance=variance, tier=tier, integrator=integrator, spp=spp_used,
                     samples=samples, seed=seed, seconds=time.perf_counter() - t0, mapping=mapping,
-                    coverage=coverage, defined=defined, notes=tuple(notes), stderr=stderr_info, key=key)
+                    coverage=coverage, defined=defined, objects=objects, notes=tuple(notes), stderr=stderr_info,
+                    key=key)
     if cache:
-        _cache.store(key, {"image": image, "variance": variance, "coverage": coverage, "defined": defined},
+        _cache.store(key, {"image": image, "variance": variance, "coverage": coverage, "defined": defined,
+                           "objects": objects},
                      ref.meta(), cache_dir)
     return ref

@@ -1,0 +1,433 @@
+"""The HTML report: one folder that opens offline from disk (DESIGN.md section 5).
+
+    path = write_report("reports/seed-example-2", report)     # → reports/seed-example-2/index.html
+    write_index("reports", [{"title": "seed-example-2", "report": "seed-example-2/index.html",
+                             "summary": "Phong wins per ms", "thumbnail": "seed-example-2/images/phong.png"}])
+
+A report folder holds::
+
+    index.html            the page (Jinja2, every text autoescaped)
+    assets/style.css      the page's style (system fonts, no web fonts)
+    assets/viewer.js      the flip viewer: keys 1-9, exposure in linear space, zoom, pixel readout
+    images/<key>.js       one viewer image: linear RGB as base64 little-endian float32 (or float16)
+    images/<key>.png      the same image sRGB-encoded, 8-bit, exposure 0 (thumbnails, people)
+
+Nothing is fetched: no CDN, no web fonts, no fetch()/XHR (Chromium refuses them on file://);
+the viewer's pixels come from ``<script src>`` files, which file:// allows. Every file appears
+whole or not at all (written beside its final name, then renamed).
+
+The ``report`` dict (plain data; only ``title`` is required, empty sections are left out)::
+
+    title: str
+    subtitle: str
+    summary: [str]                                  # sentences shown first
+    images: [{key, label, linear, note?}]           # the flip viewer; keys 1-9 pick the first nine
+        key:    file name stem, [A-Za-z0-9_.-]+ (default: the label, slugified)
+        linear: (H, W, 3) linear RGB, any float dtype, NaN allowed; all images the same H, W
+    error_maps: [{label, file, caption?}]           # PNG/SVG files already inside the folder
+    tables: [{title, columns: [str], rows: [[cell]], best?: {column index: "min" | "max"}, note?}]
+        cell:   str (shown as is; one that is exactly a number still counts for "best")
+                | int | float (3 significant digits) | None (shown "—")
+                | {value, suffix?, title?}          # e.g. {"value": 1.2e-4, "suffix": "n.s.",
+                                                    #       "title": "below 3× the reference's noise"}
+    plots: [{title, file, caption?}]                # PNG/SVG files already inside the folder
+    references: [{tier, integrator, spp, stderr, seconds, notes: [str]}]
+    reproduce: {command: str, scene_text: str}
+    environment: {hardware: str, backend: str, versions: {name: version}}
+    sections_order: [section name]                  # these first, in this order; the rest follow
+                                                    # in the default order (SECTIONS)
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import numbers
+import os
+import re
+import struct
+import tempfile
+import zlib
+from pathlib import Path
+from urllib.parse import quote
+
+import numpy as np
+
+__all__ = ["SECTIONS", "format_cell", "png_bytes", "srgb8", "srgb_encode", "write_index", "write_report"]
+
+SECTIONS = ("summary", "images", "error_maps", "tables", "plots", "references", "reproduce", "environment")
+SECTION_TITLES = {
+    "summary": "Summary", "images": "Images", "error_maps": "Error maps", "tables": "Tables",
+    "plots": "Plots", "references": "Reference quality", "reproduce": "Reproduce",
+    "environment": "Environment",
+}
+TEMPLATES = Path(__file__).with_name("templates")
+ASSETS = ("style.css", "viewer.js")
+_KEY = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+# ---- Colour ------------------------------------------------------------------------------
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB → sRGB-encoded RGB in [0, 1], the IEC 61966-2-1 transfer function.
+
+    Parameters: ``linear`` — any shape, linear sRGB primaries; values are clipped to [0, 1]
+    first, NaN becomes 0.
+    Returns: float64, same shape, display-encoded.
+    References: IEC 61966-2-1:1999, section 5.2 (the encoding 12.92·C below 0.0031308,
+    1.055·C^(1/2.4) − 0.055 above). The viewer's JavaScript applies the same formula.
+
+    >>> srgb_encode(np.array([0.0, 0.0031308, 0.5, 1.0])).round(4)
+    array([0.    , 0.0404, 0.7354, 1.    ])
+    """
+    c = np.clip(np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
+
+
+def srgb8(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB → sRGB-encoded uint8 (``round(255 · srgb_encode(linear))``, NaN → 0)."""
+    return np.floor(srgb_encode(linear) * 255.0 + 0.5).astype(np.uint8)
+
+
+# ---- Files -------------------------------------------------------------------------------
+
+def _write_atomic(path: str | os.PathLike, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` whole or not at all: a temporary file in the same folder,
+    then ``os.replace``. Text is written as UTF-8."""
+    path = os.fspath(path)
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.splitext(path)[1], dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would outlive the rename
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def png_bytes(rgb8: np.ndarray) -> bytes:
+    """Encode an (H, W, 3) uint8 image (already display-encoded) as a PNG file's bytes.
+
+    8-bit truecolour, no interlace, filter type 0 on every row, with an ``sRGB`` chunk
+    (rendering intent perceptual) so viewers know the encoding.
+    References: PNG (Third Edition), W3C 2025, sections 5 (chunks, CRC-32) and 11.2 (IHDR).
+    """
+    rgb8 = np.ascontiguousarray(rgb8, dtype=np.uint8)
+    if rgb8.ndim != 3 or rgb8.shape[2] != 3:
+        raise ValueError(f"png_bytes: expected an (H, W, 3) uint8 image, got shape {rgb8.shape}")
+    h, w, _ = rgb8.shape
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    rows = np.concatenate([np.zeros((h, 1), np.uint8), rgb8.reshape(h, w * 3)], axis=1)
+    return (b"\x89PNG\r\n\x1a\n"
+            + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"sRGB", b"\x00")
+            + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6))
+            + chunk(b"IEND", b""))
+
+
+def _local_file(folder: str, rel: str, what: str) -> str:
+    """Check that ``rel`` names an existing file inside ``folder``; return it as a URL path."""
+    if not isinstance(rel, (str, os.PathLike)) or not os.fspath(rel):
+        raise ValueError(f"{what}: expected a file path relative to {folder}, got {rel!r}")
+    rel = os.fspath(rel)
+    if os.path.isabs(rel) or re.match(r"^[A-Za-z][A-Za-z0-9+.-]*:", rel):
+        raise ValueError(f"{what}: expected a path relative to the report folder {folder}, got {rel!r}")
+    full = os.path.normpath(os.path.join(folder, rel))
+    if os.path.relpath(full, folder).startswith(os.pardir):
+        raise ValueError(f"{what}: {rel!r} lies outside the report folder {folder}")
+    if not os.path.isfile(full):
+        raise ValueError(f"{what}: file {rel!r} not found in {folder}")
+    return quote(os.path.relpath(full, folder).replace(os.sep, "/"))
+
+
+# ---- Cells -------------------------------------------------------------------------------
+
+def format_cell(value) -> str:
+    """A table cell as text: strings as they are, integers in full, floats with 3
+    significant digits (fixed point for 1e-3 ≤ |x| < 1e3; whole numbers up to 1e5; scientific
+    otherwise), NaN "NaN", None "—".
+
+    >>> [format_cell(x) for x in (0.012345, 1.0, 9.996, 123.456, 12345.6, 1.5e-6, 2.5e7, 7, "n/a")]
+    ['0.0123', '1.00', '10.0', '123', '12346', '1.50e-06', '2.50e+07', '7', 'n/a']
+    """
+    if value is None:
+        return "—"
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        x = float(value)
+        if math.isnan(x):
+            return "NaN"
+        if math.isinf(x):
+            return "∞" if x > 0 else "−∞"
+        if x == 0:
+            return "0"
+        if 1e3 <= abs(x) < 1e5:
+            return f"{x:.0f}"               # 1234.5 → "1235", not a misleading "1230"
+        r = float(f"{x:.3g}")               # round first: 9.996 → 10.0, not 10.00
+        if 1e-3 <= abs(r) < 1e3:
+            return f"{r:.{max(0, 2 - math.floor(math.log10(abs(r))))}f}"
+        if 1e3 <= abs(r) < 1e5:             # 999.7 rounds up to 1000
+            return f"{r:.0f}"
+        return f"{x:.2e}"
+    return str(value)
+
+
+def _numeric(value) -> float | None:
+    """The number a cell holds for the 'best' mark, or None (other text, NaN, missing).
+    A string that is exactly a number ("1.2e-04", pre-formatted by the caller) counts, and is
+    still shown as it is."""
+    if isinstance(value, dict):
+        value = value.get("value")
+    if isinstance(value, str):
+        try:
+            value = float(value.strip().replace("−", "-"))
+        except ValueError:
+            return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        return None
+    x = float(value)
+    return None if math.isnan(x) else x
+
+
+def _table(t: dict, where: str) -> dict:
+    columns = [str(c) for c in t.get("columns", [])]
+    rows = t.get("rows", [])
+    for i, row in enumerate(rows):
+        if columns and len(row) != len(columns):
+            raise ValueError(f"{where}: row {i} has {len(row)} cells, expected {len(columns)} "
+                             f"(columns {columns})")
+    best_of: dict[int, float] = {}
+    for col, sense in (t.get("best") or {}).items():
+        try:
+            col = int(col)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: best: expected column indices, got {col!r}") from None
+        if sense not in ("min", "max"):
+            raise ValueError(f"{where}: best[{col}]: expected 'min' or 'max', got {sense!r}")
+        if not 0 <= col < max(len(columns), max((len(r) for r in rows), default=0)):
+            raise ValueError(f"{where}: best: column {col} does not exist")
+        values = [v for v in (_numeric(r[col]) for r in rows) if v is not None]
+        if values:
+            best_of[col] = min(values) if sense == "min" else max(values)
+    best_sense = {int(c): s for c, s in (t.get("best") or {}).items()}
+
+    out_rows = []
+    for row in rows:
+        cells = []
+        for j, v in enumerate(row):
+            suffix = title = None
+            if isinstance(v, dict):
+                suffix, title, v = v.get("suffix"), v.get("title"), v.get("value")
+            x = _numeric(v)
+            cells.append({
+                "text": format_cell(v),
+                "numeric": x is not None or (v is None),
+                "best": j in best_of and x is not None and x == best_of[j],
+                "suffix": suffix, "title": title,
+            })
+        out_rows.append(cells)
+    return {
+        "title": t.get("title", ""), "note": t.get("note"), "columns": columns, "rows": out_rows,
+        "best_columns": {j: ("lowest" if best_sense[j] == "min" else "highest") for j in best_of},
+    }
+
+
+# ---- Viewer images -----------------------------------------------------------------------
+
+def _slug(text: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", text).strip("-.").lower()
+    return s or "image"
+
+
+def _viewer_images(folder: str, images: list[dict], pixel_type: str) -> list[dict]:
+    """Write ``images/<key>.js`` and ``images/<key>.png`` for each viewer image; return what
+    the template needs."""
+    if pixel_type not in ("float32", "float16"):
+        raise ValueError(f"pixel_type: expected 'float32' or 'float16', got {pixel_type!r}")
+    os.makedirs(os.path.join(folder, "images"), exist_ok=True)
+    out, seen, shape = [], set(), None
+    for i, im in enumerate(images):
+        label = str(im.get("label", f"image {i + 1}"))
+        key = str(im["key"]) if im.get("key") is not None else _slug(label)
+        if not _KEY.match(key) or key in (".", ".."):
+            raise ValueError(f"images[{i}] ({label!r}): key {key!r} must match [A-Za-z0-9_.-]+ "
+                             "(it names images/<key>.js and images/<key>.png)")
+        if key in seen:
+            raise ValueError(f"images[{i}] ({label!r}): key {key!r} is used twice")
+        seen.add(key)
+        lin = np.asarray(im["linear"])
+        if lin.ndim != 3 or lin.shape[2] != 3 or not np.issubdtype(lin.dtype, np.number):
+            raise ValueError(f"images[{i}] ({label!r}): expected linear RGB of shape (H, W, 3), "
+                             f"got {lin.dtype} {lin.shape}")
+        if shape is not None and lin.shape != shape:
+            raise ValueError(f"images[{i}] ({label!r}): the flip viewer needs one size for all images; "
+                             f"expected {shape}, got {lin.shape}")
+        shape = lin.shape
+        h, w, _ = lin.shape
+        data = np.ascontiguousarray(lin, dtype="<f4" if pixel_type == "float32" else "<f2")
+        nan_pixels = int(np.isnan(data).any(axis=2).sum())
+        payload = {"width": w, "height": h, "type": pixel_type,
+                   "data": base64.b64encode(data.tobytes()).decode("ascii")}
+        js = ("(window.SHADECMP_IMAGES = window.SHADECMP_IMAGES || {})[" + json.dumps(key) + "] = "
+              + json.dumps(payload) + ";\n")
+        _write_atomic(os.path.join(folder, "images", key + ".js"), js)
+        _write_atomic(os.path.join(folder, "images", key + ".png"), png_bytes(srgb8(data)))
+        finite = data[np.isfinite(data)]
+        out.append({
+            "index": i, "digit": str(i + 1) if i < 9 else "", "key": key, "label": label,
+            "note": im.get("note"), "width": w, "height": h, "nan_pixels": nan_pixels,
+            "min": float(finite.min()) if finite.size else None,
+            "max": float(finite.max()) if finite.size else None,
+            "js": "images/" + quote(key) + ".js", "png": "images/" + quote(key) + ".png",
+        })
+    return out
+
+
+# ---- Pages -------------------------------------------------------------------------------
+
+def _environment():
+    import jinja2
+
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(os.fspath(TEMPLATES)), autoescape=True,
+                             undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+    env.filters["cell"] = format_cell
+    return env
+
+
+def _copy_assets(folder: str) -> None:
+    os.makedirs(os.path.join(folder, "assets"), exist_ok=True)
+    for name in ASSETS:
+        _write_atomic(os.path.join(folder, "assets", name), (TEMPLATES / name).read_bytes())
+
+
+def _generator() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"shadecmp {version('shadecmp')}"
+    except PackageNotFoundError:        # run from a source tree that was never installed
+        return "shadecmp"
+
+
+def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "float32") -> str:
+    """Write the report page ``folder/index.html`` and its assets; return the page's path.
+
+    Parameters:
+        folder: an existing folder; error maps and plots named in ``report`` must already be
+            inside it. ``index.html``, ``assets/`` and ``images/<key>.{js,png}`` are
+            (over)written there.
+        report: the plain dict described in this module's docstring. Only ``title`` is
+            required; sections that are absent or empty are left out.
+        pixel_type: how the viewer's linear pixels are stored: ``"float32"`` (exact readout,
+            16 bytes per pixel in base64) or ``"float16"`` (half the size, about 3
+            significant digits, largest finite value 65504).
+    Returns: the path of ``index.html``.
+    Raises: ValueError naming the entry at fault (a missing file, images of different sizes,
+        a bad key, a table row of the wrong length, an unknown section name).
+    """
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        raise ValueError(f"write_report: folder {folder!r} does not exist (create it first)")
+    if not report.get("title"):
+        raise ValueError("write_report: report['title'] is required")
+
+    order = list(report.get("sections_order") or [])
+    for name in order:
+        if name not in SECTIONS:
+            raise ValueError(f"sections_order: unknown section {name!r}; expected some of {SECTIONS}")
+    order += [s for s in SECTIONS if s not in order]
+
+    sections = {}
+    if report.get("summary"):
+        sections["summary"] = [str(s) for s in report["summary"]]
+    if report.get("images"):
+        sections["images"] = _viewer_images(folder, report["images"], pixel_type)
+    for name in ("error_maps", "plots"):
+        if report.get(name):
+            sections[name] = []
+            for i, e in enumerate(report[name]):
+                caption = str(e.get("label") or e.get("title") or "")
+                sections[name].append({"name": caption, "caption": e.get("caption"),
+                                       "src": _local_file(folder, e.get("file"), f"{name}[{i}] ({caption!r})")})
+    if report.get("tables"):
+        sections["tables"] = [_table(t, f"tables[{i}] ({t.get('title')!r})") for i, t in enumerate(report["tables"])]
+    if report.get("references"):
+        sections["references"] = [{k: r.get(k) for k in ("tier", "integrator", "spp", "stderr", "seconds")}
+                                  | {"notes": [str(n) for n in r.get("notes") or []]} for r in report["references"]]
+    reproduce = report.get("reproduce") or {}
+    if reproduce.get("command") or reproduce.get("scene_text"):
+        sections["reproduce"] = {"command": reproduce.get("command"), "scene_text": reproduce.get("scene_text")}
+    environment = report.get("environment") or {}
+    if any(environment.get(k) for k in ("hardware", "backend", "versions")):
+        sections["environment"] = {"hardware": environment.get("hardware"), "backend": environment.get("backend"),
+                                   "versions": dict(environment.get("versions") or {})}
+
+    _copy_assets(folder)
+    html = _environment().get_template("report.html.j2").render(
+        title=str(report["title"]), subtitle=report.get("subtitle"),
+        order=[s for s in order if s in sections], sections=sections, section_titles=SECTION_TITLES,
+        generator=_generator(),
+    )
+    path = os.path.join(folder, "index.html")
+    _write_atomic(path, html)
+    return path
+
+
+def write_index(folder: str | os.PathLike, entries: list[dict], *, title: str = "shadecmp reports",
+                subtitle: str | None = None) -> str:
+    """Write ``folder/index.html``: a page linking several scenes' reports; return its path.
+
+    Parameters:
+        folder: an existing folder, usually the parent of the report folders.
+        entries: one dict per report, in page order::
+
+            title: str                  # e.g. the scene's name ("name" is read too)
+            report: str                 # its index.html (or its folder), relative to ``folder``
+                                        # ("path" is read too)
+            summary: str                # one line (optional)
+            thumbnail: str              # an image relative to ``folder``, e.g.
+                                        # "<scene>/images/<key>.png" written by write_report
+
+        title, subtitle: the page's heading.
+    Returns: the path of ``index.html``.
+    Raises: ValueError when a report or thumbnail does not exist.
+    """
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        raise ValueError(f"write_index: folder {folder!r} does not exist (create it first)")
+    rows = []
+    for i, e in enumerate(entries):
+        where = f"entries[{i}] ({e.get('title') or e.get('name')!r})"
+        rel = e.get("report") or e.get("path")
+        if not isinstance(rel, (str, os.PathLike)) or not os.fspath(rel):
+            raise ValueError(f"{where}: expected 'report', the path of its index.html relative to {folder}")
+        rel = os.fspath(rel)
+        if os.path.isdir(os.path.join(folder, rel)):
+            rel = os.path.join(rel, "index.html")
+        rows.append({
+            "title": str(e.get("title") or e.get("name") or rel), "summary": e.get("summary"),
+            "href": _local_file(folder, rel, where + " report"),
+            "thumbnail": _local_file(folder, e["thumbnail"], where + " thumbnail") if e.get("thumbnail") else None,
+        })
+    _copy_assets(folder)
+    html = _environment().get_template("index.html.j2").render(
+        title=title, subtitle=subtitle, entries=rows, generator=_generator())
+    path = os.path.join(folder, "index.html")
+    _write_atomic(path, html)
+    return path

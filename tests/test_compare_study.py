@@ -1,0 +1,183 @@
+"""compare.study (the research API), compare.report and `shadecmp report` (DESIGN.md section 5)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import localmodel as lm
+import reference
+from compare import study
+from compare.report import ReportSettings, report_scene, report_scenes
+
+
+def ball_scene(level=12, size=64, shininess=60.0):
+    return lm.load_scene({
+        "parameters": {"n": float(level), "spin": 0.0},
+        "camera": {"width": size, "height": size, "fovy": 30.0},
+        "lights": [{"position": [1.0, 1.0, 2.0, 0.0], "diffuse": [0.8, 0.8, 0.8], "specular": [1, 1, 1]}],
+        "objects": [
+            {"shape": "sphere", "radius": 1.0, "slices": "$n", "stacks": "$n",
+             "transform": [{"translate": [0, 0, -4.0]}, {"rotate": ["$spin", 0, 1, 0]}],
+             "material": {"diffuse": [0.6, 0.5, 0.4], "specular": [0.8, 0.8, 0.8], "shininess": shininess}},
+            {"shape": "sphere", "radius": 0.05, "slices": 6, "stacks": 6, "lit": False,
+             "transform": [{"translate": [0.8, 0.8, -3.0]}]},
+        ],
+    })
+
+
+def test_with_tessellation_refines_lit_shapes_through_their_parameters_and_keeps_markers():
+    scene = ball_scene(12)
+    fine = study.with_tessellation(scene, 40)
+    assert fine.parameters["n"] == 40
+    assert dict(fine.objects[0].params)["slices"] == 40 and dict(fine.objects[1].params)["slices"] == 6
+    assert study.tessellated_objects(scene) == [0]
+    levels = study.default_levels(scene)
+    assert levels[0] == 4 and levels[-1] == 400 and 12 in levels and levels == sorted(levels)
+    assert len(study.default_levels(scene, quick=True)) < len(levels)
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("spin_angle=0:360:90", ("spin_angle", [0.0, 90.0, 180.0, 270.0])),
+    ("x=1,2.5,4", ("x", [1.0, 2.5, 4.0])),
+    ("x=1:0:-0.5", ("x", [1.0, 0.5])),
+])
+def test_parse_sweep(text, expected):
+    assert study.parse_sweep(text) == expected
+
+
+@pytest.mark.parametrize("bad", ["spin", "=1:2:1", "x=1:2", "x=1:2:0", "x=a,b", "x=2:1:1", "x=0:1e9:1"])
+def test_parse_sweep_refuses_bad_text(bad):
+    with pytest.raises(ValueError, match="--sweep"):
+        study.parse_sweep(bad)
+
+
+def test_pareto_front_and_equal_quality_on_hand_made_rows():
+    rows = [{"mode": "flat", "level": 8, "triangles": 1, "shade_ms": 1.0, "de2000_mean": 5.0},
+            {"mode": "flat", "level": 64, "triangles": 2, "shade_ms": 3.0, "de2000_mean": 2.0},
+            {"mode": "gouraud", "level": 8, "triangles": 1, "shade_ms": 1.5, "de2000_mean": 3.0},
+            {"mode": "gouraud", "level": 64, "triangles": 2, "shade_ms": 2.5, "de2000_mean": 0.8},
+            {"mode": "phong", "level": 8, "triangles": 1, "shade_ms": 2.0, "de2000_mean": 0.9},
+            {"mode": "phong", "level": 64, "triangles": 2, "shade_ms": 4.0, "de2000_mean": 0.1}]
+    front = study.pareto_front(rows)
+    assert [(r["mode"], r["level"]) for r in front] == [("flat", 8), ("gouraud", 8), ("phong", 8),
+                                                        ("gouraud", 64), ("phong", 64)]
+    eq = {(e["mode"], e["threshold"]): e for e in study.equal_quality(rows)}
+    assert eq["flat", 1.0]["level"] is None and eq["flat", 2.3]["level"] == 64
+    assert eq["gouraud", 1.0]["level"] == 64 and eq["phong", 1.0]["level"] == 8
+    assert eq["phong", 1.0]["shade_ms"] == 2.0
+
+
+def test_crossover_interpolates_log_log():
+    curve = [{"seconds": 1.0, "rmse_debiased": 0.1}, {"seconds": 100.0, "rmse_debiased": 0.001}]
+    rows = [{"mode": "gouraud", "rmse": 0.01, "noise_rmse": None, "frame_ms": 10.0},
+            {"mode": "phong", "rmse": 1e-4, "noise_rmse": None, "frame_ms": 20.0}]
+    c = study.crossover(curve, rows)
+    assert math.isclose(c[0]["crossover_s"], 10.0, rel_tol=1e-12)      # halfway in log-log
+    assert math.isclose(c[0]["time_ratio"], 1000.0, rel_tol=1e-12)
+    assert c[1]["crossover_s"] is None                                 # never reached
+    # The reference's noise is taken out of the error it inflates.
+    assert math.isclose(study._debiased_rmse(0.05, 0.03), 0.04)
+
+
+def test_modes_against_exact_gouraud_misses_the_highlight_and_both_converge():
+    scene = ball_scene(12)
+    exact = reference.render(scene, "exact", cache=False)
+    hl = study.highlight_mask(scene, exact)
+    assert 10 < hl.sum() < 0.2 * (exact.coverage > 0).sum()
+    rows = study.tessellation_sweep(scene, [6, 12, 48], reference=exact, regions={"highlight": hl}, runs=1)
+    by = {(r["mode"], r["level"]): r for r in rows}
+    assert by["gouraud", 12]["highlight_de2000_mean"] > 2 * by["phong", 12]["highlight_de2000_mean"]
+    for mode in lm.MODES:
+        errs = [by[mode, n]["de2000_mean"] for n in (6, 12, 48)]
+        assert errs[0] > errs[1] > errs[2], (mode, errs)
+    assert all(r["triangles"] == 2 * r["level"] * (r["level"] - 1) + 60 for r in rows)  # + the 6×6 marker
+    assert all(r["shade_ms"] > 0 and r["frame_ms"] > r["shade_ms"] for r in rows)
+    json.dumps(rows)                                                   # plain data
+
+
+def test_parameter_sweep_uses_a_reference_per_value():
+    scene = ball_scene(16, size=32)
+    rows = study.parameter_sweep(scene, "spin", [0.0, 45.0], ["phong"], runs=1)
+    assert [r["value"] for r in rows] == [0.0, 45.0] and all(r["parameter"] == "spin" for r in rows)
+    with pytest.raises(lm.SceneError, match="not a parameter"):
+        study.parameter_sweep(scene, "nope", [1.0])
+
+
+def test_model_error_is_zero_where_physics_and_opengl_agree():
+    # A Lambertian sphere, one directional light, no ambient: exact = physical.
+    scene = lm.load_scene({"camera": {"width": 48, "height": 48, "fovy": 30.0}, "light_model": {"ambient": [0, 0, 0]},
+                           "lights": [{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [1, 1, 1]}],
+                           "objects": [{"shape": "sphere", "transform": [{"translate": [0, 0, -4]}],
+                                        "material": {"specular": [0, 0, 0]}}]})
+    m = study.model_error(reference.render(scene, "exact", cache=False),
+                          reference.render(scene, "physical", cache=False, progress=False))
+    assert m["rmse"] < 1e-5 and not m["significant"]
+
+
+def test_report_writes_a_whole_folder_and_an_interrupted_one_leaves_the_old(tmp_path, monkeypatch):
+    scene = ball_scene(12, size=48)
+    settings = ReportSettings(tiers=("exact",), levels=[6, 12], progress=False, command="test")
+    out = tmp_path / "ball"
+    entry = report_scene(scene, str(out), settings)
+    index = out / "index.html"
+    assert index.exists() and (out / "results.json").exists()
+    data = json.loads((out / "results.json").read_text())
+    assert {r["mode"] for r in data["own"]} == set(lm.MODES) and len(data["sweep"]) == 6
+    assert "Phong" in entry["summary"]
+    before = index.read_text()
+
+    from compare import html
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(html, "write_report", boom)
+    with pytest.raises(KeyboardInterrupt):
+        report_scene(scene, str(out), settings)
+    assert index.read_text() == before                         # the old report is intact
+    assert [p.name for p in tmp_path.iterdir()] == ["ball"]    # no partial folder left
+
+
+def test_report_with_physics_splits_the_error_and_times_the_path_tracer(tmp_path):
+    scene = ball_scene(12, size=32)
+    settings = ReportSettings(tiers=("exact", "physical"), levels=[12], max_spp=64, progress=False, command="t")
+    report_scene(scene, str(tmp_path / "r"), settings)
+    data = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert data["model_error"]["rmse"] > 0.01                  # 1/d², normalised lobe: physics differs
+    assert [t["mode"] for t in data["totals"]] == list(lm.MODES)
+    assert [c["mode"] for c in data["crossover"]] == list(lm.MODES)
+    assert data["references"][1]["tier"] == "physical"
+
+
+def test_several_scenes_get_an_index(tmp_path):
+    a, b = ball_scene(8, size=24), ball_scene(10, size=24)
+    b = b.edited({**b.document, "name": "other"})
+    page = report_scenes([a, b], str(tmp_path), ReportSettings(tiers=("exact",), levels=[8], progress=False))
+    assert page.endswith("index.html") and os.path.exists(page)
+    assert (tmp_path / "scene" / "index.html").exists() and (tmp_path / "other" / "index.html").exists()
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "compare.cli", *args], capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--tier", "exakt"], "unknown 'exakt'"),
+    (["--modes", "phong,toon"], "unknown 'toon'"),
+    (["--tessellation", "8,x"], "'x' is not a valid value"),
+    (["--tessellation", "2"], ">= 3"),
+    (["--sweep", "spin_angle=0:360"], "--sweep"),
+    (["--sweep", "nope=0:1:1"], "has no parameter 'nope'"),
+    (["nonexistent-scene"], "nonexistent-scene"),
+])
+def test_cli_report_refuses_bad_arguments_in_one_line(args, message):
+    r = run("report", "seed-example-2", *args) if args[0] != "nonexistent-scene" else run("report", *args)
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr

@@ -1,0 +1,449 @@
+"""The HTML report (DESIGN.md section 5): one folder that opens offline from disk, a flip
+viewer with exposure in linear space and zoom, tables with the best value marked, and only the
+sections a report needs.
+
+The static tests read the written files; the browser tests open the page in Debian's
+chromium (headless, through /usr/bin/chromedriver) and check what it shows, pixel by pixel.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import struct
+import zlib
+from html.parser import HTMLParser
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
+import numpy as np
+import pytest
+
+from compare.html import png_bytes, srgb8, write_index, write_report
+
+W, H = 32, 24
+TITLE = 'Shading <script>alert("title")</script> & friends'
+NAN_A, NAN_B = (255, 0, 255), (140, 0, 140)   # the viewer's NaN checker (4×4 squares)
+
+
+def srgb_encode(c):
+    """IEC 61966-2-1, written out here independently of compare.html."""
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def expected_rgb8(linear, ev=0.0):
+    return [int(v) for v in np.floor(srgb_encode(np.asarray(linear, np.float64) * 2.0 ** ev) * 255 + 0.5)]
+
+
+def synthetic_images():
+    """Three images with known values: a gradient (orientation), a constant, one with NaN."""
+    rows, cols = np.mgrid[0:H, 0:W]
+    phong = np.stack([cols / (W - 1) * 0.4, rows / (H - 1) * 0.45, np.full((H, W), 0.2)], -1).astype(np.float32)
+    gouraud = np.broadcast_to(np.float32([0.05, 0.3, 0.45]), (H, W, 3)).copy()
+    reference = np.full((H, W, 3), 0.18, np.float32)
+    reference[0:4, 0:8] = np.nan                  # two checker squares
+    reference[10, 20, 1] = np.nan                 # one channel is enough
+    return phong, gouraud, reference
+
+
+def build_report(folder: Path, pixel_type: str = "float32") -> dict:
+    phong, gouraud, reference = synthetic_images()
+    plot = np.zeros((12, 16, 3), np.uint8)
+    plot[:, :, 0] = np.arange(16) * 16
+    (folder / "plots").mkdir(exist_ok=True)
+    (folder / "plots" / "error_vs_time.png").write_bytes(png_bytes(plot))
+    (folder / "error_phong.png").write_bytes(png_bytes(plot[::-1]))
+    report = {
+        "title": TITLE,
+        "subtitle": "seed-example-2 · 32×24 · synthetic",
+        "summary": ["Phong wins per ms.", "Gouraud misses the highlight <b>entirely</b>."],
+        "images": [
+            {"key": "phong", "label": "Phong", "linear": phong, "note": "per-pixel lighting"},
+            {"key": "gouraud", "label": "Gouraud", "linear": gouraud},
+            {"key": "reference", "label": "Reference", "linear": reference, "note": "NaN where undefined"},
+        ],
+        "error_maps": [{"label": "|Phong − reference|", "file": "error_phong.png", "caption": "ΔE00"}],
+        "tables": [{
+            "title": "Error per mode", "columns": ["mode", "RMSE", "ΔE00 mean", "ms"],
+            "rows": [["flat", 0.031, 4.2, 0.8], ["Gouraud", 0.012, 2.1, 1.1],
+                     ["Phong", {"value": 0.004, "suffix": "n.s.", "title": "below 3× noise"}, 0.9, 2.5]],
+            "best": {1: "min", "2": "min", 3: "min"}, "note": "ε = 1e-2",
+        }],
+        "plots": [{"title": "Error vs time", "file": "plots/error_vs_time.png", "caption": "log-log"}],
+        "references": [{"tier": "physical", "integrator": "path", "spp": 1024, "stderr": 0.0049,
+                        "seconds": 12.5, "notes": ["stopped on stderr"]}],
+        "reproduce": {"command": "shadecmp report seed-example-2 --set 'a=1' > out",
+                      "scene_text": '[camera]\nfov = 45  # <not a tag>\n'},
+        "environment": {"hardware": "2 CPU cores", "backend": "llvm_ad_rgb",
+                        "versions": {"mitsuba": "3.9.1", "drjit": "1.5.0"}},
+    }
+    write_report(folder, report, pixel_type=pixel_type)
+    return report
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("report")
+    build_report(folder)
+    return folder
+
+
+def text_files(folder: Path):
+    return [p for p in folder.rglob("*") if p.suffix in (".html", ".css", ".js")]
+
+
+class Links(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.links, self.ids, self.scripts = [], set(), 0
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        self.scripts += tag == "script"
+        if "id" in a:
+            self.ids.add(a["id"])
+        for name in ("src", "href", "srcset", "poster", "data"):
+            if a.get(name):
+                self.links.append((tag, name, a[name]))
+
+
+def parse(path: Path) -> Links:
+    p = Links()
+    p.feed(path.read_text("utf-8"))
+    return p
+
+
+def check_local(folder: Path, url: str, ids: set[str]) -> None:
+    if url.startswith("data:"):
+        return
+    if url.startswith("#"):
+        assert url[1:] in ids, f"in-page link {url} has no target"
+        return
+    parsed = urlparse(url)
+    assert not parsed.scheme and not parsed.netloc and not url.startswith("/"), \
+        f"expected a relative local path, found {url!r}"
+    assert (folder / unquote(parsed.path)).is_file(), f"{url!r} does not exist in {folder}"
+
+
+# ---- Static checks -----------------------------------------------------------------------
+
+def test_report_is_one_folder_with_page_assets_and_each_image_as_js_and_png(report_dir):
+    for rel in ("index.html", "assets/style.css", "assets/viewer.js"):
+        assert (report_dir / rel).is_file(), rel
+    for key in ("phong", "gouraud", "reference"):
+        assert (report_dir / "images" / f"{key}.js").stat().st_size > W * H * 3 * 4
+        assert (report_dir / "images" / f"{key}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p.name for p in report_dir.rglob(".tmp-*")], "temporary files left behind"
+
+
+def test_every_src_and_href_is_a_local_file_or_data_url(report_dir):
+    page = parse(report_dir / "index.html")
+    assert len(page.links) >= 10
+    for tag, attr, url in page.links:
+        check_local(report_dir, url, page.ids)
+    for css in report_dir.rglob("*.css"):
+        for url in re.findall(r"url\(\s*['\"]?([^'\")]+)", css.read_text()) + \
+                re.findall(r"@import\s+['\"]([^'\"]+)", css.read_text()):
+            check_local(css.parent, url, set())
+
+
+def test_nothing_reaches_the_network(report_dir):
+    for path in text_files(report_dir):
+        text = path.read_text("utf-8")
+        assert not re.search(r"https?:|//[a-z0-9.-]+\.[a-z]{2,}/", text, re.IGNORECASE), f"a URL in {path}"
+        if path.suffix == ".js":
+            assert not re.search(r"\bfetch\s*\(|XMLHttpRequest|\bimport\s*\(|WebSocket", text), path
+        if path.suffix in (".css", ".html"):
+            assert "@font-face" not in text and "@import" not in text, path
+
+
+def test_all_text_is_escaped(report_dir):
+    html = (report_dir / "index.html").read_text("utf-8")
+    assert "<script>alert" not in html and "<b>entirely" not in html and "<not a tag>" not in html
+    assert "&lt;script&gt;alert(&#34;title&#34;)&lt;/script&gt; &amp; friends" in html
+    assert "&lt;b&gt;entirely&lt;/b&gt;" in html and "&lt;not a tag&gt;" in html
+    assert parse(report_dir / "index.html").scripts == 3 + 1   # the three images and the viewer
+
+
+def png_pixels(data: bytes) -> np.ndarray:
+    """A small PNG decoder (8-bit RGB, filter 0) that checks every chunk's CRC."""
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, idat, ihdr = 8, b"", None
+    while pos < len(data):
+        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + n]
+        assert struct.unpack(">I", data[pos + 8 + n:pos + 12 + n])[0] == zlib.crc32(kind + body), kind
+        if kind == b"IHDR":
+            ihdr = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat += body
+        pos += 12 + n
+    w, h, depth, colour, _, _, interlace = ihdr
+    assert (depth, colour, interlace) == (8, 2, 0)
+    raw = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(h, 1 + 3 * w)
+    assert (raw[:, 0] == 0).all()
+    return raw[:, 1:].reshape(h, w, 3)
+
+
+def test_png_beside_each_image_is_its_srgb_encoding_at_exposure_0(report_dir):
+    phong = synthetic_images()[0]
+    got = png_pixels((report_dir / "images" / "phong.png").read_bytes())
+    want = np.floor(srgb_encode(phong) * 255 + 0.5).astype(np.uint8)
+    assert got.shape == (H, W, 3) and np.array_equal(got, want)
+    assert np.array_equal(srgb8(phong), want)
+    assert srgb8(np.float32([[[0.0, 0.0031308, 1.5]]])).tolist() == [[[0, 10, 255]]]
+    assert png_pixels((report_dir / "images" / "reference.png").read_bytes())[0, 0].tolist() == [0, 0, 0]
+
+
+def test_tables_mark_the_best_value_of_each_column_without_colour(report_dir):
+    html = (report_dir / "index.html").read_text("utf-8")
+    cells = re.findall(r'<td class="([^"]*)"[^>]*>(.*?)</td>', html, re.DOTALL)
+    best = [re.sub(r"<[^>]+>", "", body).strip() for cls, body in cells if "best" in cls.split()]
+    assert best == ["0.800 ★", "0.00400 ★ n.s.", "0.900 ★"]   # ms of flat; RMSE and ΔE00 of Phong
+    assert "<strong>0.00400</strong>" in html and 'title="below 3× noise"' in html
+    assert ">0.0310<" in html and ">4.20<" in html and ">1024<" in html and ">0.00490<" in html
+
+
+def test_numbers_given_as_text_keep_their_text_and_still_count_for_best(tmp_path):
+    write_report(tmp_path, {"title": "t", "tables": [{
+        "columns": ["mode", "ms"], "rows": [["a", "2.50e-01"], ["b", "1.5e-01"], ["c", "not reached"]],
+        "best": {1: "min"}}]})
+    html = (tmp_path / "index.html").read_text("utf-8")
+    assert "<strong>1.5e-01</strong>" in html and ">2.50e-01<" in html and ">not reached<" in html
+
+
+def test_only_sections_present_are_rendered_in_the_requested_order(tmp_path):
+    write_report(tmp_path, {"title": "t", "summary": ["one"], "tables": [],
+                            "reproduce": {"command": "shadecmp x"}, "sections_order": ["reproduce"]})
+    html = (tmp_path / "index.html").read_text("utf-8")
+    ids = re.findall(r'<section id="([a-z_]+)"', html)
+    assert ids == ["reproduce", "summary"]
+    assert 'id="viewer"' not in html and not (tmp_path / "images").exists()
+    with pytest.raises(ValueError, match="unknown section 'plot'"):
+        write_report(tmp_path, {"title": "t", "sections_order": ["plot"]})
+
+
+def test_bad_input_is_refused_with_what_was_expected(tmp_path):
+    a = np.zeros((H, W, 3), np.float32)
+    with pytest.raises(ValueError, match=r"one size for all images; expected \(24, 32, 3\), got \(24, 31, 3\)"):
+        write_report(tmp_path, {"title": "t", "images": [{"label": "a", "linear": a},
+                                                         {"label": "b", "linear": a[:, 1:]}]})
+    with pytest.raises(ValueError, match="file 'missing.png' not found"):
+        write_report(tmp_path, {"title": "t", "plots": [{"title": "p", "file": "missing.png"}]})
+    with pytest.raises(ValueError, match="outside the report folder"):
+        write_report(tmp_path, {"title": "t", "plots": [{"title": "p", "file": "../x.png"}]})
+    with pytest.raises(ValueError, match="row 0 has 1 cells, expected 2"):
+        write_report(tmp_path, {"title": "t", "tables": [{"columns": ["a", "b"], "rows": [[1]]}]})
+
+
+def test_index_links_each_report_with_its_summary_and_thumbnail(tmp_path):
+    for scene in ("scene-a", "scene-b"):
+        (tmp_path / scene).mkdir()
+        write_report(tmp_path / scene, {"title": scene, "images": [
+            {"key": "phong", "label": "Phong", "linear": synthetic_images()[0]}]})
+    path = write_index(tmp_path, [
+        {"title": "scene-a", "report": "scene-a/index.html", "summary": "Phong < wins",
+         "thumbnail": "scene-a/images/phong.png"},
+        {"title": "scene-b", "report": "scene-b", "thumbnail": "scene-b/images/phong.png"},
+    ])
+    assert path == os.path.join(tmp_path, "index.html")
+    page = parse(Path(path))
+    hrefs = [u for t, a, u in page.links if t == "a"]
+    assert hrefs == ["scene-a/index.html", "scene-b/index.html"]
+    for tag, attr, url in page.links:
+        check_local(tmp_path, url, page.ids)
+    assert "Phong &lt; wins" in Path(path).read_text("utf-8")
+    with pytest.raises(ValueError, match="not found"):
+        write_index(tmp_path, [{"title": "c", "report": "scene-c/index.html"}])
+    write_index(tmp_path, [{"name": "scene-b", "path": "scene-b/index.html", "thumbnail": None}])
+    assert parse(Path(path)).links[-1][2] == "scene-b/index.html"
+
+
+# ---- In a browser ------------------------------------------------------------------------
+
+CHROMIUM = next((shutil.which(n) for n in ("chromium", "chromium-browser") if shutil.which(n)), None)
+CHROMEDRIVER = shutil.which("chromedriver") or (os.path.exists("/usr/bin/chromedriver") and "/usr/bin/chromedriver")
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not CHROMIUM or not CHROMEDRIVER:
+        pytest.skip("the browser tests need Debian's chromium and chromedriver "
+                    f"(found chromium={CHROMIUM}, chromedriver={CHROMEDRIVER}): apt-get install chromium chromium-driver")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,1000",
+                "--disable-dev-shm-usage", "--no-first-run", "--disable-extensions",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync"):
+        opts.add_argument(arg)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
+    # An explicit driver path: Selenium Manager never runs (there is no network to download from).
+    driver = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=opts)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def open_report(driver, folder: Path):
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    driver.get_log("browser"), driver.get_log("performance")     # start both logs afresh
+    driver.get((folder / "index.html").as_uri())
+    WebDriverWait(driver, 15).until(
+        lambda d: d.execute_script("var v = document.getElementById('viewer'); return v && v.dataset.ready"))
+
+
+def pixel(driver, row, col):
+    return driver.execute_script(
+        "var d = document.getElementById('viewer-canvas').getContext('2d').getImageData(arguments[1], arguments[0], 1, 1).data;"
+        "return [d[0], d[1], d[2], d[3]];", row, col)
+
+
+def current(driver):
+    pressed = driver.execute_script(
+        "return Array.from(document.querySelectorAll('button.flip[aria-pressed=true] .flip-label')).map(e => e.textContent)")
+    label = driver.find_element("id", "viewer-current").text
+    return label, pressed
+
+
+def keys(driver, *ks):
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    chain = ActionChains(driver)
+    for k in ks:
+        chain.send_keys(k)
+    chain.perform()
+
+
+def test_page_opens_offline_without_console_messages_or_network_requests(browser, report_dir):
+    open_report(browser, report_dir)
+    console = [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
+    assert console == [], f"console errors/warnings from the page: {console}"
+    urls = [m["params"]["request"]["url"] for m in
+            (json.loads(e["message"])["message"] for e in browser.get_log("performance"))
+            if m["method"] == "Network.requestWillBeSent"]
+    assert any(u.endswith("/images/reference.js") for u in urls), f"the logs saw no image loads: {urls}"
+    assert [u for u in urls if not u.startswith(("file://", "data:"))] == []
+    # the console log is really being read: a warning of our own shows up
+    browser.execute_script("console.warn('probe')")
+    assert any("probe" in e["message"] for e in browser.get_log("browser"))
+
+
+def test_keys_1_to_9_flip_and_the_canvas_holds_the_srgb_encoding_of_the_linear_pixels(browser, report_dir):
+    open_report(browser, report_dir)
+    phong, gouraud, reference = synthetic_images()
+    assert current(browser) == ("1 Phong", ["Phong"])
+    for key, label, img in (("2", "Gouraud", gouraud), ("3", "Reference", reference), ("1", "Phong", phong)):
+        keys(browser, key)
+        assert current(browser) == (f"{key} {label}", [label])
+        for row, col in ((0, 31), (5, 10), (23, 0), (20, 30)):
+            assert pixel(browser, row, col) == expected_rgb8(img[row, col]) + [255], (label, row, col)
+    keys(browser, "9")                        # no ninth image: nothing changes
+    assert current(browser)[0] == "1 Phong"
+
+
+def test_exposure_is_applied_in_linear_space_before_srgb_encoding(browser, report_dir):
+    open_report(browser, report_dir)
+    phong = synthetic_images()[0]
+    keys(browser, "+", "+")                   # ½ EV each
+    assert browser.find_element("id", "viewer-exposure-value").text == "+1.0 EV"
+    assert browser.find_element("id", "viewer-exposure").get_attribute("value") == "1"
+    assert pixel(browser, 5, 10) == expected_rgb8(phong[5, 10], ev=1.0) + [255]
+    assert pixel(browser, 5, 10) != expected_rgb8(phong[5, 10]) + [255]
+    assert expected_rgb8(phong[5, 10], ev=1.0) == expected_rgb8(2 * phong[5, 10].astype(np.float64))
+    keys(browser, "2")                        # exposure stays when flipping
+    assert pixel(browser, 7, 7) == expected_rgb8(synthetic_images()[1][7, 7], ev=1.0) + [255]
+    browser.execute_script("var s = document.getElementById('viewer-exposure'); s.value = '-2.5';"
+                           "s.dispatchEvent(new Event('input'));")
+    assert pixel(browser, 7, 7) == expected_rgb8(synthetic_images()[1][7, 7], ev=-2.5) + [255]
+    keys(browser, "0")
+    assert browser.find_element("id", "viewer-exposure-value").text == "+0.0 EV"
+    assert pixel(browser, 7, 7) == expected_rgb8(synthetic_images()[1][7, 7]) + [255]
+
+
+def test_nan_pixels_show_the_marked_checker_and_the_legend_explains_it(browser, report_dir):
+    open_report(browser, report_dir)
+    keys(browser, "3")
+    assert pixel(browser, 0, 0) == list(NAN_A) + [255]      # square (0, 0) of the checker
+    assert pixel(browser, 3, 5) == list(NAN_B) + [255]      # square (0, 1)
+    assert pixel(browser, 10, 20) == list(NAN_B) + [255]    # one NaN channel: square (2, 5)
+    assert pixel(browser, 12, 12) == expected_rgb8([0.18] * 3) + [255]
+    legend = browser.find_element("css selector", ".legend").text
+    assert "NaN" in legend and "magenta" in legend
+    assert "33 NaN pixels" in browser.find_element("css selector", ".image-note:not([hidden])").text
+
+
+def test_clicking_a_label_flips(browser, report_dir):
+    open_report(browser, report_dir)
+    browser.find_element("css selector", 'button.flip[data-key="gouraud"]').click()
+    assert current(browser) == ("2 Gouraud", ["Gouraud"])
+    assert pixel(browser, 0, 0) == expected_rgb8(synthetic_images()[1][0, 0]) + [255]
+    browser.find_element("css selector", 'button.flip[data-key="phong"]').click()
+    assert current(browser) == ("1 Phong", ["Phong"])
+
+
+def test_zoom_buttons_wheel_and_drag_change_the_view_and_the_readout_names_the_pixel(browser, report_dir, tmp_path):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
+
+    open_report(browser, report_dir)
+    canvas = browser.find_element("id", "viewer-canvas")
+    browser.execute_script("document.getElementById('viewer').scrollIntoView()")
+    s = browser.execute_script("return shadecmpViewer.scale")
+    assert s >= 1 and canvas.value_of_css_property("image-rendering") == "pixelated"
+
+    # the readout under the mouse: row, column and the linear values of the current image
+    phong = synthetic_images()[0]
+    row, col = 5, 10
+    dx, dy = int((col + 0.5 - W / 2) * s), int((row + 0.5 - H / 2) * s)
+    ActionChains(browser).move_to_element_with_offset(canvas, dx, dy).perform()
+    text = browser.find_element("id", "viewer-readout").text
+    assert f"row {row}, col {col}" in text and "Phong" in text
+    assert f"R {float(phong[row, col, 0]):#.5g}  G {float(phong[row, col, 1]):#.5g}  B 0.20000" in text
+    keys(browser, "2")                        # flipping under a still mouse updates the readout
+    assert "Gouraud" in browser.find_element("id", "viewer-readout").text
+
+    shown = browser.find_element("id", "viewer-zoom-value").text
+    browser.find_element("id", "viewer-zoom-in").click()
+    s2 = browser.execute_script("return shadecmpViewer.scale")
+    assert s2 > s and browser.find_element("id", "viewer-zoom-value").text != shown
+    assert canvas.value_of_css_property("width") == f"{W * s2:g}px"
+
+    ActionChains(browser).scroll_from_origin(ScrollOrigin.from_element(browser.find_element("id", "viewer-viewport")),
+                                             0, -120).perform()
+    s3 = browser.execute_script("return shadecmpViewer.scale")
+    assert s3 > s2, "the wheel should zoom in"
+    keys(browser, "[")
+    assert browser.execute_script("return shadecmpViewer.scale") == s2
+
+    left = browser.execute_script("return parseFloat(document.getElementById('viewer-canvas').style.left)")
+    viewport = browser.find_element("id", "viewer-viewport")
+    ActionChains(browser).move_to_element(viewport).click_and_hold().move_by_offset(40, 0).release().perform()
+    assert browser.execute_script("return parseFloat(document.getElementById('viewer-canvas').style.left)") == left + 40
+
+    keys(browser, "f")
+    assert browser.execute_script("return shadecmpViewer.scale") == s
+
+    shot = tmp_path / "report.png"
+    assert browser.save_screenshot(str(shot))
+    data = shot.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_float16_pixels_decode_to_the_same_display(browser, tmp_path):
+    build_report(tmp_path, pixel_type="float16")
+    assert (tmp_path / "images" / "phong.js").stat().st_size < W * H * 3 * 4
+    open_report(browser, tmp_path)
+    phong16 = synthetic_images()[0].astype(np.float16)
+    for row, col in ((5, 10), (23, 31)):
+        assert pixel(browser, row, col) == expected_rgb8(phong16[row, col]) + [255]
+    keys(browser, "3")
+    assert pixel(browser, 0, 0) == list(NAN_A) + [255]
+    assert [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")] == []
