@@ -181,3 +181,12 @@ def test_cli_report_refuses_bad_arguments_in_one_line(args, message):
     r = run("report", "seed-example-2", *args) if args[0] != "nonexistent-scene" else run("report", *args)
     assert r.returncode == 2, r.stderr
     assert message in r.stderr and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_the_documented_example_script_runs(tmp_path):
+    script = os.path.join(os.path.dirname(__file__), "..", "examples", "gouraud_vs_phong.py")
+    r = subprocess.run([sys.executable, script, str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "Pareto front" in r.stdout and (tmp_path / "highlight.png").exists()
+    lines = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert lines[0].startswith("mode,level") and len(lines) == 1 + 3 * 7
