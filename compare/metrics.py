@@ -194,7 +194,7 @@ def _flip(x: np.ndarray, r: np.ndarray, m: np.ndarray, clamped: bool) -> tuple[n
 
 
 def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
-            eps: float = EPSILON, peak: float | None = None, flip: bool = True) -> dict:
+            eps: float = EPSILON, peak: float | None = None, flip: bool = True, ssim: bool = True) -> dict:
     """
     Compare an image with its reference over the compared pixels.
 
@@ -219,9 +219,10 @@ def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
     peak
         PSNR peak and SSIM ``data_range``. Default 1.0 when ``clamped``, else the
         reference's largest value over the compared pixels and channels.
-    flip
-        Compute FLIP (the slowest metric, ~0.4 s for 500 x 500); *False* leaves
-        ``flip_mean`` and FLIP's constants *None* (the report's sweeps).
+    flip, ssim
+        Compute FLIP (the slowest metric, ~0.4 s for 500 x 500) and SSIM (~0.1 s);
+        *False* leaves ``flip_mean`` / ``ssim`` and their constants *None* (the
+        report's sweeps).
 
     Returns
     -------
@@ -333,15 +334,17 @@ def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
     max_error = float(abs_d[k])
 
     # ---- SSIM --------------------------------------------------------------------------
-    x0 = np.where(m[..., None], x, 0.0)
-    r0 = np.where(m[..., None], r, 0.0)
     win_size = min(7, min(m.shape) - (1 - min(m.shape) % 2))  # largest odd size <= 7 that fits
-    if win_size >= 3:
+    if not ssim:
+        ssim_value, win_size = None, None
+    elif win_size >= 3:
+        x0 = np.where(m[..., None], x, 0.0)
+        r0 = np.where(m[..., None], r, 0.0)
         _, S = structural_similarity(x0, r0, win_size=win_size, channel_axis=2,
                                      data_range=peak, full=True)
-        ssim = float(np.mean(S[m]))
+        ssim_value = float(np.mean(S[m]))
     else:
-        ssim, win_size = None, None
+        ssim_value, win_size = None, None
 
     # ---- CIEDE2000 ---------------------------------------------------------------------
     dE = _delta_E_CIE2000(xs, rs)
@@ -375,7 +378,7 @@ def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
         "relmse": relmse,
         "smape": smape,
         "psnr": psnr,
-        "ssim": ssim,
+        "ssim": ssim_value,
         "de2000_mean": float(np.mean(dE)),
         "de2000_p95": float(np.percentile(dE, 95)),
         "de2000_above_jnd": float(np.mean(dE > JND_CIEDE2000)),
@@ -518,7 +521,7 @@ def compared_mask(coverage, reference_coverage, reference, objects=None, referen
 
 
 def error_maps(image, reference, mask=None, *, clamped: bool = True,
-               eps: float = EPSILON) -> dict[str, np.ndarray]:
+               eps: float = EPSILON, flip: bool = True) -> dict[str, np.ndarray]:
     """
     Per-pixel error maps of an image against its reference.
 
@@ -534,6 +537,8 @@ def error_maps(image, reference, mask=None, *, clamped: bool = True,
         *True*: LDR-FLIP on display-range images; *False*: HDR-FLIP.
     eps
         ε of the relative map.
+    flip
+        *False* leaves the FLIP map out (it is the slow one).
 
     Returns
     -------
@@ -556,11 +561,14 @@ def error_maps(image, reference, mask=None, *, clamped: bool = True,
     x, r, m = _prepare(image, reference, mask)
     de2000 = np.full(m.shape, np.nan)
     de2000[m] = _delta_E_CIE2000(x[m], r[m])
-    flip_map, _ = _flip(x, r, m, clamped)
     Y_x, Y_r = _luminance(x[m]), _luminance(r[m])
     relative = np.full(m.shape, np.nan)
     relative[m] = (Y_x - Y_r) / (np.abs(Y_r) + eps)
-    return {"de2000": de2000, "flip": np.where(m, flip_map, np.nan), "relative": relative}
+    maps = {"de2000": de2000, "relative": relative}
+    if flip:
+        flip_map, _ = _flip(x, r, m, clamped)
+        maps["flip"] = np.where(m, flip_map, np.nan)
+    return maps
 
 
 def write_error_map(path, values, *, title: str, label: str, cmap: str | None = None,
@@ -624,7 +632,7 @@ def write_error_map(path, values, *, title: str, label: str, cmap: str | None = 
         bad=(0.5, 0.5, 0.5, 1.0))
 
     # ---- Figure (no pyplot: no global state, no display) -------------------------------
-    figure = Figure(figsize=(6.4, 4.8), dpi=100, layout="constrained")
+    figure = Figure(figsize=(5.6, 4.2), dpi=90, layout="constrained")
     axes = figure.add_subplot()
     shown = axes.imshow(v, cmap=colormap, vmin=vmin, vmax=vmax, interpolation="nearest")
     axes.set_title(title)
@@ -638,7 +646,7 @@ def write_error_map(path, values, *, title: str, label: str, cmap: str | None = 
                                      suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            figure.savefig(f, format="png")
+            figure.savefig(f, format="png", pil_kwargs={"compress_level": 3})
         os.replace(temporary, path)
     except BaseException:
         try:

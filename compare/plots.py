@@ -30,7 +30,7 @@ def _save(fig, path: str) -> str:
     fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        fig.savefig(tmp, dpi=90, bbox_inches="tight", format="png", pil_kwargs={"compress_level": 3})
         os.replace(tmp, path)
     finally:
         plt.close(fig)

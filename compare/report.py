@@ -97,20 +97,20 @@ def _relative_map(folder, name, values, title, label, **kw):
 
 
 def _mode_table(rows, title, regions=("highlight",), note=""):
-    cols = ["mode", "level", "triangles", "shade ms (warm)", "first run s", "frame ms", "RMSE", "mean ΔE00",
+    cols = ["mode", "level", "triangles", "shade ms (warm)", "first run s", "frame ms", "setup s", "RMSE", "mean ΔE00",
             "p95 ΔE00", "share ΔE00 > 2.3", "FLIP", "SSIM", "silhouette px", "object edge px"]
     extra = [f"{r} ΔE00" for r in regions if any(f"{r}_de2000_mean" in x for x in rows)]
     cols += extra
     out = []
     for r in rows:
         out.append([MODE_LABELS.get(r["mode"], r["mode"]), r.get("level"), r.get("triangles"), r["shade_ms"],
-                    r["first_s"], r["frame_ms"], r["rmse"], r["de2000_mean"],
+                    r["first_s"], r["frame_ms"], r["setup_s"], r["rmse"], r["de2000_mean"],
                     r["de2000_p95"], r["de2000_above_jnd"], r["flip_mean"], r["ssim"],
                     r["silhouette_pixels"], r["object_edge_pixels"]]
                    + [r.get(f"{x.split()[0]}_de2000_mean") for x in extra])
-    best = {3: "min", 5: "min", 6: "min", 7: "min", 8: "min", 9: "min", 10: "min", 11: "max"}
+    best = {3: "min", 5: "min", 7: "min", 8: "min", 9: "min", 10: "min", 11: "min", 12: "max"}
     for k in range(len(extra)):
-        best[14 + k] = "min"
+        best[15 + k] = "min"
     return {"title": title, "columns": cols, "rows": out, "best": best, "note": note}
 
 
@@ -208,6 +208,9 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
     parent = os.path.dirname(os.path.abspath(out_dir)) or "."
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out_dir)}.partial-", dir=parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)    # mkdtemp's 0700 would outlive the rename
     levels = list(settings.levels) if settings.levels is not None else study.default_levels(scene, settings.quick)
     physical = "physical" in settings.tiers
     steps = 3 + len(levels) + (4 if physical else 0) + sum(len(v) for _, v in settings.sweeps)
@@ -230,8 +233,9 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
         _add_views(rep, tmp, extras, exact, settings.modes, suffix, scene.options.clamp, flip_maps=True)
         rep["tables"].append(_mode_table(own, "Shading error against the exact tier, at the scene's tessellation",
                                          note="Time: warm shading (median of 5, synchronised); first run includes "
-                                              "tracing and compiling (or Dr.Jit's kernel cache); frame = visibility "
-                                              "+ warm shading. Highlight: pixels where the exact specular term is "
+                                              "tracing and compiling (or Dr.Jit's kernel cache); frame = ray casting "
+                                              "+ warm shading with the acceleration structure kept (as GL keeps its "
+                                              "vertex buffers); setup = eye-space transform + its build. Highlight: pixels where the exact specular term is "
                                               "≥ 25 % of its maximum. Silhouette pixels are counted apart."))
         bar.update(1)
 
@@ -291,7 +295,7 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
             bar.update(1)
             model = study.model_error(exact, phys, scene.options.clamp)
             totals, _ = study.evaluate_modes(scene, phys, settings.modes, samples=settings.samples)
-            mm = error_maps(exact.image, phys.image, _compared(exact, phys), clamped=scene.options.clamp)
+            mm = error_maps(exact.image, phys.image, _compared(exact, phys), clamped=scene.options.clamp, flip=False)
             rep["error_maps"].append({"label": "Model error: exact vs physical, ΔE00",
                                       "file": _relative_map(tmp, "model-de2000.png", mm["de2000"],
                                                             title="exact vs physical", label="ΔE00", vmin=0)})
@@ -378,7 +382,7 @@ def _add_views(rep, folder, extras, exact, modes, suffix, clamped, flip_maps):
     """The modes' images for the viewer and their error maps against exact, one colour
     scale per kind of map for all modes of this level (so that they compare)."""
     images = extras["images"]
-    maps = {m: error_maps(images[m], exact.image, extras["mask"], clamped=clamped) for m in modes}
+    maps = {m: error_maps(images[m], exact.image, extras["mask"], clamped=clamped, flip=flip_maps) for m in modes}
 
     def top(kind, q=99.5, floor=1e-6):
         vals = np.concatenate([np.abs(mp[kind][np.isfinite(mp[kind])]) for mp in maps.values()])

@@ -95,7 +95,7 @@ def evaluate_modes(scene: lm.Scene, reference: ref_mod.Reference, modes: Sequenc
     ``<name>_rmse`` and ``<name>_de2000_mean`` over that region. Returns ``(rows, extras)``;
     with ``keep_images``, ``extras`` holds ``images`` (mode → (H, W, 3) linear image),
     ``mask`` (the compared pixels) and ``coverage`` (the local model's). ``flip=False``
-    skips FLIP (the slowest metric; sweeps).
+    skips FLIP and SSIM (the slowest metrics; sweeps).
     """
     vis = lm.visibility(scene, samples)
     mask = compared_mask(vis.coverage, reference.coverage, reference.image, vis.objects, reference.objects)
@@ -105,7 +105,7 @@ def evaluate_modes(scene: lm.Scene, reference: ref_mod.Reference, modes: Sequenc
     for mode in modes:
         timing, colour = time_mode(scene, vis, mode, precision, runs)
         img = lm.resolve(vis, colour)
-        m = metrics(img, reference.image, reference.variance, mask, clamped=clamped, flip=flip)
+        m = metrics(img, reference.image, reference.variance, mask, clamped=clamped, flip=flip, ssim=flip)
         row = {"scene": scene.name, "mode": mode, "level": _level(scene), "triangles": len(vis.geometry.faces),
                "reference": reference.tier, "precision": precision, "samples": samples,
                **timing, **_errors(m), "silhouette_pixels": sil["mismatch_pixels"],
@@ -113,7 +113,7 @@ def evaluate_modes(scene: lm.Scene, reference: ref_mod.Reference, modes: Sequenc
         for name, region in (regions or {}).items():
             sub = mask & region
             if sub.any():
-                rm = metrics(img, reference.image, reference.variance, sub, clamped=clamped, flip=False)
+                rm = metrics(img, reference.image, reference.variance, sub, clamped=clamped, flip=False, ssim=False)
                 row[f"{name}_rmse"], row[f"{name}_de2000_mean"] = rm["rmse"], rm["de2000_mean"]
                 row[f"{name}_pixels"] = rm["pixels"]
         rows.append(row)
@@ -126,7 +126,7 @@ def tessellation_sweep(scene: lm.Scene, levels: Iterable[int] | None = None, mod
                        reference: ref_mod.Reference | None = None, regions: dict | None = None,
                        progress=None, **kw) -> list[dict]:
     """Every mode at every tessellation level, against one reference (default: exact),
-    without FLIP (``flip_mean`` None: it would dominate the sweep's time).
+    without FLIP and SSIM (None: they would dominate the sweep's time).
 
     The references do not depend on the tessellation (the exact tier uses the true
     surfaces), so one reference serves every level. ``progress``: an optional callable
@@ -247,8 +247,9 @@ def path_tracer_curve(scene: lm.Scene, converged: ref_mod.Reference, spp_levels:
     """The physical renderer's own error against a longer-converged physical reference,
     at increasing spp, with its run time: the equal-time view's curve.
 
-    Each point is rendered with a seed the converged reference does not use, uncached,
-    and timed. ``rmse_debiased`` removes the converged reference's own noise.
+    Each point is rendered with a seed the converged reference does not use and timed end
+    to end when rendered (a point from the disk cache keeps the time of its render).
+    ``rmse_debiased`` removes the converged reference's own noise.
     """
     if spp_levels is None:
         top = max(2, (converged.spp or 2) // 4)
@@ -258,8 +259,9 @@ def path_tracer_curve(scene: lm.Scene, converged: ref_mod.Reference, spp_levels:
     rows = []
     for k, spp in enumerate(spp_levels):
         r = ref_mod.render(scene, "physical", spp=int(spp), seed=converged.seed + 7919 * (k + 1),
-                           samples=converged.samples, cache=False, progress=False)
-        m = metrics(r.image, converged.image, converged.variance, mask, clamped=scene.options.clamp, flip=False)
+                           samples=converged.samples, progress=False)
+        m = metrics(r.image, converged.image, converged.variance, mask, clamped=scene.options.clamp, flip=False,
+                    ssim=False)
         rows.append({"mode": "path tracer", "spp": int(spp), "seconds": r.seconds, "frame_ms": r.seconds * 1e3,
                      **_errors(m), "rmse_debiased": _debiased_rmse(m["rmse"], m.get("noise_rmse"))})
         if progress:

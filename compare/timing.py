@@ -6,7 +6,8 @@ A mode's *shading* time is the median of several warm calls of
 trace still paid, as a user pays it); its *first-run* time is the first call (tracing plus
 compiling, or loading from Dr.Jit's kernel cache in ``~/.drjit``); *visibility* is the
 ray-casting pass (acceleration structure built included); a *frame* is visibility + warm
-shading. Times in seconds unless the key ends in ``_ms``.
+shading, with the acceleration structure kept between frames as a GL program keeps its
+vertex buffers (its build is ``setup_s``). Times in seconds unless the key ends in ``_ms``.
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ def time_mode(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: s
     """Time :func:`localmodel.shade` for one mode; returns ``(timing, colour)``.
 
     ``timing``: ``first_s`` (first call), ``shade_ms`` (median of ``runs`` warm calls),
-    ``shade_ms_min``, ``shade_ms_max``, ``runs``, ``visibility_s`` (of ``vis``) and
-    ``frame_ms`` (visibility + warm shading). ``colour`` is the last call's result.
+    ``shade_ms_min``, ``shade_ms_max``, ``runs``, ``visibility_s`` (the ray-casting pass
+    of ``vis``), ``setup_s`` (its eye-space transform and acceleration-structure build, 0
+    when kept from an earlier pass) and ``frame_ms`` (ray casting + warm shading). ``colour`` is the last call's result.
     """
     t0 = time.perf_counter()
     colour = lm.shade(scene, vis, mode, precision)
@@ -47,7 +49,8 @@ def time_mode(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: s
         warm.append(time.perf_counter() - t0)
     med = statistics.median(warm) * 1e3
     return {"first_s": first, "shade_ms": med, "shade_ms_min": min(warm) * 1e3, "shade_ms_max": max(warm) * 1e3,
-            "runs": runs, "visibility_s": vis.seconds, "frame_ms": vis.seconds * 1e3 + med}, colour
+            "runs": runs, "visibility_s": vis.seconds, "setup_s": vis.setup_seconds,
+            "frame_ms": vis.seconds * 1e3 + med}, colour
 
 
 def _cpu_name() -> str:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -97,8 +98,29 @@ class EyeGeometry:
         return {**self._device[T.name], **self.indices()}
 
 
-def eye_geometry(scene: Scene) -> EyeGeometry:
-    """Transform every object of ``scene`` to eye space (float64)."""
+_KEPT: OrderedDict[str, EyeGeometry] = OrderedDict()
+KEEP_GEOMETRIES = 2
+"""Eye geometries (with their device arrays and Mitsuba acceleration structure) kept for
+reuse by :func:`eye_geometry`, most recently used first out last, as a GL program keeps its
+vertex buffers between frames."""
+
+
+def eye_geometry(scene: Scene, reuse: bool = True) -> EyeGeometry:
+    """Every object of ``scene`` in eye space (float64), reused while the camera and the
+    geometry stay the same (``reuse=False`` builds a new one and keeps nothing)."""
+    key = geometry_key(scene)
+    if reuse and key in _KEPT:
+        _KEPT.move_to_end(key)
+        return _KEPT[key]
+    geo = _eye_geometry(scene, key)
+    if reuse:
+        _KEPT[key] = geo
+        while len(_KEPT) > KEEP_GEOMETRIES:
+            _KEPT.popitem(last=False)
+    return geo
+
+
+def _eye_geometry(scene: Scene, key: str) -> EyeGeometry:
     view = scene.camera.view
     P, N, F, fo, vo = [], [], [], [], []
     base = 0
@@ -118,7 +140,7 @@ def eye_geometry(scene: Scene) -> EyeGeometry:
     front = np.einsum("ij,ij->i", cross, p[:, 0]) <= 0.0
     length = np.linalg.norm(cross, axis=1, keepdims=True)
     fn = np.divide(cross, length, out=np.zeros_like(cross), where=length > 0)
-    return EyeGeometry(P, N, F, np.concatenate(fo), np.concatenate(vo), front, fn, key=geometry_key(scene))
+    return EyeGeometry(P, N, F, np.concatenate(fo), np.concatenate(vo), front, fn, key=key)
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,7 +157,8 @@ class VisibilityBuffer:
     b1, b2 : Float       barycentrics of vertices 1 and 2 (vertex 0 has 1 − b1 − b2)
     depth : Float        distance along −z in eye space (−z_eye), scene units
     object : UInt32      object index
-    seconds : float      wall time of the pass (synchronised)
+    seconds : float      wall time of the ray-casting pass (synchronised)
+    setup_seconds : float  eye-space transform + acceleration structure build (0: kept)
     """
 
     width: int
@@ -149,6 +172,7 @@ class VisibilityBuffer:
     depth: object
     object: object
     seconds: float
+    setup_seconds: float = 0.0
 
     @cached_property
     def objects(self) -> np.ndarray:
@@ -197,6 +221,13 @@ def pixel_rays(camera, samples: int = 1):
 
 
 def _mitsuba_scene(geo: EyeGeometry):
+    """The geometry's Mitsuba scene (acceleration structure), built once per geometry."""
+    if "mitsuba" not in geo._device:
+        geo._device["mitsuba"] = _build_mitsuba_scene(geo)
+    return geo._device["mitsuba"]
+
+
+def _build_mitsuba_scene(geo: EyeGeometry):
     mesh = mi.Mesh("shadecmp", len(geo.positions), len(geo.faces), has_vertex_normals=False)
     params = mi.traverse(mesh)
     params["vertex_positions"] = jit.Float(np.ascontiguousarray(geo.positions, dtype=np.float32).ravel())
@@ -214,13 +245,20 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     samples : int
         k for a k×k stratified grid per pixel (1: pixel centres, as GL samples).
     geometry : EyeGeometry, optional
-        Reuse an already transformed geometry (``eye_geometry(scene)``).
+        Reuse an already transformed geometry (``eye_geometry(scene)``); by default the
+        last geometries are kept and reused while camera and objects stay the same.
+
+    ``seconds`` of the result is the ray-casting pass; ``setup_seconds`` the transform to
+    eye space and the acceleration structure's build (0 when they were kept).
     """
     if samples < 1:
         raise ValueError(f"samples must be >= 1 (got {samples})")
-    t0 = time.perf_counter()
+    t_setup = time.perf_counter()
     geo = geometry if geometry is not None else eye_geometry(scene)
     mscene = _mitsuba_scene(geo)
+    dr.sync_thread()
+    t0 = time.perf_counter()
+    setup = t0 - t_setup
     o, d, tmax = pixel_rays(scene.camera, samples)
     pi = mscene.ray_intersect_preliminary(mi.Ray3f(o, d, tmax))
     valid = pi.is_valid()
@@ -234,4 +272,4 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     dr.eval(fields_)
     dr.sync_thread()
     return VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
-                            geometry=geo, seconds=time.perf_counter() - t0, **fields_)
+                            geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=setup, **fields_)

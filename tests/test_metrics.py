@@ -431,7 +431,7 @@ def test_write_error_map_writes_a_readable_png_with_grey_for_nan(tmp_path):
         return int(grey.sum())
 
     image = matplotlib.image.imread(path)
-    assert image.shape == (480, 640, 4)
+    assert image.shape == (378, 504, 4)   # 5.6 x 4.2 in at 90 dpi
     # half the map is NaN: tens of thousands of grey pixels; without NaN only antialiased text
     assert grey_pixels(path) > 5000
     assert grey_pixels(full) < 500
@@ -441,7 +441,7 @@ def test_write_error_map_symmetric_draws_a_signed_map(tmp_path):
     values = np.linspace(-0.3, 0.1, 16).reshape(4, 4)
     path = write_error_map(tmp_path / "relative.png", values, title="relative luminance",
                            label="(Y − Y_ref) / (|Y_ref| + ε)", symmetric=True)
-    assert matplotlib.image.imread(path).shape == (480, 640, 4)
+    assert matplotlib.image.imread(path).shape == (378, 504, 4)
 
 
 def test_write_error_map_into_a_missing_folder_raises_and_leaves_nothing(tmp_path):
