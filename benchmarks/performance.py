@@ -1,0 +1,305 @@
+"""shadecmp against Mesa's llvmpipe and numpy, side by side in one run: ratios, not absolutes.
+
+    python benchmarks/performance.py [--quick]
+
+Every timing is the median of several runs, each ended by ``dr.sync_thread()`` (Dr.Jit)
+or by ``glReadPixels`` (GL); first runs (compilation, GL's shader generation) are excluded
+and reported apart. Absolute times on a shared 2-core machine mean little: read the ratios.
+
+1. A frame of seed-example-2 with a second light (500×500, the 400×400 sphere: 159,602
+   vertices, 319,200 triangles, plus the 10×10 marker), in gouraud, flat and phong:
+   shadecmp's ray casting + shading + transfer to numpy, with the acceleration structure
+   kept between frames as a GL program keeps its vertex buffers; Mesa llvmpipe's
+   fixed-function pipeline drawing the same triangles from vertex buffer objects with
+   ``glReadPixels`` of the RGBA float image; and shadecmp re-shading a cached visibility
+   buffer (the sweep case).
+2. Per-pixel Phong at 1024² with 8 lights: shadecmp's lighting kernel against a
+   straightforward numpy float32 implementation of the same equations on the same points.
+3. The lighting kernel's throughput in light evaluations per second (points × lights) for
+   1 and 8 lights at 1024², float32 and float64, against an estimate of this machine's peak
+   from the kernel's own floating-point operation count.
+4. ``shadecmp report seed-example-2`` end to end, cold (empty reference cache) and warm.
+5. Peak resident memory of rendering seed-example-1 (the 800×800 torus, 1.28 M triangles)
+   at 512² in all three modes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import localmodel as lm
+from localmodel._platform import dr, jit
+from localmodel.lighting import LightingSetup, light, precision_types
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "tests"))   # the GL oracle lives with the tests
+
+
+def median_time(fn, runs):
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def two_light_scene(name="seed-example-2"):
+    scene = lm.load_scene(name)
+    doc = scene.document
+    doc["lights"].append({"position": [-2.0, 1.0, 1.0, 0.0], "diffuse": [0.3, 0.3, 0.4],
+                          "specular": [0.5, 0.5, 0.5]})
+    return scene.edited(doc)
+
+
+# ---- 1. Frames ---------------------------------------------------------------------------
+
+def shadecmp_frame(scene, mode, runs):
+    def frame():
+        vis = lm.visibility(scene)
+        return lm.resolve(vis, lm.shade(scene, vis, mode))
+    first = median_time(frame, 1)   # builds the acceleration structure, compiles
+    return median_time(frame, runs), first
+
+
+def shadecmp_reshade(scene, mode, runs):
+    vis = lm.visibility(scene)
+    return median_time(lambda: lm.resolve(vis, lm.shade(scene, vis, mode)), runs)
+
+
+def mesa_frames(scene, modes, runs):
+    """Median llvmpipe frame per mode: clear, lights, draw from VBOs, glReadPixels."""
+    import gl_oracle
+    ok, why = gl_oracle.gl_available()
+    if not ok:
+        return None, why
+    from OpenGL import GL
+
+    cam = scene.camera
+    W, H, view = cam.width, cam.height, cam.view
+    out = {}
+    with gl_oracle._framebuffer(W, H, scene.options.clamp):
+        buffers = []
+        for obj in scene.objects:                 # vertex buffers, uploaded once
+            vbo = GL.glGenBuffers(3)
+            m = obj.mesh
+            for b, arr, target in ((vbo[0], m.positions, GL.GL_ARRAY_BUFFER), (vbo[1], m.normals, GL.GL_ARRAY_BUFFER),
+                                   (vbo[2], m.faces, GL.GL_ELEMENT_ARRAY_BUFFER)):
+                data = np.ascontiguousarray(arr, dtype=np.uint32 if target == GL.GL_ELEMENT_ARRAY_BUFFER else np.float32)
+                GL.glBindBuffer(target, b)
+                GL.glBufferData(target, data.nbytes, data, GL.GL_STATIC_DRAW)
+            buffers.append((obj, vbo, m.faces.size))
+
+        def frame(mode):
+            GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
+            GL.glMatrixMode(GL.GL_PROJECTION)
+            GL.glLoadMatrixd(np.ascontiguousarray(cam.projection.T))
+            GL.glShadeModel(GL.GL_FLAT if mode == "flat" else GL.GL_SMOOTH)
+            GL.glLightModelfv(GL.GL_LIGHT_MODEL_AMBIENT, gl_oracle._f4(scene.light_model.ambient))
+            GL.glLightModeli(GL.GL_LIGHT_MODEL_LOCAL_VIEWER, int(scene.light_model.local_viewer))
+            GL.glMatrixMode(GL.GL_MODELVIEW)
+            for i, li in enumerate(scene.lights):
+                L = GL.GL_LIGHT0 + i
+                GL.glEnable(L)
+                GL.glLoadMatrixd(np.ascontiguousarray(li.modelview(view).T))
+                GL.glLightfv(L, GL.GL_POSITION, gl_oracle._f4(li.position))
+                for pname, v in ((GL.GL_AMBIENT, li.ambient), (GL.GL_DIFFUSE, li.diffuse), (GL.GL_SPECULAR, li.specular)):
+                    GL.glLightfv(L, pname, gl_oracle._f4(v))
+            GL.glEnableClientState(GL.GL_VERTEX_ARRAY)
+            GL.glEnableClientState(GL.GL_NORMAL_ARRAY)
+            for obj, vbo, count in buffers:
+                GL.glLoadMatrixd(np.ascontiguousarray(obj.modelview(view).T))
+                if obj.lit:
+                    GL.glEnable(GL.GL_LIGHTING)
+                    gl_oracle._set_material(GL.GL_FRONT_AND_BACK, obj.material)
+                else:
+                    GL.glDisable(GL.GL_LIGHTING)
+                    GL.glColor4f(*gl_oracle._f4(obj.color))
+                GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo[0])
+                GL.glVertexPointer(3, GL.GL_FLOAT, 0, None)
+                GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo[1])
+                GL.glNormalPointer(GL.GL_FLOAT, 0, None)
+                GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, vbo[2])
+                GL.glDrawElements(GL.GL_TRIANGLES, count, GL.GL_UNSIGNED_INT, None)
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+            GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, 0)
+            return gl_oracle._read_rgba(W, H)
+
+        for mode in modes:
+            first = median_time(lambda: frame(mode), 1)
+            out[mode] = (median_time(lambda: frame(mode), runs), first)
+        for _, vbo, _ in buffers:
+            GL.glDeleteBuffers(3, vbo)
+    return out, gl_oracle.gl_info()
+
+
+# ---- 2. and 3. The lighting kernel ---------------------------------------------------------
+
+def lit_points(n_lights, size=1024, seed=0):
+    """A scene with ``n_lights`` positional lights and ``size²`` points on a unit sphere
+    facing the eye, with their normals (float64 numpy)."""
+    rng = np.random.default_rng(seed)
+    lights = [{"position": [float(np.cos(a)) * 3, float(np.sin(a)) * 3, 2.0, 1.0], "diffuse": [0.3, 0.3, 0.3],
+               "specular": [0.4, 0.4, 0.4], "ambient": [0.02, 0.02, 0.02], "attenuation": [1.0, 0.05, 0.01]}
+              for a in np.linspace(0, 2 * np.pi, n_lights, endpoint=False)]
+    scene = lm.load_scene({"lights": lights, "light_model": {"local_viewer": True},
+                           "objects": [{"shape": "sphere", "material": {"specular": [0.8, 0.8, 0.8],
+                                                                         "shininess": 40.0}}]})
+    u = rng.uniform(-0.9, 0.9, (size * size, 2))
+    z = np.sqrt(np.maximum(1 - (u ** 2).sum(1), 0.0))
+    n = np.c_[u, z]
+    V = n + np.array([0.0, 0.0, -4.0])
+    return scene, V, n
+
+
+def numpy_phong_f32(V, n, scene):
+    """The straightforward numpy float32 implementation: OpenGL's equation, all lights."""
+    V = V.astype(np.float32)
+    n = n.astype(np.float32)
+    m = scene.objects[0].material
+    a_m, d_m, s_m = (np.array(getattr(m, k)[:3], np.float32) for k in ("ambient", "diffuse", "specular"))
+    c = np.broadcast_to(a_m * np.array(scene.light_model.ambient[:3], np.float32), V.shape).copy()
+    E = -V / np.linalg.norm(V, axis=1, keepdims=True)
+    view = scene.camera.view
+    for li in scene.lights:
+        p = li.eye_position(view).astype(np.float32)
+        VP = p[:3] / p[3] - V
+        d = np.linalg.norm(VP, axis=1)
+        L = VP / d[:, None]
+        k0, k1, k2 = li.attenuation
+        att = 1.0 / (k0 + k1 * d + k2 * d * d)
+        nL = np.einsum("ij,ij->i", n, L)
+        h = L + E
+        h /= np.linalg.norm(h, axis=1, keepdims=True)
+        nh = np.maximum(np.einsum("ij,ij->i", n, h), 0)
+        spec = np.where(nL > 0, nh ** np.float32(m.shininess), 0)
+        a_i, d_i, s_i = (np.array(getattr(li, k)[:3], np.float32) for k in ("ambient", "diffuse", "specular"))
+        c += att[:, None] * (a_m * a_i + np.maximum(nL, 0)[:, None] * d_m * d_i + spec[:, None] * s_m * s_i)
+    return np.clip(c, 0, 1)
+
+
+def kernel(scene, V, n, precision):
+    T = precision_types(precision)
+    setup = LightingSetup(scene, T)
+    m = setup.uniform_material(scene.objects[0].material)
+    Vj = T.Array3(*(T.Float(np.ascontiguousarray(V[:, k], T.np)) for k in range(3)))
+    nj = T.Array3(*(T.Float(np.ascontiguousarray(n[:, k], T.np)) for k in range(3)))
+    dr.eval(Vj, nj)
+
+    def run():
+        p, s = light(Vj, nj, m, setup)
+        dr.eval(p)
+        dr.sync_thread()
+        return p
+    return run
+
+
+def flops_per_lane(run):
+    """Floating-point operations per lane in the kernel's LLVM IR (one evaluation of all
+    lights at one point), counting an FMA as 2 and vector widths out."""
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+        dr.kernel_history()
+        run()
+        hist = dr.kernel_history((dr.KernelType.JIT,))
+    ir = "".join(k["ir"].getvalue() for k in hist if "ir" in k)
+    ops = 0
+    for m in re.finditer(r"= (fadd|fsub|fmul|fdiv|fneg|call <\d+ x (?:float|double)> @llvm\.(fma|sqrt|fabs|minnum|maxnum|"
+                         r"minimum|maximum|log2|exp2|pow))", ir):
+        ops += 2 if m.group(2) == "fma" else 1
+    width = re.search(r"<(\d+) x (?:float|double)>", ir)
+    return ops, int(width.group(1)) if width else 1
+
+
+# ---- 4. and 5. End to end, memory ---------------------------------------------------------
+
+def report_times():
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "SHADECMP_CACHE": os.path.join(tmp, "cache")}
+        cmd = [sys.executable, "-m", "compare.cli", "report", "seed-example-2", "-o", os.path.join(tmp, "r")]
+        out = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, env=env, check=True, capture_output=True)
+            out.append(time.perf_counter() - t0)
+    return out
+
+
+RSS_SCRIPT = """
+import resource, localmodel as lm
+s = lm.load_scene("seed-example-1")
+doc = s.document
+doc["camera"]["width"] = doc["camera"]["height"] = 512
+s = s.edited(doc)
+for mode in lm.MODES:
+    lm.render(s, mode)
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def peak_rss_gib():
+    r = subprocess.run([sys.executable, "-c", RSS_SCRIPT], check=True, capture_output=True, text=True)
+    return int(r.stdout.split()[-1]) / 2 ** 20
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer runs, skip the report and the memory test")
+    args = ap.parse_args()
+    runs = 5 if args.quick else 15
+    print(f"# shadecmp {lm.__version__}, {os.cpu_count()} cores; medians of {runs} runs\n")
+
+    scene = two_light_scene()
+    tris = sum(len(o.mesh.faces) for o in scene.objects)
+    print(f"## 1. Frame: seed-example-2 + a second light, {scene.camera.width}x{scene.camera.height}, {tris} triangles")
+    mesa, info = mesa_frames(scene, ("gouraud", "flat"), runs)
+    print(f"   Mesa: {info}")
+    for mode in ("gouraud", "flat", "phong"):
+        ours, first = shadecmp_frame(scene, mode, runs)
+        reshade = shadecmp_reshade(scene, mode, runs)
+        line = f"   {mode:8s} shadecmp frame {ours * 1e3:7.1f} ms (first {first:5.2f} s), re-shade {reshade * 1e3:6.1f} ms"
+        if mesa and mode in mesa:
+            g, g_first = mesa[mode]
+            line += (f" | llvmpipe frame {g * 1e3:7.1f} ms (first {g_first:5.2f} s) | frame ratio shadecmp/Mesa "
+                     f"{ours / g:5.2f} (target <= 0.5), Mesa/re-shade {g / reshade:5.1f}x (target >= 20)")
+        print(line)
+
+    print("\n## 2./3. Lighting kernel, 1024² points")
+    for n_lights in (1, 8):
+        sc, V, n = lit_points(n_lights)
+        for precision in ("float32", "float64"):
+            run = kernel(sc, V, n, precision)
+            run()
+            t = median_time(run, runs)
+            ops, width = flops_per_lane(run)
+            evals = V.shape[0] * n_lights / t
+            line = (f"   {n_lights} light{'s' if n_lights > 1 else ' '} {precision}: {t * 1e3:7.2f} ms, "
+                    f"{evals:.3g} light evaluations/s, {ops / n_lights:.0f} flops per evaluation (IR, {width} lanes)")
+            if precision == "float32":
+                # Peak: cores x 2.6 GHz x lanes x 2 (FMA) x 2 FMA units.
+                peak_flops = (os.cpu_count() or 1) * 2.6e9 * width * 2 * 2
+                peak_evals = peak_flops / (ops / n_lights)
+                line += f"; peak estimate {peak_evals:.3g}/s -> {evals / peak_evals:.0%} of it"
+            print(line)
+        if n_lights == 8:
+            t_np = median_time(lambda: numpy_phong_f32(V, n, sc), max(3, runs // 5))
+            t_ours = median_time(kernel(sc, V, n, "float32"), runs)
+            print(f"   numpy float32, 8 lights: {t_np * 1e3:7.1f} ms ({V.shape[0] * 8 / t_np:.3g} evaluations/s) -> "
+                  f"shadecmp is {t_np / t_ours:.0f}x faster (target >= 100)")
+
+    if not args.quick:
+        cold, warm = report_times()
+        print(f"\n## 4. shadecmp report seed-example-2: cold {cold:.1f} s (target < 60), warm {warm:.1f} s (target < 10)")
+        print(f"\n## 5. Peak RSS, seed-example-1 at 512², three modes: {peak_rss_gib():.2f} GiB (target < 2)")
+
+
+if __name__ == "__main__":
+    main()
