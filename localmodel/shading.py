@@ -36,7 +36,8 @@ def interpolate(attr, vis: VisibilityBuffer, T):
     """Perspective-correct interpolation of a per-vertex attribute at every sample.
 
     ``attr`` is an Array3 with one value per vertex of ``vis.geometry``; the result has one
-    value per sample: (1 − b1 − b2)·a0 + b1·a1 + b2·a2 for the sample's triangle.
+    value per sample of ``vis`` (a :class:`VisibilityBuffer`, or its ``covered`` samples):
+    (1 − b1 − b2)·a0 + b1·a1 + b2·a2 for the sample's triangle.
     """
     f = vis.geometry.device(T)["faces"]
     a0, a1, a2 = (dr.gather(type(attr), attr, dr.gather(jit.UInt32, fk, vis.prim), vis.valid) for fk in f)
@@ -92,6 +93,9 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
         raise ValueError("the visibility buffer was computed for another geometry or camera; "
                          "compute it again with localmodel.visibility(scene)")
     T = precision_types(precision)
+    vis = vis.covered                     # shade the covered samples only, scatter back below
+    if vis.count == 0:
+        return dr.zeros(T.Array3, vis.total)
     setup = LightingSetup(scene, T)
     g = vis.geometry.device(T)
     mats = _Materials(scene, setup)
@@ -118,6 +122,9 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
         per_side = []
         for m, n in sides:
             primary, secondary = light(P, n, m, setup)
+            # One kernel for all vertex colours: gathering from unevaluated components
+            # would evaluate (and recompute) each component in a kernel of its own.
+            dr.eval(primary, secondary)
             if mode == "gouraud":
                 per_side.append([None if c is None else interpolate(c, vis, T) for c in (primary, secondary)])
             else:
@@ -130,7 +137,10 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
             primary = dr.select(front, primary, pb)
             secondary = None if secondary is None else dr.select(front, secondary, sb)
 
-    return _finish(scene, color_sum(primary, secondary, scene.options.clamp), vis.object, vis.valid, T)
+    c = _finish(scene, color_sum(primary, secondary, scene.options.clamp), vis.object, vis.valid, T)
+    out = dr.zeros(T.Array3, vis.total)
+    dr.scatter(out, c, vis.index)
+    return out
 
 
 def _light_points(V, n, index, front, mats: _Materials, setup: LightingSetup):

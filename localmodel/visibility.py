@@ -28,7 +28,8 @@ import numpy as np
 from ._platform import dr, jit, mi, to_jit
 from .scene import Scene
 
-__all__ = ["EyeGeometry", "VisibilityBuffer", "eye_geometry", "geometry_key", "visibility", "pixel_rays"]
+__all__ = ["EyeGeometry", "VisibilityBuffer", "CoveredSamples", "eye_geometry", "geometry_key", "visibility",
+           "pixel_rays", "pixel_objects"]
 
 
 def geometry_key(scene: Scene) -> str:
@@ -175,6 +176,18 @@ class VisibilityBuffer:
     setup_seconds: float = 0.0
 
     @cached_property
+    def covered(self) -> "CoveredSamples":
+        """The covered samples alone (gathered once): shading works on these and scatters
+        the result back, so uncovered background costs nothing."""
+        index = dr.compress(self.valid)
+        count = dr.width(index)
+        fields_ = dict(prim=dr.gather(jit.UInt32, self.prim, index), b1=dr.gather(jit.Float, self.b1, index),
+                       b2=dr.gather(jit.Float, self.b2, index), object=dr.gather(jit.UInt32, self.object, index))
+        dr.eval(index, fields_)
+        return CoveredSamples(geometry=self.geometry, index=index, count=count, total=dr.width(self.valid),
+                              **fields_)
+
+    @cached_property
     def objects(self) -> np.ndarray:
         """(height, width) int: the object every sample of a pixel hits; −1 none, −2 several
         or partly covered (see :func:`pixel_objects`)."""
@@ -185,6 +198,23 @@ class VisibilityBuffer:
         """(height, width) float: the covered fraction of each pixel."""
         v = np.array(self.valid, dtype=np.float64)
         return v.reshape(self.height, self.width, self.samples ** 2).mean(axis=2)
+
+
+@dataclass(frozen=True, eq=False)
+class CoveredSamples:
+    """The covered samples of a :class:`VisibilityBuffer`, compacted: ``index`` (UInt32,
+    into the full sample order) and the same fields as the buffer, one per covered
+    sample; ``valid`` is True for all of them."""
+
+    geometry: EyeGeometry
+    index: object
+    prim: object
+    b1: object
+    b2: object
+    object: object
+    count: int
+    total: int
+    valid: bool = True
 
 
 def pixel_objects(valid: np.ndarray, obj: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
