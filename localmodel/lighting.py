@@ -37,7 +37,8 @@ import numpy as np
 from ._platform import dr, jit, to_jit
 from .scene import Light, Material, Scene
 
-__all__ = ["Precision", "precision_types", "MaterialArrays", "LightingSetup", "light", "color_sum"]
+__all__ = ["Precision", "precision_types", "MaterialArrays", "LightingSetup", "light", "color_sum",
+           "unit_normal", "cos_cutoff", "normal_bound"]
 
 Precision = str  # "float32" | "float64"
 
@@ -78,43 +79,117 @@ class MaterialArrays:
 class _LightTerms:
     """One light in eye space, with the facts that decide which code is traced."""
 
-    def __init__(self, light: Light, view: np.ndarray, T, any_ambient: bool, any_specular: bool):
+    def __init__(self, light: Light, view: np.ndarray, T, any_ambient: bool, any_specular: bool,
+                 saturate_colours: bool):
         p = light.eye_position(view)
         self.positional = p[3] != 0.0
         k0, k1, k2 = light.attenuation
         # A constant attenuation alone is a constant factor: fold it into the colours.
         self.attenuated = self.positional and (k1 != 0.0 or k2 != 0.0)
+        self.k0_zero = self.attenuated and k0 == 0.0
         scale = 1.0 / k0 if (self.positional and not self.attenuated) else 1.0
         self.has_ambient = any_ambient and _nonzero(light.ambient)
         self.has_diffuse = _nonzero(light.diffuse)
         self.has_specular = any_specular and _nonzero(light.specular)
+        self.far = False
         if self.positional:
-            self.P = _opaque3(T, p[:3] / p[3])
+            # P = xyz / w; a light so far away that |P − V|² would leave the precision's
+            # range is kept as a unit direction P̂ and a distance σ: P − V = σ (P̂ − V / σ).
+            xyz = np.asarray(p[:3], dtype=np.float64)
+            big = float(np.max(np.abs(xyz)))
+            unit = xyz / big if big > 0 else xyz
+            with np.errstate(over="ignore", divide="ignore"):
+                sigma = big / abs(p[3]) * float(np.linalg.norm(unit))
+            if sigma > _FAR[T.name]:
+                self.far = True
+                direction = unit / np.linalg.norm(unit) * np.sign(p[3])
+                self.P = _opaque3(T, direction)
+                self.sigma = dr.opaque(T.Float, min(sigma, float(np.finfo(T.np).max)))
+                self.inv_sigma = dr.opaque(T.Float, 1.0 / sigma)
+            else:
+                self.P = _opaque3(T, xyz / p[3])
         else:
             d = p[:3]
             length = np.linalg.norm(d)
             self.L = _opaque3(T, d / length if length > 0 else d)
         if self.attenuated:
             self.k = [dr.opaque(T.Float, k) for k in (k0, k1, k2)]
-        self.ambient = _opaque3(T, np.multiply(light.ambient[:3], scale)) if self.has_ambient else None
-        self.diffuse = _opaque3(T, np.multiply(light.diffuse[:3], scale)) if self.has_diffuse else None
-        self.specular = _opaque3(T, np.multiply(light.specular[:3], scale)) if self.has_specular else None
+
+        def colour(c):
+            v = np.multiply(c[:3], scale)
+            if saturate_colours:    # a folded 1/k0 may leave the precision's range
+                m = float(np.finfo(T.np).max)
+                v = np.clip(v, -m, m)
+            return _opaque3(T, v)
+
+        self.ambient = colour(light.ambient) if self.has_ambient else None
+        self.diffuse = colour(light.diffuse) if self.has_diffuse else None
+        self.specular = colour(light.specular) if self.has_specular else None
         self.spot = light.is_spot
         if self.spot:
             s = light.eye_spot_direction(view)
             length = np.linalg.norm(s)
             self.s_hat = _opaque3(T, s / length if length > 0 else s)
-            self.cos_cutoff = dr.opaque(T.Float, math.cos(math.radians(light.spot_cutoff)))
+            self.cos_cutoff = dr.opaque(T.Float, cos_cutoff(light.spot_cutoff))
             self.spot_exp = dr.opaque(T.Float, light.spot_exponent) if light.spot_exponent != 0.0 else None
+            self.precise_spot = light.spot_exponent > 128.0
+
+
+_FAR = {"float32": 2.0 ** 60, "float64": 2.0 ** 500}
+"""Distance |P| beyond which a positional light is kept as direction and distance."""
+
+
+def cos_cutoff(cutoff_degrees: float) -> float:
+    """cos(cutoff) as sin(90° − cutoff): exactly 0 at 90° and 1 at 0°.
+
+    ``cos(radians(90))`` is 6.1e-17, which would put the points exactly perpendicular to
+    the spot axis (−L·ŝ = 0) outside a 90° cone; GL 2.1's rule (spot_i = 0 only where
+    −L·ŝ < cos(cutoff)) puts them inside.
+    """
+    return math.sin(math.radians(90.0 - cutoff_degrees))
+
+
+def normal_bound(scene: Scene) -> float:
+    """The largest eye-space vertex normal length of the scene's lit objects (float64).
+
+    GLUT solids have unit object-space normals; a mesh's are measured. The normal matrix
+    (inverse transpose of the modelview's upper 3x3) scales them by at most its largest
+    singular value.
+    """
+    view = scene.camera.view
+    bound = 0.0
+    for o in scene.objects:
+        if not o.lit:
+            continue
+        mv = o.modelview(view)[:3, :3]
+        try:
+            scale = float(np.linalg.norm(np.linalg.inv(mv), 2))
+        except np.linalg.LinAlgError:
+            return math.inf
+        length = 1.0
+        if o.mesh_data is not None and len(o.mesh_data.normals):
+            length = float(np.max(np.linalg.norm(o.mesh_data.normals, axis=1)))
+        bound = max(bound, scale * length)
+    return bound
 
 
 class LightingSetup:
     """Everything the lighting function needs from a scene, in eye space, as Dr.Jit values.
 
     Build once per scene and precision; :func:`light` traces only the terms it flags.
+
+    Parameters
+    ----------
+    scene : Scene
+    T : precision_types(...)
+    max_normal_length : float, optional
+        Bound on the length of the normals :func:`light` will be given (default: the
+        scene's own vertex normals, :func:`normal_bound`; 1 with ``options.normalize``).
+        Decides, with the colours and attenuations, whether the saturating arithmetic
+        described in :func:`light` is traced.
     """
 
-    def __init__(self, scene: Scene, T):
+    def __init__(self, scene: Scene, T, max_normal_length: float | None = None):
         self.T = T
         lit = [o for o in scene.objects if o.lit]
         mats = [m for o in lit for m in ((o.material, o.back_material) if scene.light_model.two_side else (o.material,))]
@@ -126,25 +201,37 @@ class LightingSetup:
         # 0⁰ needs a guard wherever any material has shininess 0, specular or not: a black
         # specular times NaN is still NaN
         self.shininess_mixed = not self.shininess_zero and any(m.shininess == 0.0 for m in mats)
+        # Shininess beyond GL's 128 (options.extended): the power from 1 − cos, see light()
+        self.precise_specular = any(m.shininess > 128.0 for m in mats)
+        self.normalize = scene.options.normalize
+        self.max_value = float(np.finfo(T.np).max)
+        if max_normal_length is None:
+            max_normal_length = 1.0 if self.normalize else normal_bound(scene)
+        self.saturate = _may_overflow(scene, mats, 1.0 if self.normalize else max_normal_length, self.max_value)
         view = scene.camera.view
-        self.lights = [_LightTerms(li, view, T, self.any_ambient, self.any_specular) for li in scene.lights]
+        self.lights = [_LightTerms(li, view, T, self.any_ambient, self.any_specular, self.saturate)
+                       for li in scene.lights]
         self.any_specular = self.any_specular and any(t.has_specular for t in self.lights)
         g = scene.light_model.ambient
-        self.global_ambient = _opaque3(T, g) if (self.any_ambient and _nonzero(g)) else None
+        self.global_ambient = self._colour(g) if (self.any_ambient and _nonzero(g)) else None
         self.local_viewer = scene.light_model.local_viewer
         self.separate_specular = scene.light_model.separate_specular
         self.model = scene.options.specular
-        self.normalize = scene.options.normalize
         self.clamp = scene.options.clamp
+
+    def _colour(self, c):
+        if self.saturate:
+            c = np.clip(np.asarray(c[:3], np.float64), -self.max_value, self.max_value)
+        return _opaque3(self.T, c)
 
     def uniform_material(self, m: Material) -> MaterialArrays:
         """One material for every point, as opaque values."""
         T = self.T
         return MaterialArrays(
-            ambient=_opaque3(T, m.ambient) if self.any_ambient else None,
-            diffuse=_opaque3(T, m.diffuse),
-            specular=_opaque3(T, m.specular) if self.any_specular else None,
-            emission=_opaque3(T, m.emission) if self.any_emission else None,
+            ambient=self._colour(m.ambient) if self.any_ambient else None,
+            diffuse=self._colour(m.diffuse),
+            specular=self._colour(m.specular) if self.any_specular else None,
+            emission=self._colour(m.emission) if self.any_emission else None,
             shininess=dr.opaque(T.Float, m.shininess) if self.any_specular and not self.shininess_zero else None,
         )
 
@@ -153,7 +240,10 @@ class LightingSetup:
         T = self.T
 
         def table3(attr):
-            a = np.array([getattr(m, attr)[:3] for m in materials], dtype=T.np)
+            a = np.array([getattr(m, attr)[:3] for m in materials], dtype=np.float64)
+            if self.saturate:
+                a = np.clip(a, -self.max_value, self.max_value)
+            a = a.astype(T.np)
             return dr.gather(T.Array3, T.Array3(*(to_jit(T.Float, a[:, c]) for c in range(3))), index)
 
         shin = to_jit(T.Float, [m.shininess for m in materials])
@@ -176,13 +266,87 @@ def _dot(u, v):
     return u.x * v.x + u.y * v.y + u.z * v.z
 
 
+def _unit(v):
+    """v / |v|, and (0, 0, 0) for the zero vector (``dr.normalize(0)`` is NaN).
+
+    Used for the light vector, the eye vector and the half vector, whose singular cases
+    (light at the point, point at the eye, L = −E) are documented in :func:`light`.
+    """
+    sq = dr.squared_norm(v)
+    return dr.select(sq > 0.0, v * dr.rsqrt(sq), 0.0)
+
+
+def unit_normal(n, T):
+    """n / |n| for normals of any length, (0, 0, 0) for the zero normal.
+
+    Scale-robust: n is first divided by its largest component (clamped to the smallest
+    normal float, so the reciprocal stays finite), so normals whose squared length would
+    under- or overflow the precision (|n| below 1e-19 or above 1e19 in float32, as after
+    ``glScalef(1e20)``) still come out unit to rounding. A zero normal (a vertex whose
+    adjacent face normals cancel, or a degenerate face) stays zero: it is lit by emission
+    and ambient only.
+    """
+    big = dr.maximum(dr.maximum(dr.abs(n.x), dr.abs(n.y)), dr.abs(n.z))
+    u = n * dr.rcp(dr.maximum(big, float(np.finfo(T.np).tiny)))
+    return dr.select(big > 0.0, u * dr.rsqrt(dr.squared_norm(u)), 0.0)
+
+
 def _power(x, e, zero_possible: bool):
     """x^e for x ≥ 0 with OpenGL's 0⁰ = 1 (``dr.power(0, 0)`` is NaN)."""
     p = dr.power(x, e)
     return dr.select(e == 0, 1.0, p) if zero_possible else p
 
 
-def light(V, n, m: MaterialArrays, setup: LightingSetup):
+def _may_overflow(scene: Scene, mats: Sequence[Material], normal_length: float, max_value: float) -> bool:
+    """Whether any term of the equation can leave the precision's range (a scene fact).
+
+    A bound on every product: |material| · |light| · att_max · max(1, |n|, |n|^s), with
+    att_max = 1/k0 (infinite when k0 = 0), summed over the terms, against the largest
+    finite value with a margin of 16.
+    """
+    def mag(v):
+        return max(abs(float(x)) for x in v[:3])
+
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        c_m = max([mag(getattr(m, k)) for m in mats for k in ("ambient", "diffuse", "specular", "emission")] + [0.0])
+        s_max = max([m.shininess for m in mats] + [0.0])
+        n = np.float64(normal_length)
+        geom = max(1.0, float(n), float(np.power(n, s_max)) if n > 1 else 1.0)
+        total = c_m * (1.0 + mag(scene.light_model.ambient))
+        for li in scene.lights:
+            k0, k1, k2 = li.attenuation
+            positional = li.position[3] != 0.0
+            attenuated = positional and (k1 != 0.0 or k2 != 0.0)
+            if attenuated:
+                att = math.inf if k0 == 0.0 else 1.0 / k0
+                c_l = max(mag(li.ambient), mag(li.diffuse), mag(li.specular))
+            else:
+                c_l = max(mag(li.ambient), mag(li.diffuse), mag(li.specular)) / (k0 if positional else 1.0)
+                att = 1.0
+            total += 3.0 * float(np.float64(c_m) * np.float64(c_l) * np.float64(att) * np.float64(geom))
+    return not (total < max_value / 16.0)
+
+
+def _sat(x, setup: LightingSetup):
+    """Saturate at ± the largest finite value (traced only where the scene can overflow)."""
+    return dr.clip(x, -setup.max_value, setup.max_value) if setup.saturate else x
+
+
+def _delta(a, b, check_a: bool, check_b: bool):
+    """δ = 1 − a·b for unit vectors a, b, as |a − b|²/2 (no cancellation near a = b).
+
+    A zero a or b (the documented singular cases) gives a·b = 0, δ = 1.
+    """
+    delta = 0.5 * dr.squared_norm(a - b)
+    ok = None
+    for v, check in ((a, check_a), (b, check_b)):
+        if check:
+            nz = dr.squared_norm(v) > 0.0
+            ok = nz if ok is None else ok & nz
+    return delta if ok is None else dr.select(ok, delta, 1.0)
+
+
+def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = False):
     """Lit colour at eye-space points: the equation in this module's docstring.
 
     Parameters
@@ -196,6 +360,9 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup):
         Material at each point (front, or back with ``-n`` for two-sided back faces).
     setup : LightingSetup
         The scene's lights and light model.
+    unit_normals : bool
+        The caller has normalised ``n`` (Phong shading): lets shininess above 128 use
+        the accurate form of the power (below).
 
     Returns
     -------
@@ -203,6 +370,48 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup):
         Linear RGB. ``secondary`` is the specular sum when the scene uses
         ``separate_specular``, else ``None`` (specular is in ``primary``). Each is clamped
         to [0, 1] when ``options.clamp`` (GL's vertex colour clamp).
+
+    Notes
+    -----
+    Singular and extreme cases have defined results, never NaN for a valid scene:
+
+    - **Light at the point** (P = V, d = 0): the light direction is undefined; L = 0, so
+      n·L = 0 (no diffuse, f_i = 0: no specular) and −L·ŝ = 0 for a spotlight. What
+      remains is the ambient term att·a_m·a_i (zero behind a spot cone narrower than 90°).
+      A light nearer to the point than the precision resolves eye-space positions
+      (about |V|·6e-8 in float32) is the same case.
+    - **Light at the point with k0 = 0**: att = 1/(k1·d + k2·d²) is infinite, so the
+      attenuation is capped at the largest finite value of the precision (3.4e38 in
+      float32, 1.8e308 in float64) and every product saturates there (below): the light's
+      ambient term comes out as ±that value (±1, or 0, after clamping), its diffuse and
+      specular terms are 0 (L = 0). An infinitely bright light saturates, it does not
+      make NaN.
+    - **L + E = 0** (Blinn; the light exactly behind the point as seen from the eye):
+      the half vector is undefined; h = 0, so (n⊙h)^s = 0, or 1 for shininess 0.
+    - **V = 0 with a local viewer** (a point at the eye): E = 0.
+    - **n = 0 with GL_NORMALIZE** (a vertex whose face normals cancel, a degenerate
+      face): n stays 0; lit by emission and ambient only. Normals of any other length
+      normalise to unit length, however short or long (:func:`unit_normal`).
+    - **Spot direction of zero length in eye space** (a light transform that scales by 0;
+      a zero ``spot_direction`` itself is refused when the scene is loaded): ŝ = 0, so
+      −L·ŝ = 0: every point is 90° off the axis (lit only by a 90° cone, with 0^e).
+    - **Spot cutoff 90**: cos(cutoff) is exactly 0; **cutoff 0** lights only the points
+      whose computed −L·ŝ reaches 1 (the axis itself).
+    - **Out of range**: where the scene can exceed the precision's range (colours, 1/k0,
+      k0 = 0, or normals longer than 1 raised to the shininess; decided when the scene
+      is traced), every product and sum saturates at ± the largest finite value instead
+      of overflowing to ±∞, so no ∞·0 or ∞ − ∞ can make NaN. Values beyond the range
+      come out as ± that value (±1 after clamping). Scenes within range trace none of it.
+    - **A light farther than 2^60 (float32) or 2^500 (float64)** (w → 0) is kept as a
+      direction and a distance, so |P − V|² does not overflow.
+
+    Precision: the lighting runs in eye space on relative vectors (P − V); cone tests
+    compare cosines (no acos). Shininess above 128 with unit normals (GL_NORMALIZE or
+    Phong shading) and spot exponents above 128 compute the power from δ = 1 − cos as
+    |a − b|²/2 and ln(1 − δ) without cancellation, keeping about √(2s·δ)·ε relative
+    instead of s·ε (1e-2 at s = 1e5 in float32). With raw normals (flat and Gouraud
+    without GL_NORMALIZE), GL's (n·h)^s is computed as given: the float32 rounding of a
+    unit normal (|n| = 1 ± 6e-8) is amplified s-fold there.
     """
     T = setup.T
     zero = T.Array3(0.0)
@@ -211,24 +420,39 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup):
     if m.emission is not None:
         c = c + m.emission
     if setup.global_ambient is not None and m.ambient is not None:
-        c = c + m.ambient * setup.global_ambient
+        c = _sat(c + _sat(m.ambient * setup.global_ambient, setup), setup)
     if setup.normalize:
-        n = dr.normalize(n)
+        n = unit_normal(n, T)
+        unit_normals = True
+    precise = setup.precise_specular and unit_normals
+    # a zero normal (face normals that cancel) makes the accurate form's δ = 1 explicitly
+    check_n = True
 
     # ---- Eye vector: constant (infinite viewer) or per point (local viewer) ----
     if setup.any_specular:
-        E = dr.normalize(-V) if setup.local_viewer else T.Array3(0.0, 0.0, 1.0)
+        E = _unit(-V) if setup.local_viewer else T.Array3(0.0, 0.0, 1.0)
 
     for t in setup.lights:
         # ---- Light vector and distance attenuation ----
         att = None
         if t.positional:
-            VP = t.P - V
-            d2 = dr.squared_norm(VP)
-            d = dr.sqrt(d2)
-            L = VP / d
-            if t.attenuated:
-                att = dr.rcp(t.k[0] + t.k[1] * d + t.k[2] * d2)
+            if t.far:
+                VP = t.P - V * t.inv_sigma
+                L = _unit(VP)
+                d = dr.minimum(dr.norm(VP) * t.sigma, setup.max_value)
+                if t.attenuated:
+                    att = dr.rcp(t.k[0] + d * (t.k[1] + t.k[2] * d))
+            else:
+                VP = t.P - V
+                d2 = dr.squared_norm(VP)
+                if setup.saturate:
+                    d2 = dr.minimum(d2, setup.max_value)
+                d = dr.sqrt(d2)
+                L = dr.select(d2 > 0.0, VP / d, 0.0)
+                if t.attenuated:
+                    att = dr.rcp(t.k[0] + t.k[1] * d + t.k[2] * d2)
+            if att is not None and (t.k0_zero or setup.saturate):
+                att = dr.minimum(att, setup.max_value)
         else:
             L = t.L
 
@@ -236,42 +460,62 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup):
         if t.spot:
             cos_angle = -_dot(L, t.s_hat)
             inside = cos_angle >= t.cos_cutoff
-            spot = dr.select(inside, 1.0, 0.0) if t.spot_exp is None else \
-                dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True), 0.0)
+            if t.spot_exp is None:
+                spot = dr.select(inside, 1.0, 0.0)
+            elif t.precise_spot:
+                spot = dr.select(inside, _power_near_one(_delta(-L, t.s_hat, True, True), t.spot_exp), 0.0)
+            else:
+                spot = dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True), 0.0)
             att = spot if att is None else att * spot
 
-        # ---- Ambient + diffuse ----
+        # ---- Ambient + diffuse: scalar factors first, so an exact 0 stays 0 ----
         nL = _dot(n, L)
         term = None
         if t.has_ambient and m.ambient is not None:
-            term = m.ambient * t.ambient
+            term = _sat((m.ambient if att is None else _sat(att * m.ambient, setup)) * t.ambient, setup)
         if t.has_diffuse:
-            diff = dr.maximum(nL, 0.0) * (m.diffuse * t.diffuse)
-            term = diff if term is None else term + diff
+            g = dr.maximum(nL, 0.0)
+            if att is not None:
+                g = _sat(att * g, setup)
+            diff = _sat(_sat(g * m.diffuse, setup) * t.diffuse, setup)
+            term = diff if term is None else _sat(term + diff, setup)
 
         # ---- Specular: f_i · (n⊙h)^s (Blinn) or f_i · (R⊙E)^s (Phong) ----
         spec = None
         if t.has_specular and setup.any_specular:
             if setup.model == "blinn":
-                cos_s = _dot(n, dr.normalize(L + E))
+                h = _unit(L + E)
+                if precise:
+                    delta = _delta(n, h, check_n, True)
+                else:
+                    cos_s = _dot(n, h)
             else:
                 R = 2.0 * nL * n - L
-                cos_s = _dot(R, E)
-            cos_s = dr.maximum(cos_s, 0.0)
+                if precise:
+                    delta = _delta(R, E, True, setup.local_viewer)
+                else:
+                    cos_s = _dot(R, E)
             if setup.shininess_zero:
                 power = T.Float(1.0)
+            elif precise:
+                power = _power_near_one(delta, m.shininess)
             else:
-                power = _power(cos_s, m.shininess, setup.shininess_mixed)
-            spec = dr.select(nL > 0.0, power, 0.0) * (m.specular * t.specular)
+                power = _power(dr.maximum(cos_s, 0.0), m.shininess, setup.shininess_mixed)
+                if setup.saturate:
+                    power = dr.minimum(power, setup.max_value)
+            g = dr.select(nL > 0.0, power, 0.0)
+            if att is not None:
+                g = _sat(att * g, setup)
+            spec = _sat(_sat(g * m.specular, setup) * t.specular, setup)
 
-        # ---- Accumulate: att_i · spot_i · [...] ----
+        # ---- Accumulate: att_i · spot_i · [...] (att already in each term) ----
         if spec is not None and not setup.separate_specular:
-            term = spec if term is None else term + spec
+            term = spec if term is None else _sat(term + spec, setup)
             spec = None
         if term is not None:
-            c = c + (term if att is None else att * term)
+            c = _sat(c + term, setup)
         if spec is not None:
-            spec_sum = spec_sum + (spec if att is None else att * spec)
+            spec_sum = _sat(spec_sum + spec, setup)
 
     secondary = spec_sum if setup.separate_specular else None
     if setup.clamp:
@@ -281,7 +525,29 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup):
     return c, secondary
 
 
-def color_sum(primary, secondary, clamp: bool):
-    """GL's colour sum (section 3.9): primary + secondary, clamped like a fixed-point buffer."""
+def _power_near_one(delta, e):
+    """(1 − δ)^e for δ ≥ 0, accurate where δ is small (a narrow highlight or cone).
+
+    ``dr.power(1 − δ, e)`` inherits the relative rounding error e·ε of 1 − δ (1e-2 in
+    float32 at e = 1e5); from δ it keeps about √(2e·δ)·ε. ln(1 − δ) is computed as
+    ln(u)·δ/(1 − u) with u = fl(1 − δ) (Goldberg's log1p), −δ where u rounds to 1.
+    δ ≥ 1 (cosine ≤ 0) gives 0, and 1 when e = 0 (0⁰ = 1).
+    """
+    u = 1.0 - delta
+    lg = dr.select(u == 1.0, -delta * 1.4426950408889634, dr.log2(u) * (delta / (1.0 - u)))
+    p = dr.exp2(e * lg)
+    return dr.select(delta >= 1.0, dr.select(e == 0, 1.0, 0.0), dr.select(e == 0, 1.0, p))
+
+
+def color_sum(primary, secondary, clamp: bool, limit: float | None = None):
+    """GL's colour sum (section 3.9): primary + secondary, clamped like a fixed-point buffer.
+
+    ``limit``: saturate the unclamped sum at ±limit (the setup's largest finite value
+    when it traces saturating arithmetic), so it cannot overflow to ±∞.
+    """
     c = primary if secondary is None else primary + secondary
-    return dr.clip(c, 0.0, 1.0) if (clamp and secondary is not None) else c
+    if clamp and secondary is not None:
+        return dr.clip(c, 0.0, 1.0)
+    if limit is not None and secondary is not None:
+        return dr.clip(c, -limit, limit)
+    return c

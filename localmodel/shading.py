@@ -22,7 +22,7 @@ from typing import Literal
 import numpy as np
 
 from ._platform import dr, jit, to_jit
-from .lighting import LightingSetup, MaterialArrays, color_sum, light, precision_types
+from .lighting import LightingSetup, MaterialArrays, color_sum, light, precision_types, unit_normal
 from .scene import Scene, load_scene
 from .visibility import VisibilityBuffer, geometry_key, visibility
 
@@ -105,12 +105,12 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
     if mode == "phong":
         # ---- Interpolate position and normal, renormalise, light per sample ----
         V = interpolate(g["positions"], vis, T)
-        n = dr.normalize(interpolate(g["normals"], vis, T))
-        primary, secondary = _light_points(V, n, vis.object, front, mats, setup)
+        n = unit_normal(interpolate(g["normals"], vis, T), T)      # a zero normal stays zero
+        primary, secondary = _light_points(V, n, vis.object, front, mats, setup, unit_normals=True)
     elif mode == "flat" and scene.options.flat == "centroid":
         # ---- Light each face at its centroid with its geometric normal, then look it up ----
         per_face = _light_points(g["face_centroids"], g["face_normals"], g["face_object"],
-                                 g["face_front"] if two_side else None, mats, setup)
+                                 g["face_front"] if two_side else None, mats, setup, unit_normals=True)
         primary, secondary = (None if c is None else dr.gather(T.Array3, c, vis.prim, vis.valid)
                               for c in per_face)
     else:
@@ -137,26 +137,32 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
             primary = dr.select(front, primary, pb)
             secondary = None if secondary is None else dr.select(front, secondary, sb)
 
-    c = _finish(scene, color_sum(primary, secondary, scene.options.clamp), vis.object, vis.valid, T)
+    c = _finish(scene, color_sum(primary, secondary, scene.options.clamp, _limit(setup)), vis.object, vis.valid, T)
     out = dr.zeros(T.Array3, vis.total)
     dr.scatter(out, c, vis.index)
     return out
 
 
-def _light_points(V, n, index, front, mats: _Materials, setup: LightingSetup):
+def _light_points(V, n, index, front, mats: _Materials, setup: LightingSetup, unit_normals: bool = False):
     """Light points of objects ``index``; with two-sided lighting, back-facing points
     (``front`` false) use the back material and −n."""
     if front is None:
-        return light(V, n, mats.at(index), setup)
+        return light(V, n, mats.at(index), setup, unit_normals)
     m = _select_material(front, mats.at(index), mats.at(index, back=True))
-    return light(V, dr.select(front, n, -n), m, setup)
+    return light(V, dr.select(front, n, -n), m, setup, unit_normals)
+
+
+def _limit(setup: LightingSetup):
+    """The colour sum's saturation bound where the setup saturates (see ``light``)."""
+    return setup.max_value if setup.saturate else None
 
 
 def _finish(scene: Scene, c, index, valid, T):
     """Unlit objects (``glDisable(GL_LIGHTING)``) take their colour; uncovered samples are 0."""
     lit = [o.lit for o in scene.objects]
     if not all(lit):
-        colors = np.array([o.color[:3] for o in scene.objects], dtype=T.np)
+        big = float(np.finfo(T.np).max)     # a colour beyond the precision's range saturates
+        colors = np.clip(np.array([o.color[:3] for o in scene.objects], dtype=np.float64), -big, big).astype(T.np)
         table = T.Array3(*(to_jit(T.Float, colors[:, k]) for k in range(3)))
         unlit_c = dr.gather(T.Array3, table, index, valid)
         if scene.options.clamp:
@@ -169,7 +175,8 @@ def _finish(scene: Scene, c, index, valid, T):
     return dr.select(valid, c, 0.0)
 
 
-def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "float32"):
+def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "float32", *,
+                 renormalize: bool = False, max_normal_length: float | None = None):
     """The scene's lighting at arbitrary eye-space points (per-pixel, like ``phong``).
 
     For callers that find the points themselves (the exact reference tier of
@@ -177,13 +184,20 @@ def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "floa
     given), ``index`` the UInt32 object of each point, ``front`` a Bool (front-facing;
     ``None`` when the scene is not two-sided) and ``valid`` a Bool coverage mask.
     Returns the final linear RGB colour, with GL's clamps, 0 where not ``valid``.
+
+    ``renormalize``: normalise ``n`` first, as ``phong`` does with its interpolated
+    normals (zero stays zero), and use that it is unit (see ``localmodel.light``).
+    ``max_normal_length``: a bound on |n| when the normals are not the scene's own
+    (default: the scene's vertex normals; :class:`~localmodel.lighting.LightingSetup`).
     """
     T = precision_types(precision)
-    setup = LightingSetup(scene, T)
+    setup = LightingSetup(scene, T, max_normal_length=1.0 if renormalize else max_normal_length)
     mats = _Materials(scene, setup)
     front = front if scene.light_model.two_side else None
-    primary, secondary = _light_points(V, n, index, front, mats, setup)
-    return _finish(scene, color_sum(primary, secondary, scene.options.clamp), index, valid, T)
+    if renormalize:
+        n = unit_normal(n, T)
+    primary, secondary = _light_points(V, n, index, front, mats, setup, unit_normals=renormalize)
+    return _finish(scene, color_sum(primary, secondary, scene.options.clamp, _limit(setup)), index, valid, T)
 
 
 def resolve(vis: VisibilityBuffer, colour) -> np.ndarray:
