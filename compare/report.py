@@ -123,8 +123,9 @@ def _highlight_sentence(own, sweep):
     levels = sorted({r["level"] for r in sweep if "highlight_de2000_mean" in r})
     hl = {(r["mode"], r["level"]): r["highlight_de2000_mean"] for r in sweep if "highlight_de2000_mean" in r}
     g, p = by["gouraud"]["highlight_de2000_mean"], by["phong"]["highlight_de2000_mean"]
-    text = (f"At the specular highlight (own tessellation) Gouraud's mean ΔE00 is {_fmt(g)} against Phong's "
-            f"{_fmt(p)}")
+    level = by["gouraud"].get("level")
+    at = f" at the scene's {level}×{level}" if level else ""
+    text = f"At the specular highlight{at} Gouraud's mean ΔE00 is {_fmt(g)} against Phong's {_fmt(p)}"
     if levels:
         worse = [n for n in levels if hl.get(("gouraud", n), 0) > hl.get(("phong", n), 0)]
         fails = [n for n in levels if hl.get(("gouraud", n), 0) > 2.3]
