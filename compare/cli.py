@@ -4,6 +4,8 @@
     shadecmp reference SCENE [--tier exact|physical] [--stderr E | --spp N] [-o ref.exr]
     shadecmp report [SCENE ...] [-o DIR] [--tier exact,physical] [--modes ...] [--tessellation ...]
                     [--sweep name=start:stop:step ...] [--quick]
+    shadecmp diff TEST REF [--metric M] [--fail T] [--failpercent P] [--warn T] [--warnpercent P]
+                  [--hardfail T] [--variance REF_VAR] [-o diff.png] [--json]
     shadecmp scenes
 
 Errors in the user's input (a bad scene, a bad ``--set``, an unwritable output) print one
@@ -228,6 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--samples", type=int, default=1, metavar="K", help="KxK sample rays per pixel everywhere")
     q.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a scene parameter")
     q.set_defaults(func=cmd_report)
+
+    from compare import diff
+    diff.add_parser(sub)
 
     s = sub.add_parser("scenes", help="list the built-in scenes and their parameters")
     s.set_defaults(func=cmd_scenes)
