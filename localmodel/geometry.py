@@ -15,6 +15,7 @@ nothing for them.
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal
@@ -226,7 +227,9 @@ def from_arrays(positions, faces, normals=None, weighting: Weighting = "average"
         raise SceneError(source, f"{field}.faces[{bad}]",
                          f"indices must be in [0, {len(pos) - 1}] (got {fac[bad].tolist()})")
     if normals is None:
-        nrm = vertex_normals(pos, fac, weighting)
+        with np.errstate(over="ignore", invalid="ignore"):
+            nrm = vertex_normals(pos, fac, weighting)
+        nrm[~np.isfinite(nrm).all(axis=1)] = 0.0     # cross products beyond float64's range
     else:
         try:
             nrm = np.asarray(normals, dtype=np.float64)
@@ -251,35 +254,78 @@ def load_mesh(path: str, weighting: Weighting = "average", source: str | None = 
     if not os.path.isfile(path):
         raise SceneError(src, f"{field}.path", f"mesh file not found: {path}")
     ext = os.path.splitext(path)[1].lower()
+    if ext not in (".ply", ".obj"):
+        raise SceneError(src, f"{field}.path", f"must end in .ply or .obj (got {ext or 'no extension'})")
     try:
-        if ext == ".ply":
-            pos, nrm, polys = _read_ply(path)
-        elif ext == ".obj":
-            pos, nrm, polys = _read_obj(path)
-        else:
-            raise SceneError(src, f"{field}.path", f"must end in .ply or .obj (got {ext or 'no extension'})")
+        # a parser's warning (a value that overflows its type, an empty element) is an error here
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            pos, nrm, polys = _read_ply(path) if ext == ".ply" else _read_obj(path)
+        faces = []
+        for poly in polys:
+            if len(poly) < 3:
+                raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: a face has {len(poly)} vertices")
+            for k in range(1, len(poly) - 1):
+                faces.append((poly[0], poly[k], poly[k + 1]))
+        faces = np.array(faces, dtype=np.int64)
     except SceneError:
         raise
     except Exception as e:  # noqa: BLE001 - any parser failure is a malformed file
         raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: {type(e).__name__}: {e}") from None
-    faces = []
-    for poly in polys:
-        if len(poly) < 3:
-            raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: a face has {len(poly)} vertices")
-        for k in range(1, len(poly) - 1):
-            faces.append((poly[0], poly[k], poly[k + 1]))
-    if not faces:
+    if not len(faces):
         raise SceneError(src, f"{field}.path", f"mesh file {path} has no faces")
     try:
-        return from_arrays(pos, np.array(faces, dtype=np.int64), nrm, weighting, source=src, field=field)
+        return from_arrays(pos, faces, nrm, weighting, source=src, field=field)
     except SceneError as e:  # name the mesh file: the scene has no inline positions/faces here
         sub = e.field[len(field) + 1:] if e.field.startswith(f"{field}.") else e.field
         raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: {sub}: {e.rule}") from None
 
 
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _check_ply_header(path: str) -> None:
+    """Refuse element counts the file is too short to hold, before anything is allocated.
+
+    Each row takes at least 2 bytes per property in ASCII ("0 ") and its scalar sizes in
+    binary (a list at least its count's size).
+    """
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return                       # plyfile says what is wrong
+    lines = head[:end].decode("ascii", "replace").splitlines()
+    ascii_ = any(line.split()[:2] == ["format", "ascii"] for line in lines if line.strip())
+    need, count, name, row = 0, 0, None, 0
+
+    def close():
+        nonlocal need
+        if name is not None:
+            need += count * max(row, 1)
+            if need > size:
+                raise ValueError(f"element {name!r} declares {count} rows, more than the file's {size} bytes can hold")
+
+    for line in lines:
+        words = line.split()
+        if words[:1] == ["element"] and len(words) >= 3:
+            close()
+            name, row = words[1], 0
+            count = int(words[2])
+        elif words[:1] == ["property"] and len(words) >= 3:
+            if words[1] == "list":
+                row += 2 if ascii_ else _PLY_SIZES.get(words[2], 1)
+            else:
+                row += 2 if ascii_ else _PLY_SIZES.get(words[1], 1)
+    close()
+
+
 def _read_ply(path: str):
     import plyfile
 
+    _check_ply_header(path)
     ply = plyfile.PlyData.read(path)
     v = ply["vertex"].data
     pos = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)

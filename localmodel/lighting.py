@@ -131,6 +131,12 @@ class _LightTerms:
             length = np.linalg.norm(s)
             self.s_hat = _opaque3(T, s / length if length > 0 else s)
             self.cos_cutoff = dr.opaque(T.Float, cos_cutoff(light.spot_cutoff))
+            # A cone narrower than 1°: test 1 − cos(angle) = |L + ŝ|²/2 against
+            # 1 − cos(cutoff) = 2 sin²(cutoff/2); −L·ŝ ≥ cos(cutoff) cannot tell angles
+            # below 3.4e-4 rad (float32) from 0, so a 0° cone would light a finite one.
+            self.narrow = light.spot_cutoff < 1.0
+            if self.narrow:
+                self.delta_cutoff = dr.opaque(T.Float, 2.0 * math.sin(math.radians(light.spot_cutoff) / 2.0) ** 2)
             self.spot_exp = dr.opaque(T.Float, light.spot_exponent) if light.spot_exponent != 0.0 else None
             self.precise_spot = light.spot_exponent > 128.0
 
@@ -291,9 +297,24 @@ def unit_normal(n, T):
     return dr.select(big > 0.0, u * dr.rsqrt(dr.squared_norm(u)), 0.0)
 
 
-def _power(x, e, zero_possible: bool):
-    """x^e for x ≥ 0 with OpenGL's 0⁰ = 1 (``dr.power(0, 0)`` is NaN)."""
-    p = dr.power(x, e)
+_EXP2_LOW = {"float32": -126.0, "float64": -1022.0}
+"""Below 2^this a power is 0: the precision's normal range ends there (Dr.Jit flushes
+subnormals to zero on its worker threads), and Dr.Jit 1.5's float64 ``exp2`` returns
+−∞ for arguments in [−1024, −1023.5) (so ``dr.power`` does: (1.5e-31)^10 = −∞)."""
+
+
+def _exp2(t, T):
+    """2^t, 0 below the normal range (see ``_EXP2_LOW``)."""
+    return dr.select(t < _EXP2_LOW[T.name], 0.0, dr.exp2(t))
+
+
+def _power(x, e, zero_possible: bool, T):
+    """x^e for x ≥ 0 with OpenGL's 0⁰ = 1 (``dr.power(0, 0)`` is NaN).
+
+    As ``dr.power`` (2^(e·log2 x)), but results below the normal range are 0 instead of
+    Dr.Jit's float64 −∞ near 2^-1024.
+    """
+    p = _exp2(e * dr.log2(x), T)
     return dr.select(e == 0, 1.0, p) if zero_possible else p
 
 
@@ -459,13 +480,16 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
         # ---- Spotlight: (−L·ŝ)^e inside the cone, 0 outside ----
         if t.spot:
             cos_angle = -_dot(L, t.s_hat)
-            inside = cos_angle >= t.cos_cutoff
+            if t.narrow:
+                inside = _delta(-L, t.s_hat, True, True) <= t.delta_cutoff
+            else:
+                inside = cos_angle >= t.cos_cutoff
             if t.spot_exp is None:
                 spot = dr.select(inside, 1.0, 0.0)
             elif t.precise_spot:
-                spot = dr.select(inside, _power_near_one(_delta(-L, t.s_hat, True, True), t.spot_exp), 0.0)
+                spot = dr.select(inside, _power_near_one(_delta(-L, t.s_hat, True, True), t.spot_exp, T), 0.0)
             else:
-                spot = dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True), 0.0)
+                spot = dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True, T), 0.0)
             att = spot if att is None else att * spot
 
         # ---- Ambient + diffuse: scalar factors first, so an exact 0 stays 0 ----
@@ -498,9 +522,9 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
             if setup.shininess_zero:
                 power = T.Float(1.0)
             elif precise:
-                power = _power_near_one(delta, m.shininess)
+                power = _power_near_one(delta, m.shininess, T)
             else:
-                power = _power(dr.maximum(cos_s, 0.0), m.shininess, setup.shininess_mixed)
+                power = _power(dr.maximum(cos_s, 0.0), m.shininess, setup.shininess_mixed, T)
                 if setup.saturate:
                     power = dr.minimum(power, setup.max_value)
             g = dr.select(nL > 0.0, power, 0.0)
@@ -525,7 +549,7 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
     return c, secondary
 
 
-def _power_near_one(delta, e):
+def _power_near_one(delta, e, T):
     """(1 − δ)^e for δ ≥ 0, accurate where δ is small (a narrow highlight or cone).
 
     ``dr.power(1 − δ, e)`` inherits the relative rounding error e·ε of 1 − δ (1e-2 in
@@ -535,7 +559,7 @@ def _power_near_one(delta, e):
     """
     u = 1.0 - delta
     lg = dr.select(u == 1.0, -delta * 1.4426950408889634, dr.log2(u) * (delta / (1.0 - u)))
-    p = dr.exp2(e * lg)
+    p = _exp2(e * lg, T)
     return dr.select(delta >= 1.0, dr.select(e == 0, 1.0, 0.0), dr.select(e == 0, 1.0, p))
 
 

@@ -40,6 +40,11 @@ __all__ = [
 
 GL_MAX_LIGHTS = 8
 MAX_IMAGE_SIZE = 16384
+MAX_MESH_VERTICES = 2 ** 28
+"""Largest GLUT solid (vertices): 3·faces indices must fit 32 bits (faces ≈ 2·vertices)."""
+MAX_EXTENT = 2.0 ** 60
+"""Largest eye-space distance (and transform scale, and its inverse) an object may reach:
+squared lengths must stay within float32's range (|x|² < 3.4e38 needs |x| < 1.8e19)."""
 
 Vec = tuple[float, ...]
 
@@ -308,6 +313,8 @@ def _parse_toml(text: str, source: str) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(source, "", f"malformed TOML: {e}") from None
+    except RecursionError:
+        raise SceneError(source, "", "malformed TOML: nested too deeply") from None
 
 
 # ---- Validation -------------------------------------------------------------------------
@@ -394,7 +401,10 @@ def _as_number(v: Any, fail: Callable[[str], None]) -> float:
         if isinstance(v, str) and v.startswith("$"):
             fail(f"parameter {v!r} is not declared in [parameters]")
         fail(f"must be a number (got {_typename(v)} {v!r})")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:
+        fail(f"must be finite (got an integer of {len(str(abs(int(v))))} digits)")
     if not math.isfinite(v):
         fail(f"must be finite (got {v})")
     return v
@@ -458,7 +468,7 @@ def _build(doc: dict, source: str, overrides: Mapping[str, float], base_dir: str
         top.fail("objects", f"must be an array of tables [[objects]] (got {_typename(objects_doc)})")
     if not objects_doc:
         top.fail("objects", "a scene needs at least one object")
-    objects = tuple(_object(source, f"objects[{i}]", d, options, base_dir) for i, d in enumerate(objects_doc))
+    objects = tuple(_object(source, f"objects[{i}]", d, options, base_dir, camera) for i, d in enumerate(objects_doc))
 
     return Scene(name=name, source=source, parameters=MappingProxyType(dict(params)), camera=camera,
                  light_model=light_model, options=options, lights=lights, objects=objects,
@@ -537,6 +547,11 @@ def _light(source: str, path: str, d: Any, index: int, options: Options) -> Ligh
             r.fail(f"attenuation[{k}]", f"must be >= 0 (got {a})")
     if all(a == 0 for a in light.attenuation):
         r.fail("attenuation", "constant, linear and quadratic attenuation must not all be zero")
+    if light.position[3] == 0.0 and not any(light.position[:3]):
+        r.fail("position", "a directional light (w = 0) needs a nonzero direction x, y, z (got 0, 0, 0)")
+    if light.is_spot and not any(light.spot_direction):
+        r.fail("spot_direction", f"a spotlight (spot_cutoff = {light.spot_cutoff} != 180) needs a nonzero "
+                                 "direction (got 0, 0, 0)")
     return light
 
 
@@ -570,7 +585,7 @@ _MESH_KEYS = ["path", "positions", "normals", "faces"]
 _OBJECT_KEYS = ["shape", "transform", "lit", "color", "material", "back", "vertex_normals", "reference"]
 
 
-def _object(source: str, path: str, d: Any, options: Options, base_dir: str | None) -> Object:
+def _object(source: str, path: str, d: Any, options: Options, base_dir: str | None, camera: Camera) -> Object:
     if not isinstance(d, Mapping):
         raise SceneError(source, path, f"must be a table (got {_typename(d)})")
     shape = d.get("shape", "sphere")
@@ -593,6 +608,12 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
         params["rings"] = r.integer("rings", 16, 3)
     elif shape == "cube":
         params["size"] = r.number("size", 1.0, positive)
+    if shape in ("sphere", "torus"):
+        a, b = ("slices", "stacks") if shape == "sphere" else ("sides", "rings")
+        count = params[a] * (params[b] - 1) + 2 if shape == "sphere" else params[a] * params[b]
+        if count > MAX_MESH_VERTICES:
+            r.fail(a, f"{a} = {params[a]} and {b} = {params[b]} give {count} vertices; at most "
+                      f"{MAX_MESH_VERTICES} (2^28, so that face indices fit 32 bits)")
     vertex_normals = r.choice("vertex_normals", "average", ("average", "area", "angle"))
     mesh_data = None
     if shape == "mesh":
@@ -607,10 +628,38 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
         geometry.load_mesh(reference, vertex_normals, source=source, field=r.where("reference"))
     material = _material(source, f"{path}.material", d.get("material", {}), options)
     back = _material(source, f"{path}.back", d["back"], options) if "back" in d else None
-    return Object(shape=shape, params=tuple(params.items()), transform=_transform(r, "transform"),
+    transform = _transform(r, "transform")
+    _check_extent(r, shape, params, mesh_data, transform, camera)
+    return Object(shape=shape, params=tuple(params.items()), transform=transform,
                   lit=r.boolean("lit", True), color=r.color("color", (1.0, 1.0, 1.0, 1.0)),
                   material=material, back=back, vertex_normals=vertex_normals, reference=reference,
                   mesh_data=mesh_data)
+
+
+def _check_extent(r: _Reader, shape: str, params: dict, mesh, transform: tuple, camera: Camera) -> None:
+    """The object's transform must be invertible with scales in [2^-60, 2^60], and the
+    object must stay within 2^60 of the eye (:data:`MAX_EXTENT`)."""
+    with np.errstate(all="ignore"):
+        m = transforms.compose(transform)
+        sv = np.linalg.svd(m[:3, :3], compute_uv=False)
+        if not (np.all(np.isfinite(sv)) and sv[-1] > 0):
+            r.fail("transform", "must be invertible (a scale of 0 flattens the object and leaves its normals "
+                                "undefined)")
+        if sv[0] > MAX_EXTENT or sv[-1] < 1.0 / MAX_EXTENT:
+            r.fail("transform", f"scales by {sv[-1]:.3g} to {sv[0]:.3g}; scales must lie in [2^-60, 2^60] "
+                                "(8.7e-19 to 1.2e18) so that eye-space positions and normals fit float32")
+        if shape == "sphere":
+            size = params["radius"]
+        elif shape == "torus":
+            size = params["inner"] + params["outer"]
+        elif shape == "cube":
+            size = params["size"] * math.sqrt(3.0) / 2.0
+        else:
+            size = float(np.max(np.linalg.norm(mesh.positions, axis=1)))
+        reach = float(np.linalg.norm(m[:3, 3] - np.asarray(camera.eye))) + sv[0] * size
+    if not reach <= MAX_EXTENT:
+        r.fail("", f"reaches {reach:.3g} from the eye; eye-space coordinates must stay within 2^60 (1.2e18), "
+                   "where their squared lengths still fit float32")
 
 
 def _resolve_path(p: str, base_dir: str | None) -> str:
