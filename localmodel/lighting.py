@@ -202,11 +202,13 @@ class LightingSetup:
         self.any_ambient = any(_nonzero(m.ambient) for m in mats)
         self.any_specular = any(_nonzero(m.specular) for m in mats)
         self.any_emission = any(_nonzero(m.emission) for m in mats)
-        shiny = {m.shininess == 0.0 for m in mats if _nonzero(m.specular)}
+        # a shininess is 0 where it rounds to 0 in the precision (1e-50 is 0 in float32)
+        zero = lambda s: T.np(s) == 0  # noqa: E731
+        shiny = {zero(m.shininess) for m in mats if _nonzero(m.specular)}
         self.shininess_zero = shiny == {True}     # every visible power is 0⁰ = 1: no power at all
         # 0⁰ needs a guard wherever any material has shininess 0, specular or not: a black
         # specular times NaN is still NaN
-        self.shininess_mixed = not self.shininess_zero and any(m.shininess == 0.0 for m in mats)
+        self.shininess_mixed = not self.shininess_zero and any(zero(m.shininess) for m in mats)
         # Shininess beyond GL's 128 (options.extended): the power from 1 − cos, see light()
         self.precise_specular = any(m.shininess > 128.0 for m in mats)
         self.normalize = scene.options.normalize

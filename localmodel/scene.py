@@ -505,10 +505,13 @@ def _camera(source: str, d: Any) -> Camera:
     )
     if not c.far > c.near:
         r.fail("far", f"must be greater than near = {c.near} (got {c.far})")
-    f = np.subtract(c.center, c.eye)
-    if not np.linalg.norm(f) > 0:
+    with np.errstate(over="ignore", invalid="ignore"):
+        f = np.subtract(c.center, c.eye)
+    if not np.all(np.isfinite(f)):
+        r.fail("center", f"center - eye overflows float64 (eye {list(c.eye)}, center {list(c.center)})")
+    if not np.any(f != 0):
         r.fail("center", "must differ from eye (the view direction is undefined)")
-    if not np.linalg.norm(np.cross(f / np.linalg.norm(f), c.up)) > 1e-12:
+    if not np.linalg.norm(np.cross(transforms.unit(f), transforms.unit(c.up))) > 1e-12:
         r.fail("up", "must not be zero or parallel to the view direction center - eye")
     return c
 

@@ -47,13 +47,22 @@ def rotate(angle: float, x: float, y: float, z: float) -> np.ndarray:
     return m
 
 
+def unit(v) -> np.ndarray:
+    """v / |v| without overflow or underflow of |v|² (v is first divided by its largest
+    component); the zero vector stays zero."""
+    v = np.asarray(v, dtype=np.float64)
+    big = np.max(np.abs(v))
+    if not big > 0:
+        return np.zeros_like(v)
+    v = v / big
+    return v / np.linalg.norm(v)
+
+
 def look_at(eye, center, up) -> np.ndarray:
     """``gluLookAt(eye, center, up)``: the world-to-eye (view) matrix."""
     eye, center, up = (np.asarray(v, dtype=np.float64) for v in (eye, center, up))
-    f = center - eye
-    f = f / np.linalg.norm(f)
-    s = np.cross(f, up / np.linalg.norm(up))
-    s = s / np.linalg.norm(s)
+    f = unit(center - eye)
+    s = unit(np.cross(f, unit(up)))
     u = np.cross(s, f)
     m = np.eye(4)
     m[0, :3], m[1, :3], m[2, :3] = s, u, -f
