@@ -30,7 +30,7 @@ def _save(fig, path: str) -> str:
     fd, tmp = tempfile.mkstemp(suffix=".png", dir=folder)
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=90, bbox_inches="tight", format="png", pil_kwargs={"compress_level": 3})
+        fig.savefig(tmp, dpi=90, format="png", pil_kwargs={"compress_level": 3})
         os.replace(tmp, path)
     finally:
         plt.close(fig)
@@ -49,7 +49,7 @@ def _positive(rows, x, y):
 
 def error_vs_tessellation(rows: Sequence[dict], path: str, metric: str = "de2000_mean", title: str = "") -> str:
     """Log-log: the metric against the tessellation level, one line per mode."""
-    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    fig, ax = plt.subplots(figsize=(6.0, 4.2), layout="constrained")
     for mode in _modes(rows):
         pts = sorted((r["level"], r[metric]) for r in _positive(rows, "level", metric) if r["mode"] == mode)
         if pts:
@@ -72,7 +72,7 @@ def error_vs_time(rows: Sequence[dict], path: str, metric: str = "de2000_mean", 
                   curve_metric: str | None = None, title: str = "", xlabel: str | None = None) -> str:
     """Log-log: the metric against run time per configuration (labelled with its level),
     the Pareto front as a step line, and optionally the path tracer's own curve."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), layout="constrained")
     for mode in _modes(rows):
         pts = [r for r in _positive(rows, cost, metric) if r["mode"] == mode]
         ax.scatter([r[cost] for r in pts], [r[metric] for r in pts], marker=MARKERS.get(mode, "o"),
@@ -106,7 +106,7 @@ def error_vs_time(rows: Sequence[dict], path: str, metric: str = "de2000_mean", 
 
 def parameter_plot(rows: Sequence[dict], path: str, metric: str = "de2000_mean", title: str = "") -> str:
     """The metric against a swept parameter's value, one line per mode."""
-    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    fig, ax = plt.subplots(figsize=(6.0, 4.0), layout="constrained")
     name = rows[0]["parameter"] if rows else ""
     for mode in _modes(rows):
         pts = sorted((r["value"], r[metric]) for r in rows if r["mode"] == mode)

@@ -295,7 +295,7 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
             rep["images"].insert(1, {"key": "physical", "label": "Physical (Mitsuba)", "linear": phys.image})
             bar.update(1)
             model = study.model_error(exact, phys, scene.options.clamp)
-            totals, _ = study.evaluate_modes(scene, phys, settings.modes, samples=settings.samples)
+            totals, _ = study.evaluate_modes(scene, phys, settings.modes, samples=settings.samples, flip=False)
             mm = error_maps(exact.image, phys.image, _compared(exact, phys), clamped=scene.options.clamp, flip=False)
             rep["error_maps"].append({"label": "Model error: exact vs physical, ΔE00",
                                       "file": _relative_map(tmp, "model-de2000.png", mm["de2000"],

@@ -228,10 +228,12 @@ def highlight_mask(scene: lm.Scene, exact: ref_mod.Reference, share: float = 0.2
 
 
 def model_error(exact: ref_mod.Reference, physical: ref_mod.Reference, clamped: bool = True) -> dict:
-    """Exact vs physical over pixels both cover fully: the local model's model error."""
+    """Exact vs physical over pixels both cover fully: the local model's model error
+    (FLIP and SSIM left out)."""
     mask = (compared_mask(exact.coverage, physical.coverage, exact.image, exact.objects, physical.objects)
             & np.isfinite(physical.image).all(axis=2))
-    return {**_errors(metrics(exact.image, physical.image, physical.variance, mask, clamped=clamped)),
+    return {**_errors(metrics(exact.image, physical.image, physical.variance, mask, clamped=clamped,
+                              flip=False, ssim=False)),
             "reference": "physical", "mode": "exact"}
 
 
