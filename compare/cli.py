@@ -7,6 +7,7 @@
     shadecmp diff TEST REF [--metric M] [--fail T] [--failpercent P] [--warn T] [--warnpercent P]
                   [--hardfail T] [--variance REF_VAR] [-o diff.png] [--json]
     shadecmp study STUDY.toml [-o DIR] [--scheduler ADDRESS] [--workers N] [--variant llvm_ad_rgb|cuda_ad_rgb|auto]
+    shadecmp stability [SCENE] [--json PATH] [--case NAME ...] [--no-heavy] [--markdown]
     shadecmp scenes
 
 Errors in the user's input (a bad scene, a bad ``--set``, an unwritable output) print one
@@ -232,9 +233,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="set a scene parameter")
     q.set_defaults(func=cmd_report)
 
-    from compare import diff, studies
+    from compare import diff, stability, studies
     diff.add_parser(sub)
     studies.add_parser(sub)
+    stability.add_parser(sub)
 
     s = sub.add_parser("scenes", help="list the built-in scenes and their parameters")
     s.set_defaults(func=cmd_scenes)

@@ -24,7 +24,7 @@ import numpy as np
 import localmodel as lm
 import reference as ref_mod
 
-from . import html, plots, study
+from . import html, plots, stability, study
 from .metrics import error_maps, write_error_map
 from .timing import environment
 
@@ -214,7 +214,7 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
     os.chmod(tmp, 0o777 & ~umask)    # mkdtemp's 0700 would outlive the rename
     levels = list(settings.levels) if settings.levels is not None else study.default_levels(scene, settings.quick)
     physical = "physical" in settings.tiers
-    steps = 3 + len(levels) + (4 if physical else 0) + sum(len(v) for _, v in settings.sweeps)
+    steps = 4 + len(levels) + (4 if physical else 0) + sum(len(v) for _, v in settings.sweeps)
     bar = tqdm(total=steps, desc=f"report {scene.name}", unit="step",
                disable=None if settings.progress is None else not settings.progress)
     try:
@@ -348,6 +348,23 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
                                   "rows": [[r["value"], MODE_LABELS[r["mode"]], r["de2000_mean"],
                                             r["rmse"], r["shade_ms"]] for r in srows]})
 
+        st_rows = stability.stability(scene)
+        st = stability.stability_table(st_rows)
+        sm = st["summary"]
+        rep["tables"].append({
+            "title": "Numerical stability: float32 and float64 against an independent extended-precision evaluation",
+            "columns": st["columns"], "rows": st["rows"],
+            "note": f"{sm['ok']} ok, {sm['precision loss']} precision loss, {sm['undefined (documented)']} undefined "
+                    f"(documented), {sm['fail']} fail; every case finite: {'yes' if sm['all_finite'] else 'NO'}; "
+                    f"float32's largest relative error over the ok cases {_fmt(sm['float32_max_rel_err_ok_rows'])} "
+                    f"(bound {sm['float32_bound']:g}). `shadecmp stability` runs the full battery of stiff cases."})
+        worst = [[w["case"], w["verdict"], json.dumps(p, default=_json_default)[:300]]
+                 for w in st["worst"] for p in w["points"][:5]]
+        if worst:
+            rep["tables"].append({"title": "Numerical stability: the worst points of the cases that are not ok",
+                                  "columns": ["case", "verdict", "point (eye space V, n; float32, float64, reference)"],
+                                  "rows": worst})
+        bar.update(1)
         rep["summary"] = _summary(scene, own, eq, rows, model, totals, cross, phys)
         rep["reproduce"] = {"command": settings.command, "scene_text": _scene_text(scene)}
         rep["environment"] = environment()

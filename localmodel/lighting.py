@@ -14,6 +14,11 @@ Eye space throughout; u⊙v = max(u·v, 0). For a point V with normal n and mate
 - 0⁰ = 1 (shininess 0, spot exponent 0);
 - separate specular: the specular sum is a second colour, clamped on its own.
 
+Singular points (the light at the point, L = −E, a point at the eye, a zero normal under
+GL_NORMALIZE, a zero spot axis) and values beyond the precision's range have defined,
+documented results, never NaN for a valid scene: see :func:`light`, Notes. Where float32
+loses precision and why is measured by ``compare.stability``.
+
 Colours are linear RGB (alpha is not carried). The kernel is *traced from the scene*:
 a term the scene cannot use (no spotlight, black specular, no attenuation, no local
 viewer, ...) is not in it, and every number that may change between frames of a sweep is
@@ -323,9 +328,10 @@ def _power(x, e, zero_possible: bool, T):
 def _may_overflow(scene: Scene, mats: Sequence[Material], normal_length: float, max_value: float) -> bool:
     """Whether any term of the equation can leave the precision's range (a scene fact).
 
-    A bound on every product: |material| · |light| · att_max · max(1, |n|, |n|^s), with
-    att_max = 1/k0 (infinite when k0 = 0), summed over the terms, against the largest
-    finite value with a margin of 16.
+    A bound on every product: |material| · |light| · att_max · max(1, |n|, b^s), with
+    att_max = 1/k0 (infinite when k0 = 0) and b the power's largest base (|n| for Blinn,
+    |R| for Phong), summed over the terms, against the largest finite value with a
+    margin of 16.
     """
     def mag(v):
         return max(abs(float(x)) for x in v[:3])
@@ -334,7 +340,9 @@ def _may_overflow(scene: Scene, mats: Sequence[Material], normal_length: float, 
         c_m = max([mag(getattr(m, k)) for m in mats for k in ("ambient", "diffuse", "specular", "emission")] + [0.0])
         s_max = max([m.shininess for m in mats] + [0.0])
         n = np.float64(normal_length)
-        geom = max(1.0, float(n), float(np.power(n, s_max)) if n > 1 else 1.0)
+        # the power's base: n·h ≤ |n| (Blinn); R·E ≤ |R| = √(4(n·L)²(|n|² − 1) + 1) (Phong)
+        base = n if scene.options.specular == "blinn" else np.sqrt(4.0 * n * n * max(n * n - 1.0, 0.0) + 1.0)
+        geom = max(1.0, float(n), float(np.power(base, s_max)) if base > 1 else 1.0)
         total = c_m * (1.0 + mag(scene.light_model.ambient))
         for li in scene.lights:
             k0, k1, k2 = li.attenuation
@@ -406,9 +414,9 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
     - **Light at the point with k0 = 0**: att = 1/(k1·d + k2·d²) is infinite, so the
       attenuation is capped at the largest finite value of the precision (3.4e38 in
       float32, 1.8e308 in float64) and every product saturates there (below): the light's
-      ambient term comes out as ±that value (±1, or 0, after clamping), its diffuse and
-      specular terms are 0 (L = 0). An infinitely bright light saturates, it does not
-      make NaN.
+      ambient term comes out as that value times a_m·a_i (so 1, or 0 where a_m·a_i ≤ 0,
+      after clamping), its diffuse and specular terms are 0 (L = 0). An infinitely
+      bright light saturates; it does not make NaN or ∞.
     - **L + E = 0** (Blinn; the light exactly behind the point as seen from the eye):
       the half vector is undefined; h = 0, so (n⊙h)^s = 0, or 1 for shininess 0.
     - **V = 0 with a local viewer** (a point at the eye): E = 0.
@@ -418,8 +426,10 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
     - **Spot direction of zero length in eye space** (a light transform that scales by 0;
       a zero ``spot_direction`` itself is refused when the scene is loaded): ŝ = 0, so
       −L·ŝ = 0: every point is 90° off the axis (lit only by a 90° cone, with 0^e).
-    - **Spot cutoff 90**: cos(cutoff) is exactly 0; **cutoff 0** lights only the points
-      whose computed −L·ŝ reaches 1 (the axis itself).
+    - **Spot cutoff 90**: cos(cutoff) is exactly 0 (:func:`cos_cutoff`), so points
+      exactly 90° off the axis are inside. **Cutoffs below 1°** test 1 − cos(angle) =
+      |L + ŝ|²/2 against 2·sin²(cutoff/2) (−L·ŝ rounds to 1 within 3.4e-4 rad in
+      float32), so a 0° cone lights its axis alone.
     - **Out of range**: where the scene can exceed the precision's range (colours, 1/k0,
       k0 = 0, or normals longer than 1 raised to the shininess; decided when the scene
       is traced), every product and sum saturates at ± the largest finite value instead
@@ -427,6 +437,12 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
       come out as ± that value (±1 after clamping). Scenes within range trace none of it.
     - **A light farther than 2^60 (float32) or 2^500 (float64)** (w → 0) is kept as a
       direction and a distance, so |P − V|² does not overflow.
+    - **Below the normal range**: powers under 2^-126 (float32) or 2^-1022 (float64) are
+      0 (Dr.Jit 1.5's float64 ``exp2``, hence ``dr.power``, returns −∞ for results in
+      [2^-1024, 2^-1023.5): (n·h)^128 at n·h ≈ 2^-8 was −∞, a black ring in float64
+      images). Dr.Jit's LLVM backend flushes subnormals to zero in its parallel launches,
+      so float32's working range is [1.2e-38, 3.4e38]: a normal shorter than 1.2e-38 is
+      the zero normal there. A shininess that rounds to 0 in the precision counts as 0.
 
     Precision: the lighting runs in eye space on relative vectors (P − V); cone tests
     compare cosines (no acos). Shininess above 128 with unit normals (GL_NORMALIZE or
