@@ -203,9 +203,9 @@ def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "floa
 def resolve(vis: VisibilityBuffer, colour) -> np.ndarray:
     """Box-filter the samples into an image: numpy (height, width, 3), row 0 at the top."""
     k2 = vis.samples ** 2
-    img = np.stack([np.asarray(colour[k]) for k in range(3)], axis=-1)
-    img = img.reshape(vis.height, vis.width, k2, 3)
-    return img[:, :, 0, :].copy() if k2 == 1 else img.mean(axis=2)
+    # One interleaved transfer (dr.ravel: x0 y0 z0 x1 ...) instead of three and a stack.
+    img = np.array(dr.ravel(colour)).reshape(vis.height, vis.width, k2, 3)
+    return img[:, :, 0, :] if k2 == 1 else img.mean(axis=2)
 
 
 def render(scene, mode: Mode = "phong", precision: str = "float32", samples: int = 1) -> np.ndarray:
