@@ -67,15 +67,19 @@ class Camera:
     width: int = 512
     height: int = 512
 
-    @property
+    @cached_property
     def view(self) -> np.ndarray:
-        """World-to-eye matrix (float64 4x4)."""
-        return transforms.look_at(self.eye, self.center, self.up)
+        """World-to-eye matrix (float64 4x4, read-only; computed once)."""
+        m = transforms.look_at(self.eye, self.center, self.up)
+        m.flags.writeable = False
+        return m
 
-    @property
+    @cached_property
     def projection(self) -> np.ndarray:
-        """Eye-to-clip matrix (float64 4x4)."""
-        return transforms.perspective(self.fovy, self.width / self.height, self.near, self.far)
+        """Eye-to-clip matrix (float64 4x4, read-only; computed once)."""
+        m = transforms.perspective(self.fovy, self.width / self.height, self.near, self.far)
+        m.flags.writeable = False
+        return m
 
 
 @dataclass(frozen=True)

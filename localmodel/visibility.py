@@ -33,7 +33,16 @@ __all__ = ["EyeGeometry", "VisibilityBuffer", "CoveredSamples", "eye_geometry", 
 
 
 def geometry_key(scene: Scene) -> str:
-    """Hash of what decides visibility: the camera and every object's shape and transform."""
+    """Hash of what decides visibility: the camera and every object's shape and transform
+    (computed once per Scene, which is immutable)."""
+    key = scene.__dict__.get("_geometry_key")
+    if key is None:
+        key = _geometry_key(scene)
+        scene.__dict__["_geometry_key"] = key
+    return key
+
+
+def _geometry_key(scene: Scene) -> str:
     d = scene.to_dict()
     keep = {"camera": d["camera"],
             "objects": [{k: o[k] for k in ("shape", "params", "transform", "mesh_data")} for o in d["objects"]]}
