@@ -37,7 +37,7 @@ import time
 import numpy as np
 
 import localmodel as lm
-from localmodel._platform import dr, jit
+from localmodel._platform import dr
 from localmodel.lighting import LightingSetup, light, precision_types
 
 HERE = os.path.dirname(os.path.abspath(__file__))

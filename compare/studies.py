@@ -90,7 +90,6 @@ import itertools
 import json
 import math
 import os
-import platform
 import re
 import shlex
 import socket
@@ -800,17 +799,6 @@ def _ensure_variant(variant: str) -> str:
     return variant
 
 
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _worker_info() -> dict:
     from localmodel._platform import VARIANT, dr
 
@@ -822,7 +810,9 @@ def _worker_info() -> dict:
     except (ImportError, ValueError):
         pass
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {"host": socket.gethostname(), "hardware": f"{_cpu_name()}, {cores} cores", "pid": os.getpid(),
+    from .timing import cpu_name     # localmodel (and so the variant) is already set up here
+
+    return {"host": socket.gethostname(), "hardware": f"{cpu_name()}, {cores} cores", "pid": os.getpid(),
             "worker": address, "variant": VARIANT, "threads": dr.thread_count()}
 
 

@@ -53,7 +53,8 @@ def time_mode(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: s
             "frame_ms": vis.seconds * 1e3 + med}, colour
 
 
-def _cpu_name() -> str:
+def cpu_name() -> str:
+    """The processor's model name (``/proc/cpuinfo``, else ``platform``)."""
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
@@ -72,7 +73,7 @@ def environment() -> dict:
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     backend = ("CUDA" if VARIANT.startswith("cuda") else "LLVM (CPU)") + f", Mitsuba variant {VARIANT}"
-    return {"hardware": f"{_cpu_name()}, {cores} cores, {platform.system()} {platform.machine()}",
+    return {"hardware": f"{cpu_name()}, {cores} cores, {platform.system()} {platform.machine()}",
             "backend": backend,
             "versions": {"shadecmp": lm.__version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
                          "numpy": numpy.__version__, "python": platform.python_version()}}
