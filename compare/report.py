@@ -317,7 +317,7 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
                                      curve=curve, title="error against the converged physical reference "
                                                         "(its noise removed); labels: spp",
                                      xlabel="time per frame (ms)")),
-                                 "caption": "Local modes: their frame time (visibility + warm shading) and total "
+                                 "caption": "Local modes: their frame time (ray casting + warm shading) and total "
                                             "error; path tracer: its own error at increasing spp, each an "
                                             "independent render, timed end to end."})
             rep["tables"].append({
