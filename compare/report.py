@@ -229,7 +229,7 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
         own, extras = study.evaluate_modes(scene, exact, settings.modes, samples=settings.samples,
                                            regions=regions, keep_images=True)
         rep["images"].append({"key": "exact", "label": "Exact (true surface)", "linear": exact.image})
-        level = study._level(scene)
+        level = study.tessellation_level(scene)
         suffix = f" {level}×{level}" if level else ""
         _add_views(rep, tmp, extras, exact, settings.modes, suffix, scene.options.clamp, flip_maps=True)
         rep["tables"].append(_mode_table(own, "Shading error against the exact tier, at the scene's tessellation",
@@ -311,7 +311,7 @@ def report_scene(scene, out_dir: str, settings: ReportSettings | None = None) ->
             bar.update(1)
             rep["plots"].append({"title": "Equal time against physics",
                                  "file": os.path.basename(plots.error_vs_time(
-                                     [{**r, "rmse_debiased": study._debiased_rmse(r["rmse"], r.get("noise_rmse"))}
+                                     [{**r, "rmse_debiased": study.debiased_rmse(r["rmse"], r.get("noise_rmse"))}
                                       for r in totals],
                                      os.path.join(tmp, "equal-time.png"), "rmse_debiased", cost="frame_ms",
                                      curve=curve, title="error against the converged physical reference "

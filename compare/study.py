@@ -26,7 +26,7 @@ from .timing import RUNS, time_mode
 __all__ = [
     "tessellated_objects", "with_tessellation", "default_levels", "evaluate_modes", "tessellation_sweep",
     "parameter_sweep", "parse_sweep", "pareto_front", "equal_quality", "highlight_mask", "model_error",
-    "path_tracer_curve", "crossover", "ERROR_KEYS",
+    "path_tracer_curve", "crossover", "debiased_rmse", "tessellation_level", "ERROR_KEYS",
 ]
 
 ERROR_KEYS = ("rmse", "mae", "relmse", "smape", "psnr", "ssim", "de2000_mean", "de2000_p95", "de2000_above_jnd",
@@ -74,7 +74,8 @@ def default_levels(scene: lm.Scene, quick: bool = False) -> list[int]:
     return sorted(levels)
 
 
-def _level(scene: lm.Scene) -> int | None:
+def tessellation_level(scene: lm.Scene) -> int | None:
+    """The first lit sphere's slices (or torus' sides), None without one."""
     ks = tessellated_objects(scene)
     if not ks:
         return None
@@ -106,7 +107,7 @@ def evaluate_modes(scene: lm.Scene, reference: ref_mod.Reference, modes: Sequenc
         timing, colour = time_mode(scene, vis, mode, precision, runs)
         img = lm.resolve(vis, colour)
         m = metrics(img, reference.image, reference.variance, mask, clamped=clamped, flip=flip, ssim=flip)
-        row = {"scene": scene.name, "mode": mode, "level": _level(scene), "triangles": len(vis.geometry.faces),
+        row = {"scene": scene.name, "mode": mode, "level": tessellation_level(scene), "triangles": len(vis.geometry.faces),
                "reference": reference.tier, "precision": precision, "samples": samples,
                **timing, **_errors(m), "silhouette_pixels": sil["mismatch_pixels"],
                "silhouette_share": sil["mismatch_share"], "object_edge_pixels": sil["object_mismatch_pixels"]}
@@ -237,7 +238,7 @@ def model_error(exact: ref_mod.Reference, physical: ref_mod.Reference, clamped: 
             "reference": "physical", "mode": "exact"}
 
 
-def _debiased_rmse(rmse: float, noise_rmse: float | None) -> float:
+def debiased_rmse(rmse: float, noise_rmse: float | None) -> float:
     """RMSE against a noisy reference overstates the error by its noise: sqrt(rmse² − σ²)."""
     if noise_rmse is None:
         return rmse
@@ -265,7 +266,7 @@ def path_tracer_curve(scene: lm.Scene, converged: ref_mod.Reference, spp_levels:
         m = metrics(r.image, converged.image, converged.variance, mask, clamped=scene.options.clamp, flip=False,
                     ssim=False)
         rows.append({"mode": "path tracer", "spp": int(spp), "seconds": r.seconds, "frame_ms": r.seconds * 1e3,
-                     **_errors(m), "rmse_debiased": _debiased_rmse(m["rmse"], m.get("noise_rmse"))})
+                     **_errors(m), "rmse_debiased": debiased_rmse(m["rmse"], m.get("noise_rmse"))})
         if progress:
             progress(1)
     return rows
@@ -278,7 +279,7 @@ def crossover(curve: Sequence[dict], total_rows: Sequence[dict], error: str = "r
     pts = sorted((c["seconds"], c[error]) for c in curve)
     out = []
     for r in total_rows:
-        target = _debiased_rmse(r["rmse"], r.get("noise_rmse")) if error == "rmse_debiased" else r[error]
+        target = debiased_rmse(r["rmse"], r.get("noise_rmse")) if error == "rmse_debiased" else r[error]
         t_cross, first = None, False
         for (t0, e0), (t1, e1) in zip(pts, pts[1:]):
             if e0 >= target >= e1 and e0 > 0 and e1 > 0 and t0 > 0 and t1 > 0 and e0 != e1:

@@ -27,7 +27,7 @@ from localmodel._platform import dr, jit, mi, to_jit
 from localmodel.lighting import precision_types
 from localmodel.visibility import pixel_rays
 
-from .surfaces import Surface, mitsuba_shape, surfaces as scene_surfaces
+from .surfaces import Surface, eye_mesh, mitsuba_shape, surfaces as scene_surfaces
 
 __all__ = ["Hits", "trace", "shade_exact", "NEWTON_STEPS"]
 
@@ -144,8 +144,6 @@ def _torus(surface: Surface, o, d, t0):
 
 def _triangles(surface: Surface, o, d, prim):
     """Float64 ray-plane hit and barycentrics on the hit triangle (eye space)."""
-    from .surfaces import eye_mesh
-
     P, N, F = eye_mesh(surface)
     f = F[prim]
     p0, p1, p2 = P[f[:, 0]], P[f[:, 1]], P[f[:, 2]]

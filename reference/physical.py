@@ -360,7 +360,7 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                                                             dr.gather(mi.Vector3f, d_t, ray_idx),
                                                             dr.gather(mi.Float, tmax_t, ray_idx)))
                         L, _valid, _aov = integrator.sample(e.scene, sampler, ray, None, True)
-                        x = np.stack([np.array(L[k], dtype=np.float64) for k in range(3)], axis=1)
+                        x = np.array(dr.ravel(L), dtype=np.float64)   # one interleaved transfer
                         e.add(x.reshape(len(traced), m, 3))
                         done += m
                     bar.update(max(est.n for est in estimates) - bar.n)

@@ -82,7 +82,7 @@ def test_crossover_interpolates_log_log():
     assert math.isclose(c[0]["time_ratio"], 1000.0, rel_tol=1e-12)
     assert c[1]["crossover_s"] is None                                 # never reached
     # The reference's noise is taken out of the error it inflates.
-    assert math.isclose(study._debiased_rmse(0.05, 0.03), 0.04)
+    assert math.isclose(study.debiased_rmse(0.05, 0.03), 0.04)
 
 
 def test_modes_against_exact_gouraud_misses_the_highlight_and_both_converge():
