@@ -23,3 +23,27 @@ class SceneError(ValueError):
         self.source, self.field, self.rule = source, field, rule
         where = f"{source}: {field}" if field else source
         super().__init__(f"{where}: {rule}")
+
+
+class FileError(OSError):
+    """A file or folder that cannot be read or written: the path, the operation and the
+    reason, e.g. ``cannot write out/x/images/exact.js: No space left on device``.
+
+    The command line prints it as one line and exits with status 4 (as ``shadecmp diff``
+    does for file errors). Attributes ``path``, ``operation`` and ``reason``.
+    """
+
+    def __init__(self, path: str, operation: str, reason: str):
+        super().__init__(f"cannot {operation} {path}: {reason}" if path else f"cannot {operation}: {reason}")
+        self.path, self.operation, self.reason = path, operation, reason
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+class NotOurs(FileError):
+    """A path shadecmp would replace but did not make (it holds no marker)."""
+
+    def __init__(self, path: str):
+        super().__init__(path, "replace", "it exists and was not made by shadecmp")
+        self.args = (f"{path} exists and was not made by shadecmp; choose another -o or remove it",)
