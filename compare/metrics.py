@@ -14,8 +14,10 @@ section 5) and draws per-pixel error maps:
     default: fully covered in both images and defined in the reference.
 -   :func:`compare.metrics.error_maps`: per-pixel CIEDE2000, FLIP and signed
     relative luminance error.
--   :func:`compare.metrics.write_error_map`: one such map as a PNG with a
-    labelled colour bar.
+-   :func:`compare.metrics.pixel_errors`: the per-pixel error of one metric, the
+    map ``shadecmp diff`` thresholds.
+-   :data:`compare.metrics.METRICS`: the one registry of metrics: name, label,
+    unit, which way is better, and what a pixel's error is.
 
 Every image here is *linear* RGB with the *sRGB* primaries and the *D65*
 whitepoint of IEC 61966-2-1 (no transfer function applied), diffuse white = 1.
@@ -50,8 +52,7 @@ References
 from __future__ import annotations
 
 import math
-import os
-import tempfile
+from dataclasses import dataclass
 
 import colour
 import flip_evaluator
@@ -62,13 +63,17 @@ __all__ = [
     "CCS_WHITEPOINT_D65",
     "EPSILON",
     "JND_CIEDE2000",
+    "METRICS",
+    "Metric",
     "SIGNIFICANCE_SIGMAS",
     "SRGB_COLOURSPACE",
+    "as_image",
     "compared_mask",
     "error_maps",
+    "metric_label",
     "metrics",
+    "pixel_errors",
     "silhouette",
-    "write_error_map",
 ]
 
 EPSILON: float = 1e-2
@@ -103,6 +108,72 @@ SRGB_COLOURSPACE: colour.RGB_Colourspace = _sRGB_derived()
 """The sRGB colourspace (IEC 61966-2-1 primaries, D65 whitepoint) with its RGB <-> XYZ
 matrices derived from the primaries and whitepoint rather than the rounded published ones;
 used with no transfer function (the images here are linear)."""
+
+
+# ---- The registry ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One metric: how it is called, labelled and read.
+
+    ``better``: ``"lower"`` or ``"higher"`` for a scalar metric; ``scalar``: whether
+    :func:`metrics` returns it (a study or report may rank by it); ``pixel``: what a
+    pixel's error is, when :func:`pixel_errors` can map it (``shadecmp diff --metric``),
+    else None.
+    """
+
+    name: str
+    label: str
+    unit: str
+    better: str
+    scalar: bool
+    pixel: str | None = None
+
+
+METRICS: dict[str, Metric] = {m.name: m for m in (
+    Metric("rmse", "RMSE", "linear RGB", "lower", True,
+           "largest channel |test - reference|, linear"),
+    Metric("mae", "MAE", "linear RGB", "lower", True,
+           "largest channel |test - reference|, linear"),
+    Metric("max", "max |Δ|", "linear RGB", "lower", False,
+           "largest channel |test - reference|, linear"),
+    Metric("relmse", "relMSE", "", "lower", True,
+           "largest channel (test - reference)² / (reference² + ε), ε = 0.01"),
+    Metric("smape", "SMAPE", "", "lower", True,
+           "largest channel 2|test - reference| / (|test| + |reference| + ε), ε = 0.01"),
+    Metric("relative", "|ΔY| / (Y + ε)", "", "lower", False,
+           "|Y_test - Y_ref| / (|Y_ref| + ε), relative luminance error, ε = 0.01"),
+    Metric("psnr", "PSNR", "dB", "higher", True),
+    Metric("ssim", "SSIM", "", "higher", True),
+    Metric("de2000_mean", "mean ΔE00", "ΔE00", "lower", True),
+    Metric("de2000_p95", "95th percentile ΔE00", "ΔE00", "lower", True),
+    Metric("de2000_above_jnd", "share ΔE00 > 2.3", "", "lower", True),
+    Metric("de2000", "ΔE00", "ΔE00", "lower", False, "CIEDE2000 ΔE00 (linear sRGB -> L*a*b*, D65)"),
+    Metric("flip_mean", "mean FLIP", "", "lower", True),
+    Metric("flip", "FLIP", "", "lower", False, "FLIP per-pixel error (NVIDIA flip-evaluator)"),
+    Metric("max_error", "max error", "linear RGB", "lower", True),
+)}
+"""Every metric shadecmp computes, by name: the one registry (reports, studies and
+``shadecmp diff`` read it)."""
+
+
+def metric_label(key: str) -> str:
+    """The label of a metric key, also of a region's (``highlight_de2000_mean`` → "mean
+    ΔE00 at the highlight") and of a noise-corrected RMSE (``rmse_debiased``).
+
+    >>> metric_label("highlight_de2000_mean"), metric_label("rmse")
+    ('mean ΔE00 at the highlight', 'RMSE (linear RGB)')
+    """
+    if key == "rmse_debiased":
+        return metric_label("rmse")
+    if key in METRICS:
+        m = METRICS[key]
+        return f"{m.label} ({m.unit})" if m.unit and m.unit != m.label.split()[-1] else m.label
+    region, _, rest = key.partition("_")
+    if rest in METRICS:
+        return f"{METRICS[rest].label} at the {region}"
+    return key
 
 
 # ---- Validation --------------------------------------------------------------------------
@@ -571,87 +642,86 @@ def error_maps(image, reference, mask=None, *, clamped: bool = True,
     return maps
 
 
-def write_error_map(path, values, *, title: str, label: str, cmap: str | None = None,
-                    vmin: float | None = None, vmax: float | None = None,
-                    symmetric: bool = False):
+# ---- Per-pixel errors of one metric --------------------------------------------------------
+
+
+def as_image(name: str, a) -> np.ndarray:
+    """``a`` as float64 (H, W, C): a 2-D array gets C = 1. Raises ValueError naming ``name``."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3 or a.shape[2] < 1:
+        raise ValueError(f"{name}: expected an (H, W) or (H, W, C) image, found shape {a.shape}")
+    return a
+
+
+def _grey_to_rgb(name: str, a: np.ndarray, metric: str) -> np.ndarray:
+    if a.shape[2] == 3:
+        return a
+    if a.shape[2] == 1:
+        return np.repeat(a, 3, axis=2)
+    raise ValueError(f"{name}: metric {metric} needs RGB (3 channels) or grey (1), found {a.shape[2]} channels")
+
+
+def pixel_errors(image, reference, metric: str = "rmse", mask=None, *, hdr: bool | None = None) -> np.ndarray:
     """
-    Write an (H, W) error map as a PNG with a labelled colour bar.
+    Per-pixel error map of one metric: what ``shadecmp diff`` thresholds.
 
     Parameters
     ----------
-    path
-        Output ``.png`` path; its folder must exist. Written atomically: a temporary
-        file in the same folder, then :func:`os.replace`; nothing is left if it fails.
-    values
-        (H, W) map; NaN (uncompared pixels) is drawn in neutral grey (0.5, 0.5, 0.5).
-    title, label
-        Figure title and colour bar label (say the unit, e.g. ``"ΔE00"``).
-    cmap
-        Matplotlib colormap name. Default ``"magma"``, or ``"RdBu_r"`` when
-        ``symmetric``.
-    vmin, vmax
-        Colour range; default the finite values' range. Values beyond it take the
-        end colours, and the colour bar gets an arrow on that side.
-    symmetric
-        For signed maps: the range is made symmetric about 0 (±max of the given
-        limits, else ±max |value|) so that 0 sits at the diverging colormap's centre.
+    image, reference
+        (H, W) or (H, W, C) *linear* values of the same shape; the colour metrics
+        (``relative``, ``flip``, ``de2000``) take RGB as *linear sRGB* (D65), and a
+        one-channel image as grey.
+    metric
+        A name in :data:`METRICS` with a ``pixel`` definition: ``rmse``, ``mae`` and
+        ``max`` (all the largest channel |d|), ``relmse``, ``smape``, ``relative``,
+        ``flip``, ``de2000``.
+    mask
+        Optional (H, W) bool: the pixels to map (default: every pixel finite in both).
+        Mapped pixels must be finite in both images.
+    hdr
+        FLIP only: *True* HDR-FLIP, *False* LDR-FLIP, *None* LDR when every mapped
+        value of both is <= 1.
 
     Returns
     -------
-    ``path``, as given.
+    :class:`numpy.ndarray`
+        (H, W) float64, >= 0, NaN outside the mask.
 
     Examples
     --------
-    >>> import tempfile, os.path
-    >>> folder = tempfile.mkdtemp()
-    >>> out = write_error_map(os.path.join(folder, "de.png"), np.eye(8), title="ΔE00",
-    ...                       label="ΔE00")
-    >>> os.path.getsize(out) > 0
-    True
+    >>> e = pixel_errors(np.full((1, 2, 3), 0.5), [[[0.5, 0.5, 0.5], [0.5, 0.7, 0.4]]])
+    >>> [round(float(v), 6) for v in e[0]]
+    [0.0, 0.2]
     """
-    from matplotlib import colormaps
-    from matplotlib.figure import Figure
-
-    v = np.asarray(values, dtype=np.float64)
-    if v.ndim != 2:
-        raise ValueError(f"values: expected an (H, W) map, found shape {v.shape}")
-    finite = v[np.isfinite(v)]
-    if symmetric:
-        given = [abs(float(t)) for t in (vmin, vmax) if t is not None]
-        half = max(given) if given else (float(np.max(np.abs(finite))) if finite.size else 1.0)
-        half = half if half > 0.0 else 1.0
-        vmin, vmax = -half, half
+    if metric not in METRICS or METRICS[metric].pixel is None:
+        names = [m.name for m in METRICS.values() if m.pixel]
+        raise ValueError(f"metric: expected one of {', '.join(names)}, found {metric!r}")
+    x, r = as_image("image", image), as_image("reference", reference)
+    if x.shape != r.shape:
+        raise ValueError(f"image and reference differ in shape: image {x.shape}, reference {r.shape}")
+    finite = np.all(np.isfinite(x), axis=2) & np.all(np.isfinite(r), axis=2)
+    m = finite if mask is None else np.asarray(mask, dtype=bool)
+    if m.shape != x.shape[:2]:
+        raise ValueError(f"mask: expected shape {x.shape[:2]}, found {m.shape}")
+    if np.any(m & ~finite):
+        raise ValueError("mask: every mapped pixel must be finite in both images")
+    out = np.full(m.shape, np.nan)
+    if not m.any():
+        return out
+    d = x[m] - r[m]                                           # (N, C)
+    if metric in ("rmse", "mae", "max"):
+        out[m] = np.max(np.abs(d), axis=1)
+    elif metric == "relmse":
+        out[m] = np.max(d * d / (r[m] ** 2 + EPSILON), axis=1)
+    elif metric == "smape":
+        out[m] = np.max(2.0 * np.abs(d) / (np.abs(x[m]) + np.abs(r[m]) + EPSILON), axis=1)
     else:
-        vmin = float(vmin) if vmin is not None else (float(finite.min()) if finite.size else 0.0)
-        vmax = float(vmax) if vmax is not None else (float(finite.max()) if finite.size else 1.0)
-    below = finite.size and finite.min() < vmin
-    above = finite.size and finite.max() > vmax
-    extend = {(False, False): "neither", (True, False): "min",
-              (False, True): "max", (True, True): "both"}[(bool(below), bool(above))]
-    colormap = colormaps[cmap or ("RdBu_r" if symmetric else "magma")].with_extremes(
-        bad=(0.5, 0.5, 0.5, 1.0))
-
-    # ---- Figure (no pyplot: no global state, no display) -------------------------------
-    figure = Figure(figsize=(5.6, 4.2), dpi=90, layout="constrained")
-    axes = figure.add_subplot()
-    shown = axes.imshow(v, cmap=colormap, vmin=vmin, vmax=vmax, interpolation="nearest")
-    axes.set_title(title)
-    axes.set_xticks([])
-    axes.set_yticks([])
-    figure.colorbar(shown, ax=axes, label=label, extend=extend)
-
-    # ---- Atomic write ------------------------------------------------------------------
-    folder = os.path.dirname(os.path.abspath(os.fspath(path)))
-    fd, temporary = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.",
-                                     suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            figure.savefig(f, format="png", pil_kwargs={"compress_level": 3})
-        os.replace(temporary, path)
-    except BaseException:
-        try:
-            os.unlink(temporary)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+        xr, rr = _grey_to_rgb("image", x, metric), _grey_to_rgb("reference", r, metric)
+        if hdr is None:
+            hdr = bool(max(float(xr[m].max()), float(rr[m].max())) > 1.0)
+        maps = error_maps(xr, rr, m, clamped=not hdr, flip=metric == "flip")
+        values = np.abs(maps["relative"]) if metric == "relative" else maps[metric]
+        out[m] = values[m]
+    return out

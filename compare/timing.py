@@ -20,7 +20,7 @@ import time
 import localmodel as lm
 from localmodel._platform import VARIANT, dr
 
-__all__ = ["time_mode", "environment", "RUNS"]
+__all__ = ["time_mode", "environment", "cpu_count", "cpu_name", "RUNS"]
 
 RUNS = 5
 """Warm runs per measurement (the median is reported)."""
@@ -65,13 +65,18 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+def cpu_count() -> int:
+    """The cores this process may run on (its affinity mask where the OS has one)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def environment() -> dict:
     """Hardware, backend and versions, as plain data for the report."""
     import drjit
     import mitsuba
     import numpy
 
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cores = cpu_count()
     backend = ("CUDA" if VARIANT.startswith("cuda") else "LLVM (CPU)") + f", Mitsuba variant {VARIANT}"
     return {"hardware": f"{cpu_name()}, {cores} cores, {platform.system()} {platform.machine()}",
             "backend": backend,

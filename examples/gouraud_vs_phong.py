@@ -18,15 +18,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 import localmodel as lm  # noqa: E402
 import reference  # noqa: E402
-from compare import study  # noqa: E402
+from compare import analysis  # noqa: E402
 
 out = sys.argv[1] if len(sys.argv) > 1 else "reports/example"
 os.makedirs(out, exist_ok=True)
 
 scene = lm.load_scene("seed-example-2", spin_angle=30.0)
 exact = reference.render(scene, "exact")                       # cached on disk
-highlight = study.highlight_mask(scene, exact)                 # where the exact specular term is large
-rows = study.tessellation_sweep(scene, [4, 8, 16, 32, 64, 128, 256], reference=exact,
+highlight = analysis.highlight_mask(scene, exact)                 # where the exact specular term is large
+rows = analysis.tessellation_sweep(scene, [4, 8, 16, 32, 64, 128, 256], reference=exact,
                                 regions={"highlight": highlight})
 
 with open(os.path.join(out, "sweep.csv"), "w", newline="") as f:
@@ -35,10 +35,10 @@ with open(os.path.join(out, "sweep.csv"), "w", newline="") as f:
     w.writeheader()
     w.writerows(rows)
 
-for e in study.equal_quality(rows, thresholds=(1.0,)):
+for e in analysis.equal_quality(rows, thresholds=(1.0,)):
     print(f"{e['mode']:8s} reaches mean ΔE00 ≤ 1 at {e['level']}×{e['level']} in {e['shade_ms']} ms"
           if e["level"] else f"{e['mode']:8s} never reaches mean ΔE00 ≤ 1 in these levels")
-print("Pareto front:", [(r["mode"], r["level"]) for r in study.pareto_front(rows)])
+print("Pareto front:", [(r["mode"], r["level"]) for r in analysis.pareto_front(rows)])
 
 fig, ax = plt.subplots()
 for mode in lm.MODES:

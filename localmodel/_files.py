@@ -42,8 +42,8 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from .errors import FileError, NotOurs
 
 __all__ = [
-    "MARKER", "MAX_NAME", "atomic_write", "build_folder", "check_replaceable", "claim_folder", "clean_stale",
-    "content_key", "ensure_folder", "is_ours", "plain", "safe_name", "to_json", "unique_names", "user_umask",
+    "MARKER", "MAX_NAME", "FolderBuild", "atomic_write", "build_folder", "check_replaceable", "claim_folder", "clean_stale",
+    "check_owned", "content_key", "ensure_folder", "is_ours", "mark", "plain", "safe_name", "to_json", "unique_names", "user_umask",
     "write_owned", "os_error",
 ]
 
@@ -294,6 +294,11 @@ def _marker_text(kind: str) -> str:
                        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=1) + "\n"
 
 
+def mark(folder: str | os.PathLike, kind: str) -> None:
+    """Write shadecmp's marker into ``folder`` (one it made, or an earlier version made)."""
+    atomic_write(os.path.join(os.fspath(folder), MARKER), _marker_text(kind))
+
+
 def is_ours(folder: str | os.PathLike) -> bool:
     """Whether ``folder`` is a real folder (not a link) holding shadecmp's marker."""
     folder = os.fspath(folder)
@@ -353,19 +358,32 @@ def claim_folder(path: str | os.PathLike, kind: str) -> str:
     return path
 
 
-def write_owned(folder: str | os.PathLike, rel: str, data, kind: str = "folder") -> str:
-    """Write ``folder/rel`` (a file directly in a folder shadecmp may not own, e.g. the
-    ``-o`` root's ``index.html``): allowed when the folder is shadecmp's or the file does
-    not exist yet; the folder is then marked, so later runs may overwrite it."""
+def check_owned(folder: str | os.PathLike, rels) -> None:
+    """Raise :class:`NotOurs` unless shadecmp may write the files ``rels`` directly in
+    ``folder`` (a folder it may not own, e.g. the ``-o`` root): the folder is shadecmp's,
+    or none of them exists yet."""
     folder = os.fspath(folder)
-    target = os.path.join(folder, rel)
-    if not is_ours(folder) and os.path.lexists(target):
-        raise NotOurs(target)
-    ensure_folder(os.path.dirname(target) or ".", kind)
-    atomic_write(target, data)
+    if is_ours(folder):
+        return
+    for rel in rels:
+        if os.path.lexists(os.path.join(folder, rel)):
+            raise NotOurs(os.path.join(folder, rel))
+
+
+def write_owned(folder: str | os.PathLike, files: Mapping, kind: str = "folder") -> list[str]:
+    """Write ``files`` (relative path → data, as :func:`atomic_write` takes) directly in
+    ``folder``, checked first by :func:`check_owned`; the folder is then marked, so later
+    runs may overwrite them. Returns the paths written."""
+    folder = os.fspath(folder)
+    check_owned(folder, files)
+    written = []
+    for rel, data in files.items():
+        target = os.path.join(folder, rel)
+        ensure_folder(os.path.dirname(target) or ".", kind)
+        written.append(atomic_write(target, data))
     if not is_ours(folder):
         atomic_write(os.path.join(folder, MARKER), _marker_text(kind))
-    return target
+    return written
 
 
 def _swap_in(tmp: str, dst: str) -> None:
@@ -390,45 +408,82 @@ def _swap_in(tmp: str, dst: str) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
-@contextlib.contextmanager
-def build_folder(dst: str | os.PathLike, kind: str) -> Iterator[str]:
-    """Build a folder that replaces ``dst`` whole, or not at all.
+class FolderBuild:
+    """A folder built beside its destination ``dst`` and swapped onto it whole, or not at all.
 
-    Checks first that ``dst`` may be replaced (:func:`check_replaceable`), removes stale
-    partials beside it, then yields a new partial folder (``.NAME.partial-XXXX``, marked
-    and locked) to fill. On a normal exit it is swapped onto ``dst``; on an exception it is
-    removed and ``dst`` is left as it was.
+    :meth:`open` checks that ``dst`` may be replaced (:func:`check_replaceable`), removes
+    stale partials beside it, and makes a new partial folder (``.NAME.partial-XXXX``,
+    marked, and locked for as long as this process holds it); fill it, then
+    :meth:`commit` (swap it onto ``dst``) or :meth:`abort` (remove it; ``dst`` stays as it
+    was). As a context manager it opens on entry and commits on a normal exit, aborts on
+    an exception; ``with build_folder(dst, kind) as tmp:`` gives the partial's path.
     """
-    dst = os.path.abspath(os.fspath(dst))
-    parent, name = os.path.split(dst)
-    check_replaceable(dst)
-    ensure_folder(parent)
-    clean_stale(parent, name)
-    token = secrets.token_hex(4)
-    tmp = os.path.join(parent, f".{name[:100]}.partial-{token}")
-    lock_path = tmp + _LOCK_SUFFIX
-    # The lock is taken under a temporary name and renamed into place, so that no other
-    # run ever sees this partial's lock free.
-    unlocked = _tmp_name(lock_path)
-    with _faults("create", lock_path):
-        lock = os.open(unlocked, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666 & ~user_umask())
-    try:
+
+    def __init__(self, dst: str | os.PathLike, kind: str):
+        self.dst = os.path.abspath(os.fspath(dst))
+        self.kind = kind
+        self.path: str | None = None
+        self._lock: int | None = None
+        self._lock_paths: tuple = ()
+
+    def open(self) -> str:
+        parent, name = os.path.split(self.dst)
+        check_replaceable(self.dst)
+        ensure_folder(parent)
+        clean_stale(parent, name)
+        tmp = os.path.join(parent, f".{name[:100]}.partial-{secrets.token_hex(4)}")
+        lock_path = tmp + _LOCK_SUFFIX
+        # The lock is taken under a temporary name and renamed into place, so that no other
+        # run ever sees this partial's lock free.
+        unlocked = _tmp_name(lock_path)
         with _faults("create", lock_path):
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            os.write(lock, f"{socket.gethostname()} {os.getpid()}\n".encode())
-            os.rename(unlocked, lock_path)
-        with _faults("create folder", tmp):
-            os.mkdir(tmp, 0o777 & ~user_umask())
-            atomic_write(os.path.join(tmp, MARKER), _marker_text(kind))
+            self._lock = os.open(unlocked, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666 & ~user_umask())
+        self._lock_paths = (lock_path, unlocked)
         try:
-            yield tmp
-            with _faults("replace", dst):
-                _swap_in(tmp, dst)
+            with _faults("create", lock_path):
+                fcntl.flock(self._lock, fcntl.LOCK_EX)
+                os.write(self._lock, f"{socket.gethostname()} {os.getpid()}\n".encode())
+                os.rename(unlocked, lock_path)
+            with _faults("create folder", tmp):
+                os.mkdir(tmp, 0o777 & ~user_umask())
+                self.path = tmp
+                atomic_write(os.path.join(tmp, MARKER), _marker_text(self.kind))
+        except BaseException:
+            self.abort()
+            raise
+        return tmp
+
+    def commit(self) -> str:
+        """Swap the finished folder onto ``dst``; return ``dst``."""
+        try:
+            with _faults("replace", self.dst):
+                _swap_in(self.path, self.dst)
         finally:
-            if os.path.isdir(tmp):
-                shutil.rmtree(tmp, ignore_errors=True)
-    finally:
-        for p in (lock_path, unlocked):
+            self.abort()
+        return self.dst
+
+    def abort(self) -> None:
+        """Remove the partial folder (if any) and release the lock."""
+        if self.path is not None and os.path.isdir(self.path):
+            shutil.rmtree(self.path, ignore_errors=True)
+        self.path = None
+        for p in self._lock_paths:
             with contextlib.suppress(OSError):
                 os.unlink(p)
-        os.close(lock)
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
+
+    def __enter__(self) -> str:
+        return self.open()
+
+    def __exit__(self, kind, value, tb) -> None:
+        if kind is None:
+            self.commit()
+        else:
+            self.abort()
+
+
+def build_folder(dst: str | os.PathLike, kind: str) -> FolderBuild:
+    """A :class:`FolderBuild` of ``dst``: ``with build_folder(dst, "report") as tmp: ...``."""
+    return FolderBuild(dst, kind)

@@ -42,8 +42,9 @@ class FileError(OSError):
 
 
 class NotOurs(FileError):
-    """A path shadecmp would replace but did not make (it holds no marker)."""
+    """A path shadecmp would replace but did not make (it holds no marker). ``option``:
+    the option that chose the path, named in the advice."""
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, option: str = "-o"):
         super().__init__(path, "replace", "it exists and was not made by shadecmp")
-        self.args = (f"{path} exists and was not made by shadecmp; choose another -o or remove it",)
+        self.args = (f"{path} exists and was not made by shadecmp; choose another {option} or remove it",)

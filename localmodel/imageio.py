@@ -1,57 +1,112 @@
-"""Writing and reading images: PNG (sRGB-encoded, 8-bit) and OpenEXR (linear float).
+"""Image files: ``.exr`` (linear float), ``.png`` (sRGB-encoded, 8-bit; read also 16-bit)
+and ``.npy`` (numpy, values as they are) — the one home of image reading, writing and the
+sRGB encoding.
 
-Mitsuba's ``Bitmap`` does the encoding: ``convert(..., srgb_gamma=True)`` applies the
-IEC 61966-2-1 sRGB transfer function to linear values clamped to [0, 1].
+Every image is *linear* RGB with the sRGB primaries and D65 white (IEC 61966-2-1), row 0
+at the top. Mitsuba's ``Bitmap`` reads and writes the files (and decodes PNG to linear);
+colour-science's IEC 61966-2-1 transfer function encodes sRGB (:func:`srgb8`; the
+viewer's JavaScript applies the same formula). Writes are whole or nothing
+(:func:`localmodel._files.atomic_write`); problems with files raise
+:class:`~localmodel.errors.FileError`.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
 
+from ._files import atomic_write, os_error
 from ._platform import mi
+from .errors import FileError
 
-__all__ = ["write_image", "read_image", "to_srgb8"]
+__all__ = ["IMAGE_EXTENSIONS", "read_image", "srgb8", "write_image"]
 
-
-def to_srgb8(linear: np.ndarray) -> np.ndarray:
-    """Linear RGB (H, W, 3) → sRGB-encoded uint8 (H, W, 3), values clipped to [0, 1] first
-    (NaN, an undefined reference pixel, shows as black)."""
-    bmp = mi.Bitmap(np.ascontiguousarray(np.clip(np.nan_to_num(linear), 0.0, 1.0), dtype=np.float32),
-                    mi.Bitmap.PixelFormat.RGB)
-    return np.array(bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True))
+IMAGE_EXTENSIONS = (".exr", ".png", ".npy")
 
 
-def write_image(path: str, linear: np.ndarray) -> None:
-    """Write linear RGB (H, W, 3) to ``path``: ``.exr`` keeps linear float32, ``.png`` is
-    sRGB-encoded 8-bit. The file appears whole or not at all (written beside, then renamed).
+def srgb8(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB (H, W, 3) → sRGB-encoded uint8 (H, W, 3): values clipped to [0, 1],
+    IEC 61966-2-1's transfer function (colour-science's ``cctf_encoding``, in float64),
+    rounded half up; NaN (an undefined pixel) shows as black.
+
+    >>> srgb8(np.array([[[0.0, 0.0031308, 0.5]], [[1.0, np.nan, 2.0]]])).tolist()
+    [[[0, 10, 188]], [[255, 0, 255]]]
     """
+    import colour
+
+    c = np.clip(np.nan_to_num(np.asarray(linear, np.float64), nan=0.0), 0.0, 1.0)
+    return np.floor(colour.cctf_encoding(c, function="sRGB") * 255.0 + 0.5).astype(np.uint8)
+
+
+def _as_image(path: str, image) -> np.ndarray:
+    a = np.asarray(image)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3 or min(a.shape) < 1:
+        raise FileError(path, "write", f"expected an (H, W) or (H, W, C) image, got shape {a.shape}")
+    return a
+
+
+def write_image(path: str | os.PathLike, image) -> str:
+    """Write an image by its extension, whole or not at all; return ``path``.
+
+    ``.exr``: linear float32 RGB. ``.png``: sRGB-encoded 8-bit (:func:`srgb8`). Both take
+    (H, W, 3), or one channel written as grey. ``.npy``: float32, of the shape given. Raises :class:`FileError` for another extension, a shape the format cannot
+    hold, or an OS fault (the path, the operation, the reason).
+    """
+    path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
-    if ext not in (".png", ".exr"):
-        raise ValueError(f"output must end in .png or .exr (got {path!r})")
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(suffix=ext, dir=folder)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would outlive the rename
+    if ext not in IMAGE_EXTENSIONS:
+        raise FileError(path, "write", f"expected a name ending in {', '.join(IMAGE_EXTENSIONS)}")
+    if ext == ".npy":
+        values = np.ascontiguousarray(np.asarray(image, dtype=np.float32))
+        return atomic_write(path, lambda tmp: np.save(tmp, values))
+    a = _as_image(path, image).astype(np.float32)
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    if a.shape[2] != 3:
+        raise FileError(path, "write", f"{ext} holds RGB (3 channels) or grey (1), got {a.shape[2]}")
+    if ext == ".exr":
+        bmp = mi.Bitmap(np.ascontiguousarray(a), mi.Bitmap.PixelFormat.RGB)
+    else:
+        bmp = mi.Bitmap(srgb8(a), mi.Bitmap.PixelFormat.RGB)
+    return atomic_write(path, lambda tmp: bmp.write(tmp))
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read an image file as linear float64 (H, W, C), row 0 at the top; NaN and Inf kept.
+
+    ``.npy``: a real-valued (H, W) or (H, W, C) array as it is (C = 1 for 2-D). Anything
+    else through Mitsuba's ``Bitmap``: OpenEXR (linear), PNG 8- or 16-bit (sRGB-decoded to
+    linear; grey replicated, alpha dropped); these come back with C = 3. Raises
+    :class:`FileError` when the file is missing, unreadable or not an image.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileError(path, "read", "no such file")
+    if os.path.isdir(path):
+        raise FileError(path, "read", "it is a folder, not an image file")
+    if path.lower().endswith(".npy"):
+        try:
+            a = np.load(path, allow_pickle=False)
+        except OSError as e:
+            raise os_error(e, "read", path) from None
+        except (ValueError, EOFError) as e:
+            raise FileError(path, "read", f"not a numpy .npy array ({e})") from None
+        if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating) or a.dtype == np.bool_):
+            raise FileError(path, "read", f"expected a real-valued array, found dtype {a.dtype}")
+        if a.ndim == 2:
+            a = a[..., None]
+        if a.ndim != 3 or min(a.shape) < 1:
+            raise FileError(path, "read", f"expected an (H, W) or (H, W, C) image array, found shape {a.shape}")
+        return a.astype(np.float64)
     try:
-        if ext == ".exr":
-            bmp = mi.Bitmap(np.ascontiguousarray(linear, dtype=np.float32), mi.Bitmap.PixelFormat.RGB)
-        else:
-            bmp = mi.Bitmap(to_srgb8(linear), mi.Bitmap.PixelFormat.RGB)
-        bmp.write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def read_image(path: str) -> np.ndarray:
-    """Read an EXR (linear) or PNG (sRGB-decoded to linear) into float32 (H, W, 3)."""
-    bmp = mi.Bitmap(path)
-    linear = bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32, srgb_gamma=False)
-    return np.array(linear)
+        bmp = mi.Bitmap(path)
+        linear = bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32, srgb_gamma=False)
+    except OSError as e:
+        raise os_error(e, "read", path) from None
+    except (RuntimeError, ValueError) as e:
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise FileError(path, "read", f"not an image ({reason})") from None
+    return np.array(linear, dtype=np.float64)

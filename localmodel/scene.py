@@ -18,7 +18,6 @@ from __future__ import annotations
 import copy
 import difflib
 import hashlib
-import json
 import math
 import os
 import tomllib
@@ -251,7 +250,9 @@ class Scene:
 
     def content_hash(self) -> str:
         """SHA-256 of :meth:`to_dict` (everything that affects an image of this scene)."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
+        from ._files import content_key
+
+        return content_key(self.to_dict())
 
 
 # ---- Loading ----------------------------------------------------------------------------

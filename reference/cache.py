@@ -7,21 +7,28 @@ not load, whose checksums do not match, or whose key differs is deleted and repo
 a miss, never returned.
 
 Location: ``$SHADECMP_CACHE``, else ``$XDG_CACHE_HOME/shadecmp/references``, else
-``~/.cache/shadecmp/references``.
+``~/.cache/shadecmp/references``. The folder is shadecmp's own: made with its marker
+(:mod:`localmodel._files`), or an existing empty one. A folder that cannot be made or
+written, or one that holds other files and no marker, is not used: one warning says so,
+and references are rendered without the cache.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
-import tempfile
+import re
 import warnings
 import zipfile
 
 import numpy as np
 
-__all__ = ["cache_dir", "cache_key", "load", "store", "FORMAT"]
+from localmodel._files import atomic_write, claim_folder, clean_stale, content_key, is_ours, mark
+from localmodel.errors import FileError, NotOurs
+
+__all__ = ["cache_dir", "cache_key", "load", "store", "load_reference", "store_reference", "FORMAT"]
 
 FORMAT = 2
 """Bumped whenever the entry layout or the meaning of a stored field changes."""
@@ -49,8 +56,31 @@ def versions() -> dict:
 def cache_key(settings: dict) -> str:
     """SHA-256 of ``settings`` (plain data: the scene's ``to_dict``, tier, spp, ...) and
     :func:`versions`."""
-    blob = json.dumps({"settings": settings, "versions": versions()}, sort_keys=True, default=float)
-    return hashlib.sha256(blob.encode()).hexdigest()
+    return content_key({"settings": settings, "versions": versions()})
+
+
+_ENTRY = re.compile(r"^[0-9a-f]{64}\.npz$")
+_UNUSABLE: dict[str, str] = {}      # folder → why it is not used (warned once)
+
+
+def _usable(folder: str) -> bool:
+    """Whether the cache may use ``folder``: it is (or is made) shadecmp's. Warns once per
+    folder when it is not."""
+    if folder in _UNUSABLE:
+        return False
+    try:
+        if os.path.isdir(folder) and not is_ours(folder) and all(_ENTRY.match(n) for n in os.listdir(folder)):
+            mark(folder, "reference cache")         # a cache of an earlier shadecmp: its entries only
+        claim_folder(folder, "reference cache")
+        clean_stale(folder)
+        return True
+    except NotOurs:
+        why = f"{folder} holds files shadecmp did not write (set SHADECMP_CACHE to another folder)"
+    except OSError as e:
+        why = str(e)
+    _UNUSABLE[folder] = why
+    warnings.warn(f"shadecmp: not using the reference cache: {why}; rendering without it", stacklevel=3)
+    return False
 
 
 def _digest(a: np.ndarray) -> str:
@@ -64,7 +94,7 @@ def _path(key: str, folder: str | None) -> str:
 def load(key: str, folder: str | None = None) -> tuple[dict, dict] | None:
     """``(arrays, meta)`` of a whole, verified entry, or None (a corrupt entry is deleted)."""
     path = _path(key, folder)
-    if not os.path.exists(path):
+    if not os.path.exists(path) or not _usable(os.path.dirname(path)):
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -85,22 +115,40 @@ def load(key: str, folder: str | None = None) -> tuple[dict, dict] | None:
     return arrays, meta
 
 
-def store(key: str, arrays: dict, meta: dict, folder: str | None = None) -> str:
-    """Write an entry atomically; returns its path."""
+def store(key: str, arrays: dict, meta: dict, folder: str | None = None) -> str | None:
+    """Write an entry whole or not at all; return its path, or None when the cache cannot
+    be written (one warning says why; the caller goes on without it)."""
     folder = folder or cache_dir()
-    os.makedirs(folder, exist_ok=True)
+    if not _usable(folder):
+        return None
     arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items() if v is not None}
     header = {**meta, "key": key, "arrays": {k: _digest(v) for k, v in arrays.items()}}
-    fd, tmp = tempfile.mkstemp(suffix=".npz.part", dir=folder)
+    buf = io.BytesIO()
+    np.savez(buf, __meta__=np.array(json.dumps(header, default=float)), **arrays)
     try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, __meta__=np.array(json.dumps(header, default=float)), **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        path = _path(key, folder)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+        return atomic_write(_path(key, folder), buf.getvalue(), durable=True)
+    except FileError as e:
+        _UNUSABLE[folder] = str(e)
+        warnings.warn(f"shadecmp: not using the reference cache: {e}; rendering without it", stacklevel=2)
+        return None
+
+
+_ARRAYS = ("image", "variance", "coverage", "defined", "objects")
+_META = ("tier", "integrator", "spp", "samples", "seed", "seconds", "mapping", "stderr", "key")
+
+
+def store_reference(key: str, ref, folder: str | None = None) -> str | None:
+    """Store a :class:`reference.Reference` under ``key`` (:func:`store`)."""
+    return store(key, {k: getattr(ref, k) for k in _ARRAYS}, ref.meta(), folder)
+
+
+def load_reference(key: str, folder: str | None = None):
+    """The :class:`reference.Reference` stored under ``key`` (``cached`` set), or None."""
+    from .tiers import Reference
+
+    hit = load(key, folder)
+    if hit is None:
+        return None
+    arrays, meta = hit
+    return Reference(**{k: arrays.get(k) for k in _ARRAYS}, notes=tuple(meta.get("notes", ())), cached=True,
+                     **{k: meta[k] for k in _META})

@@ -162,13 +162,9 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
                      "min_spp": None if spp is not None else min_spp, "quantile": quantile}
     key = _cache.cache_key(settings)
     if cache:
-        hit = _cache.load(key, cache_dir)
+        hit = _cache.load_reference(key, cache_dir)
         if hit is not None:
-            arrays, meta = hit
-            return Reference(image=arrays["image"], variance=arrays.get("variance"), coverage=arrays["coverage"],
-                             defined=arrays["defined"], objects=arrays["objects"], notes=tuple(meta.pop("notes")),
-                             cached=True, **{k: meta[k] for k in ("tier", "integrator", "spp", "samples", "seed",
-                                                                  "seconds", "mapping", "stderr", "key")})
+            return hit
 
     t0 = time.perf_counter()
     surfs = surfaces(scene)
@@ -211,7 +207,5 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
                     coverage=coverage, defined=defined, objects=objects, notes=tuple(notes), stderr=stderr_info,
                     key=key)
     if cache:
-        _cache.store(key, {"image": image, "variance": variance, "coverage": coverage, "defined": defined,
-                           "objects": objects},
-                     ref.meta(), cache_dir)
+        _cache.store_reference(key, ref, cache_dir)
     return ref

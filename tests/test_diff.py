@@ -18,13 +18,16 @@ from scipy import stats
 import localmodel as lm
 import reference
 from compare import metrics as cm
-from compare.diff import (EXIT_FAIL, EXIT_FILE, EXIT_PASS, EXIT_SIZE, EXIT_WARN, SizeMismatch, diff_images,
-                          load_image, pixel_errors, save_image, z_test)
+from compare.metrics import pixel_errors
+from compare.regression.diff import EXIT_FAIL, EXIT_FILE, EXIT_PASS, EXIT_SIZE, EXIT_WARN, SizeMismatch, diff_images
+from compare.regression.ztest import z_test
+from localmodel.imageio import read_image as load_image
+from localmodel.imageio import write_image as save_image
 
 
 def run(*args, cwd=None):
-    """``python -m compare.diff ...`` (shadecmp diff on its own)."""
-    return subprocess.run([sys.executable, "-m", "compare.diff", *map(str, args)], capture_output=True,
+    """``shadecmp diff ...`` (as ``python -m compare diff``)."""
+    return subprocess.run([sys.executable, "-m", "compare", "diff", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd)
 
 
@@ -434,12 +437,12 @@ def test_cli_exit_4_file_errors(files):
     cases = [
         ((files / "missing.exr", files / "ref.exr"), "no such file"),
         ((files / "same.exr", files / "missing.exr"), "no such file"),
-        ((files / "garbage.exr", files / "ref.exr"), "cannot read as an image"),
-        ((files / "objects.npy", files / "ref.exr"), "cannot read as a numpy"),
+        ((files / "garbage.exr", files / "ref.exr"), "not an image"),
+        ((files / "objects.npy", files / "ref.exr"), "not a numpy .npy array"),
         ((files / "cube.npy", files / "ref.exr"), "expected an (H, W) or (H, W, C)"),
         ((files, files / "ref.exr"), "is a folder"),
         ((files / "same.exr", files / "ref.exr", "-o", files / "no" / "d.png"), "does not exist"),
-        ((files / "same.exr", files / "ref.exr", "-o", files / "d.tiff"), "expected a name ending in"),
+        ((files / "same.exr", files / "ref.exr", "-o", files / "d.tiff"), "output must end in"),
         ((files / "same.exr", files / "ref.exr", "--variance", files / "negative.npy"), "finite values >= 0"),
         ((files / "same.exr", files / "ref.exr", "--variance", files / "nope.npy"), "no such file"),
     ]
@@ -454,7 +457,7 @@ def test_cli_usage_errors_that_concern_no_file_exit_2_with_one_line(files):
     for args in (("--fail", "-1"), ("--failpercent", "101"), ("--alpha", "0"), ("--test-variance", "x.exr")):
         r = run(files / "same.exr", files / "ref.exr", *args)
         assert r.returncode == 2 and r.stdout == "", (args, r.stdout)
-        assert r.stderr.startswith("shadecmp diff: error: ") and len(r.stderr.strip().splitlines()) == 1
+        assert r.stderr.startswith("shadecmp: error: ") and len(r.stderr.strip().splitlines()) == 1
 
 
 def test_png_8_and_16_bit_are_decoded_to_linear(files):

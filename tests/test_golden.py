@@ -1,9 +1,9 @@
 """Regression tests of shadecmp itself: golden images of the built-in scenes, flat, Gouraud,
-Phong and exact, checked by compare.testing (DESIGN.md section 5, "Regression use").
+Phong and exact, checked by compare.regression.testing (DESIGN.md section 5, "Regression use").
 
 The images are ``tests/golden/<scene>-<mode>.npy``, written by ``tests/golden/make_golden.py``
 (40x40, reduced tessellation). After an intended change of the images, rewrite them with
-``pytest -p compare.pytest_plugin --update-references tests/test_golden.py`` (the same
+``pytest -p compare.regression.pytest_plugin --update-references tests/test_golden.py`` (the same
 bytes as the script) and review the difference before committing.
 """
 
@@ -15,7 +15,7 @@ import os
 import numpy as np
 import pytest
 
-from compare.testing import ImageMismatch, assert_image_close
+from compare.regression.testing import ImageMismatch, assert_image_close
 
 _spec = importlib.util.spec_from_file_location(
     "make_golden", os.path.join(os.path.dirname(__file__), "golden", "make_golden.py"))

@@ -12,7 +12,6 @@ import math
 
 import colour
 import flip_evaluator
-import matplotlib.image
 import numpy as np
 import pytest
 
@@ -22,7 +21,6 @@ from compare.metrics import (
     error_maps,
     metrics,
     silhouette,
-    write_error_map,
 )
 
 D65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
@@ -414,50 +412,3 @@ def test_relative_map_is_signed_luminance_error():
     assert np.all(relative[:2] < 0) and np.all(relative[2:] > 0)
     # Grey: Y = the grey value (the matrix's middle row sums to 1)
     assert abs(relative[0, 0] - (0.5 - 0.6) / (0.6 + 0.01)) < 1e-9
-
-
-def test_write_error_map_writes_a_readable_png_with_grey_for_nan(tmp_path):
-    values = np.random.default_rng(0).random((20, 20))
-    holes = values.copy()
-    holes[:, :10] = np.nan
-    path = write_error_map(tmp_path / "holes.png", holes, title="ΔE00", label="ΔE00")
-    assert path == tmp_path / "holes.png"
-    full = write_error_map(tmp_path / "full.png", values, title="ΔE00", label="ΔE00")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["full.png", "holes.png"]
-
-    def grey_pixels(png) -> int:
-        rgb = matplotlib.image.imread(png)[..., :3]
-        grey = np.all(np.abs(rgb - 0.5) < 0.01, axis=2)
-        return int(grey.sum())
-
-    image = matplotlib.image.imread(path)
-    assert image.shape == (378, 504, 4)   # 5.6 x 4.2 in at 90 dpi
-    # half the map is NaN: tens of thousands of grey pixels; without NaN only antialiased text
-    assert grey_pixels(path) > 5000
-    assert grey_pixels(full) < 500
-
-
-def test_write_error_map_symmetric_draws_a_signed_map(tmp_path):
-    values = np.linspace(-0.3, 0.1, 16).reshape(4, 4)
-    path = write_error_map(tmp_path / "relative.png", values, title="relative luminance",
-                           label="(Y − Y_ref) / (|Y_ref| + ε)", symmetric=True)
-    assert matplotlib.image.imread(path).shape == (378, 504, 4)
-
-
-def test_write_error_map_into_a_missing_folder_raises_and_leaves_nothing(tmp_path):
-    with pytest.raises(FileNotFoundError):
-        write_error_map(tmp_path / "missing" / "map.png", np.zeros((4, 4)), title="t", label="l")
-    assert list(tmp_path.iterdir()) == []
-
-
-def test_write_error_map_that_fails_midway_leaves_no_partial_file(tmp_path, monkeypatch):
-    from matplotlib.figure import Figure
-
-    def fail(self, f, **kwargs):
-        f.write(b"\x89PNG partial")
-        raise OSError("disk full")
-
-    monkeypatch.setattr(Figure, "savefig", fail)
-    with pytest.raises(OSError, match="disk full"):
-        write_error_map(tmp_path / "map.png", np.zeros((4, 4)), title="t", label="l")
-    assert list(tmp_path.iterdir()) == []

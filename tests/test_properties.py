@@ -17,8 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hs
 
 import localmodel as lm
-from compare import independent as ind
-from compare import stability as st
+from compare.stability import independent as ind
+from compare.stability import judge as st
 
 SETTINGS = dict(derandomize=True, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

@@ -12,8 +12,6 @@ import json
 import os
 import re
 import shutil
-import struct
-import zlib
 from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote, urlparse
@@ -21,7 +19,8 @@ from urllib.parse import unquote, urlparse
 import numpy as np
 import pytest
 
-from compare.html import png_bytes, srgb8, write_index, write_report
+from compare.report.html import write_index, write_report
+from localmodel.imageio import srgb8, write_image
 
 W, H = 32, 24
 TITLE = 'Shading <script>alert("title")</script> & friends'
@@ -29,7 +28,7 @@ NAN_A, NAN_B = (255, 0, 255), (140, 0, 140)   # the viewer's NaN checker (4×4 s
 
 
 def srgb_encode(c):
-    """IEC 61966-2-1, written out here independently of compare.html."""
+    """IEC 61966-2-1, written out here independently of localmodel.imageio."""
     c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
     return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
 
@@ -54,8 +53,8 @@ def build_report(folder: Path, pixel_type: str = "float32") -> dict:
     plot = np.zeros((12, 16, 3), np.uint8)
     plot[:, :, 0] = np.arange(16) * 16
     (folder / "plots").mkdir(exist_ok=True)
-    (folder / "plots" / "error_vs_time.png").write_bytes(png_bytes(plot))
-    (folder / "error_phong.png").write_bytes(png_bytes(plot[::-1]))
+    write_image(folder / "plots" / "error_vs_time.png", plot / 255.0)
+    write_image(folder / "error_phong.png", plot[::-1] / 255.0)
     report = {
         "title": TITLE,
         "subtitle": "seed-example-2 · 32×24 · synthetic",
@@ -169,23 +168,15 @@ def test_all_text_is_escaped(report_dir):
 
 
 def png_pixels(data: bytes) -> np.ndarray:
-    """A small PNG decoder (8-bit RGB, filter 0) that checks every chunk's CRC."""
+    """The 8-bit RGB pixels of a PNG file, decoded by Pillow (not by the code that wrote it)."""
+    import io
+
+    from PIL import Image
+
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    pos, idat, ihdr = 8, b"", None
-    while pos < len(data):
-        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
-        body = data[pos + 8:pos + 8 + n]
-        assert struct.unpack(">I", data[pos + 8 + n:pos + 12 + n])[0] == zlib.crc32(kind + body), kind
-        if kind == b"IHDR":
-            ihdr = struct.unpack(">IIBBBBB", body)
-        elif kind == b"IDAT":
-            idat += body
-        pos += 12 + n
-    w, h, depth, colour, _, _, interlace = ihdr
-    assert (depth, colour, interlace) == (8, 2, 0)
-    raw = np.frombuffer(zlib.decompress(idat), np.uint8).reshape(h, 1 + 3 * w)
-    assert (raw[:, 0] == 0).all()
-    return raw[:, 1:].reshape(h, w, 3)
+    with Image.open(io.BytesIO(data)) as im:
+        assert im.mode == "RGB" and im.format == "PNG"
+        return np.asarray(im, dtype=np.uint8)
 
 
 def test_png_beside_each_image_is_its_srgb_encoding_at_exposure_0(report_dir):

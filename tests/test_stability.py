@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 import localmodel as lm
-from compare import independent as ind
-from compare import stability as st
+from compare.stability import cases as stc
+from compare.stability import independent as ind
+from compare.stability import judge as st
 from localmodel.lighting import cos_cutoff
 
 F32_MAX = float(np.finfo(np.float32).max)
@@ -31,7 +32,7 @@ def kernel(doc_or_scene, V, n, precision="float32", renormalize=False, front=Non
 
 
 def scene_doc(lights, material=None, **kw):
-    return st._doc(lights, material, **kw)
+    return stc._doc(lights, material, **kw)
 
 
 # ---- The battery ------------------------------------------------------------------------
@@ -145,7 +146,7 @@ def test_a_documented_result_not_met_is_a_fail():
 
 
 def test_a_refused_case_naming_another_field_fails():
-    case = st.Case("x", "spot", "zero spot direction", lambda: st._doc([{"spot_cutoff": 30.0,
+    case = stc.Case("x", "spot", "zero spot direction", lambda: stc._doc([{"spot_cutoff": 30.0,
                                                                          "spot_direction": [0, 0, 0]}]),
                    kind="refused", refused_field="lights[0].position")
     assert st.run_case(case)["verdict"] == "fail"
@@ -285,7 +286,7 @@ def test_a_far_positional_light_is_its_direction():
     sun = {**far, "position": [1.0, 2.0, 2.0, 0.0]}
     mat = {"ambient": [0, 0, 0], "diffuse": [1, 1, 1], "specular": [0, 0, 0]}
     V = np.random.default_rng(3).uniform(-1, 1, (50, 3)) - [0, 0, 3]
-    n = st._unit(np.random.default_rng(4).normal(size=(50, 3)))
+    n = stc._unit(np.random.default_rng(4).normal(size=(50, 3)))
     for precision in ("float32", "float64"):
         a, b = kernel(scene_doc([far], mat), V, n, precision), kernel(scene_doc([sun], mat), V, n, precision)
         np.testing.assert_allclose(a, b, atol=1e-6)
@@ -301,7 +302,7 @@ def test_a_far_positional_light_is_its_direction():
 
 def test_images_of_degenerate_and_cancelling_geometry_are_finite_in_every_mode():
     for cancel in (False, True):
-        scene = st._mesh_render_probe(cancel).scene
+        scene = stc._mesh_render_probe(cancel).scene
         for mode in lm.MODES:
             for precision in ("float32", "float64"):
                 assert np.isfinite(lm.render(scene, mode, precision)).all(), (cancel, mode, precision)
@@ -333,7 +334,8 @@ def test_stability_table_lists_the_worst_points_of_cases_that_are_not_ok(battery
 # ---- The command ---------------------------------------------------------------------------------
 
 def run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "compare.stability", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "compare", "stability", *args], capture_output=True, text=True,
+                          cwd=cwd)
 
 
 def test_cli_runs_cases_and_writes_json(tmp_path):
@@ -381,11 +383,8 @@ def test_cli_bad_scene_file_names_file_field_and_rule(tmp_path):
     assert not (tmp_path / "out.json").exists()
 
 
-def test_add_parser_wires_into_an_argparse_tree():
-    import argparse
+def test_the_stability_command_is_wired_into_shadecmp():
+    from compare.cli import build_parser, cmd_stability
 
-    parser = argparse.ArgumentParser(prog="shadecmp")
-    sub = parser.add_subparsers(dest="command", required=True)
-    st.add_parser(sub)
-    args = parser.parse_args(["stability", "--case", "spot_cutoff_180"])
-    assert args.func is st.run and args.case == ["spot_cutoff_180"] and args.scene is None
+    args = build_parser().parse_args(["stability", "--case", "spot_cutoff_180"])
+    assert args.func is cmd_stability and args.case == ["spot_cutoff_180"] and args.scene is None

@@ -7,7 +7,6 @@ Results are compared between runs on every column of results.csv except the meas
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
@@ -20,7 +19,7 @@ import time
 
 import pytest
 
-from compare import studies
+from compare.studies import worker
 from compare.studies import RUN_FIELDS, TIMING_FIELDS, StudyError, load_study, plan_study, run_study
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -158,7 +157,7 @@ def test_grid_targets_set_parameters_materials_of_lit_objects_and_document_paths
     assert (sc.scene.camera.width, sc.scene.camera.height) == (32, 24)       # TOML dotted keys are paths too
     assert sc.targets["lights[0].diffuse"] == "path" and sc.targets["ambient"] == "material"
     task = next(t for t in plan_study(study).tasks.values() if t.kind == "reference")
-    scene = studies._build_scene(task.payload["recipe"], None)
+    scene = worker._build_scene(task.payload["recipe"], None)
     assert scene.parameters["spin_angle"] == 45.0
     assert scene.objects[0].material.shininess == 7.0 and scene.objects[0].material.ambient[:3] == (0.5, 0.5, 0.5)
     assert scene.objects[1].lit is False and scene.objects[1].material.shininess == 0.0   # the marker is untouched
@@ -318,16 +317,21 @@ def test_a_worker_killed_mid_study_is_replaced_and_the_study_completes_identical
 
 
 def test_a_task_that_keeps_failing_is_retried_reported_and_run_again_next_time(dask_client, tmp_path):
-    path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
-                                        'scene = "seed-example-2"\nedit = { "camera.width" = 32, "camera.height" = 32 }\n')
-    not_a_folder = tmp_path / "cache-is-a-file"
-    not_a_folder.write_text("")               # the reference cache cannot be written: the reference task raises
+    # A mesh the study was planned with, gone before the workers read it: the reference task raises.
+    mesh = tmp_path / "tri.obj"
+    mesh.write_text("v -1 -1 0\nv 1 -1 0\nv 0 1 0\nf 1 2 3\n")
+    write(tmp_path / "tri.toml", '[camera]\nwidth = 24\nheight = 16\neye = [0.0, 0.0, 3.0]\n'
+                                 '[[lights]]\nposition = [0.0, 0.0, 1.0, 0.0]\n'
+                                 '[[objects]]\nshape = "mesh"\npath = "tri.obj"\nreference = "tri.obj"\n')
+    path = write(tmp_path / "one.toml", 'modes = ["phong"]\nruns = 1\n[[scenes]]\nscene = "tri.toml"\n')
+    study = load_study(path)
+    mesh.rename(tmp_path / "elsewhere.obj")
     trace = str(tmp_path / "trace.jsonl")
-    summary = run_study(path, tmp_path / "out", client=dask_client, retries=2, cache_dir=str(not_a_folder),
+    summary = run_study(study, tmp_path / "out", client=dask_client, retries=2, cache_dir=str(tmp_path / "cache"),
                         trace=trace, progress=False, log=None)
     assert summary["tasks"] == {"total": 2, "computed": 0, "reused": 0, "failed": 2, "retried": 0}
     ref = next(f for f in summary["failures"] if f["task"].startswith("reference"))
-    assert len(ref["errors"]) == 3 and ref["final"] and "FileExistsError" in ref["errors"][-1]
+    assert len(ref["errors"]) == 3 and ref["final"] and "tri.obj" in ref["errors"][-1]
     assert started(trace).count(ref["key"]) == 3                             # 1 + 2 retries, on the workers
     ev = next(f for f in summary["failures"] if f["task"].startswith("evaluate"))
     assert "not run: its reference" in ev["error"]
@@ -335,16 +339,28 @@ def test_a_task_that_keeps_failing_is_retried_reported_and_run_again_next_time(d
     assert [r["status"] for r in rows.values()] == ["failed"]
     assert "Failures" in read(tmp_path / "out" / "index.html")
     # fixed: the next run computes exactly what failed
+    (tmp_path / "elsewhere.obj").rename(mesh)
     again = run_study(path, tmp_path / "out", client=dask_client, cache_dir=str(tmp_path / "cache"), progress=False,
                       log=None)
-    assert again["tasks"]["computed"] == 2 and again["tasks"]["failed"] == 0
+    assert again["tasks"]["computed"] == 2 and again["tasks"]["failed"] == 0, again["tasks"]
+
+
+def test_an_unwritable_reference_cache_warns_and_the_study_goes_on(serial, tmp_path):
+    path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
+                                        'scene = "seed-example-2"\nedit = { "camera.width" = 32, "camera.height" = 32 }\n')
+    not_a_folder = tmp_path / "cache-is-a-file"
+    not_a_folder.write_text("")
+    with pytest.warns(UserWarning, match="not using the reference cache"):
+        summary = run_study(path, tmp_path / "out", workers=0, cache_dir=str(not_a_folder), progress=False, log=None)
+    assert summary["tasks"]["computed"] == 2 and summary["tasks"]["failed"] == 0
+    assert not_a_folder.read_text() == ""
 
 
 def test_an_interrupted_study_restarted_recomputes_nothing_it_finished(serial, small_file, tmp_path):
     _, serial_out, _ = serial
     out, cache = str(tmp_path / "out"), str(tmp_path / "cache")
     first = str(tmp_path / "first.jsonl")
-    proc = subprocess.Popen([sys.executable, "-m", "compare.studies", small_file, "-o", out, "--workers", "0",
+    proc = subprocess.Popen([sys.executable, "-m", "compare", "study", small_file, "-o", out, "--workers", "0",
                              "--cache", cache, "--trace", first, "--no-progress"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
@@ -358,7 +374,7 @@ def test_an_interrupted_study_restarted_recomputes_nothing_it_finished(serial, s
         if proc.poll() is None:
             proc.kill()
     tasks_dir = os.path.join(out, "tasks")
-    finished = {f[:-5] for f in os.listdir(tasks_dir) if f.endswith(".json") and not f.startswith(".tmp-")}
+    finished = {f[:-5] for f in os.listdir(tasks_dir) if f.endswith(".json") and not f.startswith(".")}
     assert 0 < len(finished) < SMALL_TASKS
     plan = plan_study(load_study(small_file))
     assert finished <= set(plan.tasks)
@@ -456,37 +472,37 @@ def test_variant_falls_back_to_llvm_without_a_cuda_device_and_says_so():
 
     if dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("this machine has a CUDA device")
-    assert studies.resolve_variant("llvm_ad_rgb")[0] == "llvm_ad_rgb"
-    used, why = studies.resolve_variant("cuda_ad_rgb")
+    assert worker.resolve_variant("llvm_ad_rgb")[0] == "llvm_ad_rgb"
+    used, why = worker.resolve_variant("cuda_ad_rgb")
     assert used == "llvm_ad_rgb" and "no CUDA device" in why and "cuda_ad_rgb asked for" in why
-    assert studies.resolve_variant("auto")[0] == "llvm_ad_rgb"
+    assert worker.resolve_variant("auto")[0] == "llvm_ad_rgb"
     with pytest.raises(StudyError, match="--variant"):
-        studies.resolve_variant("metal")
+        worker.resolve_variant("metal")
 
 
 def test_a_process_running_another_variant_refuses_the_study():
     import localmodel  # noqa: F401  (this process: llvm_ad_rgb)
 
     with pytest.raises(RuntimeError, match="SHADECMP_VARIANT=cuda_ad_rgb"):
-        studies._ensure_variant("cuda_ad_rgb")       # this process runs llvm_ad_rgb already
+        worker.ensure_variant("cuda_ad_rgb")       # this process runs llvm_ad_rgb already
 
 
-def test_add_parser_wires_the_subcommand_and_bad_input_exits_2(tmp_path):
-    parser = argparse.ArgumentParser(prog="shadecmp")
-    studies.add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["study", "s.toml", "-o", "out", "--scheduler", "tcp://h:8786", "--variant",
-                              "cuda_ad_rgb"])
-    assert args.func is studies.run and args.scheduler == "tcp://h:8786" and args.variant == "cuda_ad_rgb"
-    assert studies._command(args) == "shadecmp study s.toml -o out --scheduler tcp://h:8786 --variant cuda_ad_rgb"
+def test_the_study_command_is_wired_into_shadecmp_and_bad_input_exits_2(tmp_path):
+    from compare.cli import _command_line, build_parser, cmd_study
+
+    argv = ["study", "s.toml", "-o", "out", "--scheduler", "tcp://h:8786", "--variant", "cuda_ad_rgb"]
+    args = build_parser().parse_args(argv)
+    assert args.func is cmd_study and args.scheduler == "tcp://h:8786" and args.variant == "cuda_ad_rgb"
+    assert _command_line(argv) == "shadecmp study s.toml -o out --scheduler tcp://h:8786 --variant cuda_ad_rgb"
 
     bad = write(tmp_path / "bad.toml", 'scenes = ["seed-example-2"]\nmodes = ["toon"]\n')
-    r = subprocess.run([sys.executable, "-m", "compare.studies", bad, "-o", str(tmp_path / "o"), "--workers", "0"],
+    r = subprocess.run([sys.executable, "-m", "compare", "study", bad, "-o", str(tmp_path / "o"), "--workers", "0"],
                        capture_output=True, text=True, cwd=ROOT, timeout=120,
                        check=False)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip() == f"shadecmp: error: {bad}: modes: unknown 'toon' (choose from flat, gouraud, phong)"
     good = write(tmp_path / "good.toml", 'scenes = ["seed-example-2"]\n')
-    r = subprocess.run([sys.executable, "-m", "compare.studies", good, "--workers", "1", "--scheduler", "tcp://x:1"],
+    r = subprocess.run([sys.executable, "-m", "compare", "study", good, "--workers", "1", "--scheduler", "tcp://x:1"],
                        capture_output=True, text=True, cwd=ROOT, timeout=120,
                        check=False)
     assert r.returncode == 2 and r.stderr.startswith("shadecmp: error: --workers: ") and "Traceback" not in r.stderr

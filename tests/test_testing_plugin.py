@@ -1,4 +1,4 @@
-"""compare.testing and its pytest plugin: assert_image_close, --update-references and the
+"""compare.regression.testing and its pytest plugin: assert_image_close, --update-references and the
 HTML failure page (DESIGN.md section 5, "Regression use"), run on a small suite of its own
 through pytest's ``pytester``."""
 
@@ -10,9 +10,9 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-from compare import pytest_plugin, testing
-from compare.diff import load_image
-from compare.testing import ImageMismatch, ImageWarning, assert_image_close
+from compare.regression import pytest_plugin, testing
+from compare.regression.testing import ImageMismatch, ImageWarning, assert_image_close
+from localmodel.imageio import read_image as load_image
 
 pytest_plugins = ["pytester"]
 
@@ -33,19 +33,19 @@ def _imports_outside_pytester(tmp_path_factory):
     getattr(sys.modules["drjit.auto"], "__file__", None)        # resolve the alias now
     folder = tmp_path_factory.mktemp("warm")
     session = testing.ImageSession(update=False, folder=str(folder / "page"), rootdir=str(folder))
-    testing.begin_session(session)
+    token = testing.CURRENT.set(session)
     try:
         with pytest.raises(ImageMismatch):
             assert_image_close(image(0.1), image(0.0), variance=np.full((16, 16, 3), 1e-4))
     finally:
-        testing.end_session(session)
+        testing.CURRENT.reset(token)
     assert pytest_plugin.write_failure_page(session) is not None
 
 SUITE = '''
 import os
 import numpy as np
 import pytest
-from compare.testing import assert_image_close
+from compare.regression.testing import assert_image_close
 
 SHIFT = float(os.environ.get("IMAGE_SHIFT", "0"))
 
@@ -93,7 +93,7 @@ def suite(pytester, monkeypatch):
 
 
 def run(pytester, *args):
-    return pytester.runpytest("-p", "compare.pytest_plugin", "-p", "no:cacheprovider",
+    return pytester.runpytest("-p", "compare.regression.pytest_plugin", "-p", "no:cacheprovider",
                               "-W", "ignore::pytest.PytestAssertRewriteWarning", *args)
 
 
@@ -127,9 +127,11 @@ def read_page(path):
 
 
 @pytest.fixture
-def no_plugin(monkeypatch):
+def no_plugin():
     """No plugin session, even when this suite itself runs with the plugin loaded."""
-    monkeypatch.setattr(testing, "_SESSIONS", [])
+    token = testing.CURRENT.set(None)
+    yield
+    testing.CURRENT.reset(token)
 
 
 def test_assert_image_close_passes_warns_and_fails_without_the_plugin(tmp_path, no_plugin):
@@ -193,7 +195,7 @@ def test_update_rewrites_a_missing_failing_unreadable_or_resized_reference(tmp_p
 def test_missing_references_fail_then_update_references_creates_them(suite):
     r = run(suite)
     r.assert_outcomes(passed=2, failed=2)
-    r.stdout.fnmatch_lines(["*refs/gradient.npy does not exist; run `pytest -p compare.pytest_plugin "
+    r.stdout.fnmatch_lines(["*refs/gradient.npy does not exist; run `pytest -p compare.regression.pytest_plugin "
                             "--update-references test_images.py::test_gradient` to create it*"])
     assert not (suite.path / "refs").exists()
 
@@ -222,7 +224,7 @@ def test_a_failure_writes_the_page_failures_first_with_images_and_the_update_com
     r.assert_outcomes(passed=3, failed=1)
     r.stdout.fnmatch_lines(["*image differs from its reference*",
                             "*16 pixels (6.25%) over 0.001 (fail, 0% allowed)*",
-                            "*to accept the new image: pytest -p compare.pytest_plugin --update-references "
+                            "*to accept the new image: pytest -p compare.regression.pytest_plugin --update-references "
                             "test_images.py::test_gradient*",
                             "*image comparisons: 1 failed, 0 warned, 0 updated, 1 passed; page: *",
                             "FAILED test_images.py::test_gradient*"])
@@ -230,7 +232,7 @@ def test_a_failure_writes_the_page_failures_first_with_images_and_the_update_com
     page, text = read_page(page_path)
     assert page.sections == ["FAILURE"]                      # the caught failure is left out
     assert "caught" not in text
-    assert "pytest -p compare.pytest_plugin --update-references test_images.py::test_gradient" in text
+    assert "pytest -p compare.regression.pytest_plugin --update-references test_images.py::test_gradient" in text
     assert text.index("test_gradient") < text.index("Passed (1)") < text.index("test_stable")
     folder = page_path.parent
     names = [re.sub(r".*/", "", s) for s in page.sources]
@@ -239,12 +241,12 @@ def test_a_failure_writes_the_page_failures_first_with_images_and_the_update_com
         assert (folder / src).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert all(not s.startswith(("http:", "https:", "//")) for s in page.sources + page.links)
     # The page's own command repeats the comparison on the saved test image.
-    command = re.search(r"python -m compare\.diff \S+ \S+ --fail 0\.001 --warn 0\.0001", text)
+    command = re.search(r"shadecmp diff \S+ \S+ --fail 0\.001 --warn 0\.0001", text)
     assert command, text
-    test_copy = command.group(0).split()[3]
+    test_copy = command.group(0).split()[2]
     np.testing.assert_allclose(load_image(test_copy), image(0.01), atol=1e-6)
     # Nothing of the staging folder is left beside the page.
-    assert [p.name for p in folder.parent.iterdir()] == ["image-failures"]
+    assert [p.name for p in folder.parent.iterdir() if p.name != ".shadecmp"] == ["image-failures"]
 
     # A run whose comparisons all pass removes the stale page.
     monkeypatch.delenv("IMAGE_SHIFT")
@@ -290,7 +292,8 @@ def test_a_folder_of_the_users_is_never_replaced(suite, monkeypatch):
     monkeypatch.setenv("IMAGE_SHIFT", "0.01")
     r = run(suite, "--image-failures", "mine", "-k", "gradient")
     r.assert_outcomes(failed=1)
-    r.stdout.fnmatch_lines(["*no failure page: *mine: exists and was not made by shadecmp's plugin*"])
+    r.stdout.fnmatch_lines(["*no failure page: *mine exists and was not made by shadecmp; choose another "
+                            "--image-failures or remove it*"])
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
 
 
@@ -298,7 +301,7 @@ def test_a_failing_z_test_shows_its_p_value_map(pytester, monkeypatch):
     monkeypatch.setenv("PYTEST_DISABLE_PLUGIN_AUTOLOAD", "1")
     pytester.makepyfile(test_noise='''
 import numpy as np
-from compare.testing import assert_image_close
+from compare.regression.testing import assert_image_close
 
 def test_noisy_render():
     rng = np.random.default_rng(0)

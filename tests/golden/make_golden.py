@@ -10,9 +10,9 @@ Regenerate all of them::
 
     python tests/golden/make_golden.py
 
-``pytest -p compare.pytest_plugin --update-references tests/test_golden.py`` rewrites
+``pytest -p compare.regression.pytest_plugin --update-references tests/test_golden.py`` rewrites
 the ones that fail with the same bytes (both write with
-:func:`compare.testing.write_reference` the image :func:`render` returns).
+:func:`compare.regression.testing.write_reference` the image :func:`render` returns).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 import localmodel as lm
 import reference
-from compare.testing import write_reference
+from compare.regression.testing import write_reference
 
 FOLDER = os.path.dirname(os.path.abspath(__file__))
 SIZE = 40

@@ -5,17 +5,17 @@ Image regression tests in pytest
 Helpers for a renderer's test suite that must fail when an image drifts from its
 reference (DESIGN.md section 5, "Regression use"):
 
--   :func:`compare.testing.assert_image_close`: compare an image (array or file) with a
-    reference file (or array) by :func:`compare.diff.diff_images`: idiff's thresholds,
+-   :func:`assert_image_close`: compare an image (array or file) with a
+    reference file (or array) by :func:`compare.regression.diff.diff_images`: idiff's thresholds,
     or the z-test when the reference has a variance. Raises :class:`ImageMismatch` (an
     ``AssertionError``) on failure, warns :class:`ImageWarning` on a warning.
--   :func:`compare.testing.write_reference`: write a reference file the way
+-   :func:`write_reference`: write a reference file the way
     ``--update-references`` does (``.npy`` and ``.exr`` float32, ``.png`` sRGB 8-bit).
--   :func:`compare.testing.update_requested`: whether this pytest run asked for
+-   :func:`update_requested`: whether this pytest run asked for
     ``--update-references``.
 
-With the pytest plugin :mod:`compare.pytest_plugin` (``-p compare.pytest_plugin``, or
-its entry point once installed), ``pytest --update-references`` rewrites each reference
+With the pytest plugin :mod:`compare.regression.pytest_plugin` (its entry point once
+shadecmp is installed, or ``-p compare.regression.pytest_plugin``), ``pytest --update-references`` rewrites each reference
 that is missing or fails instead of failing, and a failing comparison leaves its test,
 reference, error map (and p-value map) as PNG files for the HTML failure page written at
 the end of the session. Without the plugin the helpers work the same, without updates
@@ -25,7 +25,7 @@ Example
 -------
 ::
 
-    from compare.testing import assert_image_close
+    from compare.regression.testing import assert_image_close
 
     def test_phong_sphere(tmp_path):
         image = my_renderer.render("sphere.toml")                   # (H, W, 3) linear
@@ -35,23 +35,28 @@ Example
 
 from __future__ import annotations
 
+import contextvars
 import os
-import re
 import shlex
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .diff import (DEFAULT_ALPHA, DEFAULT_PASS_RATE, DEFAULT_Z_BOUND, EXIT_FAIL, EXIT_WARN, METRICS,
-                   DiffResult, FileError, SizeMismatch, diff_images, load_image, pvalue_display, save_image)
+from localmodel._files import FolderBuild, safe_name
+from localmodel.errors import FileError, NotOurs
+from localmodel.imageio import read_image, write_image
+
+from ..metrics import METRICS
+from .diff import EXIT_FAIL, EXIT_WARN, DiffResult, SizeMismatch, diff_images
+from .ztest import DEFAULT_ALPHA, DEFAULT_PASS_RATE, DEFAULT_Z_BOUND, pvalue_display
 
 __all__ = [
     "Comparison",
     "ImageMismatch",
     "ImageSession",
     "ImageWarning",
+    "CURRENT",
     "active_session",
     "assert_image_close",
     "update_requested",
@@ -60,7 +65,7 @@ __all__ = [
 
 
 class ImageMismatch(AssertionError):
-    """An image failed its comparison. ``result`` is the :class:`compare.diff.DiffResult`
+    """An image failed its comparison. ``result`` is the :class:`compare.regression.diff.DiffResult`
     (None when the reference file is missing or differs in size)."""
 
     def __init__(self, message: str, result: DiffResult | None = None):
@@ -72,7 +77,7 @@ class ImageWarning(UserWarning):
     """An image passed its failure tests but is over the warn threshold."""
 
 
-# ---- Session state (kept by compare.pytest_plugin) ---------------------------------------
+# ---- Session state (kept by the plugin object) --------------------------------------------
 
 
 @dataclass
@@ -95,20 +100,21 @@ class Comparison:
 
 
 class ImageSession:
-    """The image comparisons of one pytest session (made by :mod:`compare.pytest_plugin`).
+    """The image comparisons of one pytest session, kept by the plugin object of
+    :mod:`compare.regression.pytest_plugin`.
 
     Parameters
     ----------
     update
         ``--update-references``: rewrite failing or missing reference files.
     folder
-        Where the failure page goes; failure images are first written into a staging
-        folder beside it (``staging``, made on the first failure) and moved there at
-        the end of the session.
+        Where the failure page goes; failure images are written into a folder built
+        beside it (made on the first failure, :class:`localmodel._files.FolderBuild`) and
+        swapped onto it at the end of the session.
     rootdir
         pytest's rootdir (node ids are relative to it).
     pytest_args
-        Extra arguments the update command needs (e.g. ``["-p", "compare.pytest_plugin"]``).
+        Extra arguments the update command needs (e.g. ``["-p", "compare.regression.pytest_plugin"]``).
     """
 
     def __init__(self, *, update: bool, folder: str, rootdir: str, pytest_args=()):
@@ -119,9 +125,9 @@ class ImageSession:
         self.current_nodeid: str | None = None
         self.failed_nodeids: set[str] = set()
         self.comparisons: list[Comparison] = []
-        self.staging: str | None = None
-        self.page: str | None = None          # the failure page written at the end, if any
-        self.page_error: str | None = None    # why it could not be written
+        self.build: FolderBuild | None = None   # the failure page's folder, while it is built
+        self.page: str | None = None            # the failure page written at the end, if any
+        self.page_error: str | None = None      # why it could not be written
         self._count = 0
 
     def update_command(self, nodeid: str | None) -> str:
@@ -129,16 +135,27 @@ class ImageSession:
         args = ["pytest", *self.pytest_args, "--update-references"] + ([nodeid] if nodeid else [])
         return " ".join(shlex.quote(a) for a in args)
 
+    @property
+    def staging(self) -> str | None:
+        """The folder being built, or None before the first failure."""
+        return self.build.path if self.build is not None else None
+
+    def open_page(self) -> str:
+        """Start building the page's folder (once); return its path. Raises
+        :class:`~localmodel.errors.FileError` when ``folder`` is not shadecmp's."""
+        if self.build is None:
+            build = FolderBuild(self.folder, "image-failures")
+            build.open()
+            self.build = build
+        return self.build.path
+
     def new_folder(self, nodeid: str | None, name: str) -> tuple[str, str]:
-        """A fresh sub-folder of the staging folder: (absolute path, name)."""
-        if self.staging is None:
-            parent = os.path.dirname(self.folder)
-            os.makedirs(parent, exist_ok=True)
-            self.staging = tempfile.mkdtemp(prefix=f".{os.path.basename(self.folder)}-", dir=parent)
+        """A fresh sub-folder of the page's folder being built: (absolute path, name)."""
+        self.open_page()
         self._count += 1
-        slug = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{nodeid or 'image'}-{name}").strip("._")[-120:]
-        rel = f"{self._count:03d}-{slug}"
-        path = os.path.join(self.staging, rel)
+        label = f"{nodeid or 'image'}-{name}"
+        rel = f"{self._count:03d}-{safe_name(label, 'image', 120)}"
+        path = os.path.join(self.build.path, rel)
         os.makedirs(path)
         return path, rel
 
@@ -153,23 +170,15 @@ class ImageSession:
         return sorted(kept, key=lambda c: order[c.status])
 
 
-_SESSIONS: list[ImageSession] = []
-
-
-def begin_session(session: ImageSession) -> None:
-    """Make ``session`` the active one (nested pytest runs, e.g. ``pytester``, stack)."""
-    _SESSIONS.append(session)
-
-
-def end_session(session: ImageSession) -> None:
-    """Remove ``session`` from the stack."""
-    if session in _SESSIONS:
-        _SESSIONS.remove(session)
+CURRENT: contextvars.ContextVar[ImageSession | None] = contextvars.ContextVar("shadecmp_image_session",
+                                                                              default=None)
+"""The session of the test running now: set by the plugin around each test, so that
+:func:`assert_image_close` finds it (nested pytest runs set their own)."""
 
 
 def active_session() -> ImageSession | None:
-    """The innermost session of the pytest plugin, or None without it."""
-    return _SESSIONS[-1] if _SESSIONS else None
+    """The plugin's session during a test, or None without the plugin."""
+    return CURRENT.get()
 
 
 def update_requested() -> bool:
@@ -195,20 +204,27 @@ def write_reference(path, image) -> None:
         (H, W) or (H, W, C) linear values.
     """
     os.makedirs(os.path.dirname(os.path.abspath(os.fspath(path))), exist_ok=True)
-    save_image(path, image)
+    write_image(path, image)
 
 
 def _load(what: str, a):
     if isinstance(a, (str, os.PathLike)):
-        return load_image(a), os.fspath(a)
+        return read_image(a), os.fspath(a)
     return np.asarray(a, dtype=np.float64), None
 
 
 def _failure_images(session: ImageSession, nodeid, name, test, ref, result: DiffResult | None):
     """Write test / reference / diff (/ p-value) PNGs and the test image for the page."""
-    from compare.metrics import write_error_map
+    from ..report.plots import error_map
 
-    folder, rel = session.new_folder(nodeid, name)
+    try:
+        folder, rel = session.new_folder(nodeid, name)
+    except NotOurs as e:                   # the page cannot be written: say so at the end
+        session.page_error = str(NotOurs(e.path, "--image-failures"))
+        return None, {}
+    except FileError as e:
+        session.page_error = str(e)
+        return None, {}
     images = {}
 
     def attempt(label, filename, write):
@@ -224,29 +240,29 @@ def _failure_images(session: ImageSession, nodeid, name, test, ref, result: Diff
         def write(path):
             if a.shape[2] not in (1, 3):
                 raise ValueError(f"no PNG of a {a.shape[2]}-channel image")
-            save_image(path, a)
+            write_image(path, a)
         return write
 
     attempt("test", "test.png", png(test))
     if ref is not None:
         attempt("reference", "reference.png", png(ref))
     if result is not None:
-        attempt("diff", "diff.png", lambda p: write_error_map(
-            p, result.error_map, title=f"{result.metric} error", label=METRICS[result.metric][1]))
+        attempt("diff", "diff.png", lambda p: error_map(
+            p, result.error_map, title=f"{result.metric} error", label=METRICS[result.metric].label))
         z = result.ztest
         if z is not None and not z.passed:
-            attempt("p-value", "pvalue.png", lambda p: write_error_map(
+            attempt("p-value", "pvalue.png", lambda p: error_map(
                 p, pvalue_display(z.p_map), title=f"-log10 p (Sidak level {z.alpha_pixel:.2g})", label="-log10 p"))
     test3 = test if test.ndim == 3 else test[..., None]
     ext = ".exr" if test3.shape[2] in (1, 3) else ".npy"
-    attempt("test image", "test" + ext, lambda p: save_image(p, test3))
+    attempt("test image", "test" + ext, lambda p: write_image(p, test3))
     return rel, images
 
 
 def _diff_command(test_file: str | None, ref_path: str | None, options: dict) -> str | None:
     if test_file is None or ref_path is None:
         return None
-    args = ["python", "-m", "compare.diff", test_file, ref_path]
+    args = ["shadecmp", "diff", test_file, ref_path]
     defaults = {"metric": "rmse", "failpercent": 0.0, "warnpercent": 0.0, "alpha": DEFAULT_ALPHA,
                 "z_bound": DEFAULT_Z_BOUND, "pass_rate": DEFAULT_PASS_RATE, "variance_floor": 0.0}
     for key, value in options.items():
@@ -266,22 +282,22 @@ def assert_image_close(image, reference, *, variance=None, test_variance=None, m
                        variance_floor: float = 0.0, mask=None, hdr: bool | None = None,
                        name: str | None = None, update: bool | None = None) -> DiffResult | None:
     """
-    Assert that ``image`` matches ``reference`` (:func:`compare.diff.diff_images`).
+    Assert that ``image`` matches ``reference`` (:func:`compare.regression.diff.diff_images`).
 
     Parameters
     ----------
     image
         The image under test: an (H, W[, C]) array of linear values, or an image file
-        (:func:`compare.diff.load_image`).
+        (:func:`localmodel.imageio.read_image`).
     reference
         The reference: a file (``.npy``, ``.exr``, ``.png``; rewritten by
         ``--update-references``) or an array (never rewritten).
     variance, test_variance
         The reference's (and the test's) variance, arrays or files: the z-test decides
-        (:func:`compare.diff.z_test`); with ``--update-references`` and a variance
+        (:func:`compare.regression.ztest.z_test`); with ``--update-references`` and a variance
         file, ``test_variance`` is written to it along with the image.
     metric, fail, failpercent, hardfail, warn, warnpercent, alpha, z_bound, pass_rate, variance_floor, mask, hdr
-        As :func:`compare.diff.diff_images` (idiff's defaults: fail = warn = 1e-6, or
+        As :func:`compare.regression.diff.diff_images` (idiff's defaults: fail = warn = 1e-6, or
         off with a variance).
     name
         The comparison's name on the failure page (default: the reference file's name).
@@ -291,7 +307,7 @@ def assert_image_close(image, reference, *, variance=None, test_variance=None, m
 
     Returns
     -------
-    :class:`compare.diff.DiffResult` or None
+    :class:`compare.regression.diff.DiffResult` or None
         The result (also when the reference was rewritten); None when a missing
         reference was created.
 
@@ -300,7 +316,7 @@ def assert_image_close(image, reference, *, variance=None, test_variance=None, m
     ImageMismatch
         The comparison failed, the sizes differ, or the reference file is missing
         (and no update was asked).
-    compare.diff.FileError
+    localmodel.errors.FileError
         A file cannot be read (a reference that cannot is rewritten under an update).
     """
     session = active_session()
@@ -336,7 +352,7 @@ def assert_image_close(image, reference, *, variance=None, test_variance=None, m
         raise ImageMismatch(message)
 
     try:
-        ref = load_image(ref_path) if ref_path is not None else np.asarray(reference, dtype=np.float64)
+        ref = read_image(ref_path) if ref_path is not None else np.asarray(reference, dtype=np.float64)
     except FileError as e:
         if not update:
             raise

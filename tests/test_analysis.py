@@ -1,4 +1,5 @@
-"""compare.study (the research API), compare.report and `shadecmp report` (DESIGN.md section 5)."""
+"""compare.analysis (the research API and compare_scene), compare.report and `shadecmp report`
+(DESIGN.md section 5)."""
 
 from __future__ import annotations
 
@@ -12,8 +13,17 @@ import pytest
 
 import localmodel as lm
 import reference
-from compare import study
-from compare.report import ReportSettings, report_scene, report_scenes
+from compare import analysis as study
+from compare.analysis import ComparisonSettings, compare_scene
+from compare.comparison import SceneComparison
+from compare.report import write_index, write_scene
+
+
+def report_scene(scene, out, settings):
+    """compare_scene, then write_scene: what `shadecmp report` does for one scene."""
+    comparison = compare_scene(scene, settings, progress=False)
+    write_scene(comparison, out)
+    return comparison
 
 
 def ball_scene(level=12, size=64, shininess=60.0):
@@ -122,17 +132,17 @@ def test_model_error_is_zero_where_physics_and_opengl_agree():
 
 def test_report_writes_a_whole_folder_and_an_interrupted_one_leaves_the_old(tmp_path, monkeypatch):
     scene = ball_scene(12, size=48)
-    settings = ReportSettings(tiers=("exact",), levels=[6, 12], progress=False, command="test")
+    settings = ComparisonSettings(tiers=("exact",), levels=[6, 12], command="test")
     out = tmp_path / "ball"
-    entry = report_scene(scene, str(out), settings)
+    comparison = report_scene(scene, str(out), settings)
     index = out / "index.html"
     assert index.exists() and (out / "results.json").exists()
     data = json.loads((out / "results.json").read_text())
-    assert {r["mode"] for r in data["own"]} == set(lm.MODES) and len(data["sweep"]) == 6
-    assert "Phong" in entry["summary"]
+    assert {r["mode"] for r in data["modes"]} == set(lm.MODES) and len(data["sweep"]) == 6
+    assert "Phong" in " ".join(build_summary(comparison))
     before = index.read_text()
 
-    from compare import html
+    from compare.report import html
 
     def boom(*a, **k):
         raise KeyboardInterrupt
@@ -146,7 +156,7 @@ def test_report_writes_a_whole_folder_and_an_interrupted_one_leaves_the_old(tmp_
 
 def test_report_with_physics_splits_the_error_and_times_the_path_tracer(tmp_path):
     scene = ball_scene(12, size=32)
-    settings = ReportSettings(tiers=("exact", "physical"), levels=[12], max_spp=64, progress=False, command="t")
+    settings = ComparisonSettings(tiers=("exact", "physical"), levels=[12], max_spp=64, command="t")
     report_scene(scene, str(tmp_path / "r"), settings)
     data = json.loads((tmp_path / "r" / "results.json").read_text())
     assert data["model_error"]["rmse"] > 0.01                  # 1/d², normalised lobe: physics differs
@@ -158,9 +168,31 @@ def test_report_with_physics_splits_the_error_and_times_the_path_tracer(tmp_path
 def test_several_scenes_get_an_index(tmp_path):
     a, b = ball_scene(8, size=24), ball_scene(10, size=24)
     b = b.edited({**b.document, "name": "other"})
-    page = report_scenes([a, b], str(tmp_path), ReportSettings(tiers=("exact",), levels=[8], progress=False))
+    settings = ComparisonSettings(tiers=("exact",), levels=[8])
+    comparisons = [report_scene(s, str(tmp_path / s.name), settings) for s in (a, b)]
+    page = write_index(str(tmp_path), comparisons, ["scene", "other"])
     assert page.endswith("index.html") and os.path.exists(page)
     assert (tmp_path / "scene" / "index.html").exists() and (tmp_path / "other" / "index.html").exists()
+    assert 'href="other/index.html"' in open(page).read()
+
+
+def test_a_comparison_round_trips_through_results_json(tmp_path):
+    scene = ball_scene(8, size=24)
+    comparison = compare_scene(scene, ComparisonSettings(tiers=("exact",), levels=[6, 8], sweeps=[("spin", [0, 30])],
+                                                         command="round trip"), progress=False)
+    comparison.save(tmp_path)
+    back = SceneComparison.load(tmp_path)
+    assert back.to_json() == comparison.to_json()
+    assert back.settings == comparison.settings and back.sweep == json.loads(json.dumps(comparison.sweep))
+    assert back.images == {} and comparison.images["exact"].shape == (24, 24, 3)
+    # what the page says is built from the object alone: the same sentences from the copy read back
+    assert build_summary(back) == build_summary(comparison)
+
+
+def build_summary(comparison):
+    from compare.report.build import summary
+
+    return summary(comparison)
 
 
 def run(*args):

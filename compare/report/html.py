@@ -46,15 +46,15 @@ import math
 import numbers
 import os
 import re
-import struct
-import tempfile
-import zlib
 from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
 
-__all__ = ["SECTIONS", "format_cell", "png_bytes", "srgb8", "srgb_encode", "write_index", "write_report"]
+from localmodel._files import atomic_write, write_owned
+from localmodel.imageio import write_image
+
+__all__ = ["INDEX_FILES", "SECTIONS", "format_cell", "write_index", "write_report"]
 
 SECTIONS = ("summary", "images", "error_maps", "tables", "plots", "references", "reproduce", "environment")
 SECTION_TITLES = {
@@ -67,74 +67,7 @@ ASSETS = ("style.css", "viewer.js")
 _KEY = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
-# ---- Colour ------------------------------------------------------------------------------
-
-def srgb_encode(linear: np.ndarray) -> np.ndarray:
-    """Linear RGB → sRGB-encoded RGB in [0, 1], the IEC 61966-2-1 transfer function.
-
-    Parameters: ``linear`` — any shape, linear sRGB primaries; values are clipped to [0, 1]
-    first, NaN becomes 0.
-    Returns: float64, same shape, display-encoded.
-    References: IEC 61966-2-1:1999, section 5.2 (the encoding 12.92·C below 0.0031308,
-    1.055·C^(1/2.4) − 0.055 above). The viewer's JavaScript applies the same formula.
-
-    >>> srgb_encode(np.array([0.0, 0.0031308, 0.5, 1.0])).round(4)
-    array([0.    , 0.0404, 0.7354, 1.    ])
-    """
-    c = np.clip(np.nan_to_num(np.asarray(linear, dtype=np.float64), nan=0.0), 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
-
-
-def srgb8(linear: np.ndarray) -> np.ndarray:
-    """Linear RGB → sRGB-encoded uint8 (``round(255 · srgb_encode(linear))``, NaN → 0)."""
-    return np.floor(srgb_encode(linear) * 255.0 + 0.5).astype(np.uint8)
-
-
 # ---- Files -------------------------------------------------------------------------------
-
-def _write_atomic(path: str | os.PathLike, data: bytes | str) -> None:
-    """Write ``data`` to ``path`` whole or not at all: a temporary file in the same folder,
-    then ``os.replace``. Text is written as UTF-8."""
-    path = os.fspath(path)
-    if isinstance(data, str):
-        data = data.encode("utf-8")
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.splitext(path)[1], dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)   # mkstemp's 0600 would outlive the rename
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def png_bytes(rgb8: np.ndarray) -> bytes:
-    """Encode an (H, W, 3) uint8 image (already display-encoded) as a PNG file's bytes.
-
-    8-bit truecolour, no interlace, filter type 0 on every row, with an ``sRGB`` chunk
-    (rendering intent perceptual) so viewers know the encoding.
-    References: PNG (Third Edition), W3C 2025, sections 5 (chunks, CRC-32) and 11.2 (IHDR).
-    """
-    rgb8 = np.ascontiguousarray(rgb8, dtype=np.uint8)
-    if rgb8.ndim != 3 or rgb8.shape[2] != 3:
-        raise ValueError(f"png_bytes: expected an (H, W, 3) uint8 image, got shape {rgb8.shape}")
-    h, w, _ = rgb8.shape
-
-    def chunk(kind: bytes, body: bytes) -> bytes:
-        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
-
-    rows = np.concatenate([np.zeros((h, 1), np.uint8), rgb8.reshape(h, w * 3)], axis=1)
-    return (b"\x89PNG\r\n\x1a\n"
-            + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"sRGB", b"\x00")
-            + chunk(b"IDAT", zlib.compress(rows.tobytes(), 6))
-            + chunk(b"IEND", b""))
-
 
 def _local_file(folder: str, rel: str, what: str) -> str:
     """Check that ``rel`` names an existing file inside ``folder``; return it as a URL path."""
@@ -286,8 +219,8 @@ def _viewer_images(folder: str, images: list[dict], pixel_type: str) -> list[dic
                    "data": base64.b64encode(data.tobytes()).decode("ascii")}
         js = ("(window.SHADECMP_IMAGES = window.SHADECMP_IMAGES || {})[" + json.dumps(key) + "] = "
               + json.dumps(payload) + ";\n")
-        _write_atomic(os.path.join(folder, "images", key + ".js"), js)
-        _write_atomic(os.path.join(folder, "images", key + ".png"), png_bytes(srgb8(data)))
+        atomic_write(os.path.join(folder, "images", key + ".js"), js)
+        write_image(os.path.join(folder, "images", key + ".png"), data)
         finite = data[np.isfinite(data)]
         out.append({
             "index": i, "digit": str(i + 1) if i < 9 else "", "key": key, "label": label,
@@ -301,7 +234,7 @@ def _viewer_images(folder: str, images: list[dict], pixel_type: str) -> list[dic
 
 # ---- Pages -------------------------------------------------------------------------------
 
-def _environment():
+def _jinja():
     import jinja2
 
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(os.fspath(TEMPLATES)), autoescape=True,
@@ -310,10 +243,19 @@ def _environment():
     return env
 
 
+def _assets() -> dict:
+    """``assets/style.css`` and ``assets/viewer.js``: relative path → bytes."""
+    return {f"assets/{name}": (TEMPLATES / name).read_bytes() for name in ASSETS}
+
+
+INDEX_FILES = ("index.html", *(f"assets/{name}" for name in ASSETS))
+"""What :func:`write_index` writes directly in its folder (checked before a run)."""
+
+
 def _copy_assets(folder: str) -> None:
     os.makedirs(os.path.join(folder, "assets"), exist_ok=True)
-    for name in ASSETS:
-        _write_atomic(os.path.join(folder, "assets", name), (TEMPLATES / name).read_bytes())
+    for rel, data in _assets().items():
+        atomic_write(os.path.join(folder, rel), data)
 
 
 def _generator() -> str:
@@ -379,14 +321,12 @@ def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "
                                    "versions": dict(environment.get("versions") or {})}
 
     _copy_assets(folder)
-    html = _environment().get_template("report.html.j2").render(
+    html = _jinja().get_template("report.html.j2").render(
         title=str(report["title"]), subtitle=report.get("subtitle"),
         order=[s for s in order if s in sections], sections=sections, section_titles=SECTION_TITLES,
         generator=_generator(),
     )
-    path = os.path.join(folder, "index.html")
-    _write_atomic(path, html)
-    return path
+    return atomic_write(os.path.join(folder, "index.html"), html)
 
 
 def write_index(folder: str | os.PathLike, entries: list[dict], *, title: str = "shadecmp reports",
@@ -425,9 +365,7 @@ def write_index(folder: str | os.PathLike, entries: list[dict], *, title: str = 
             "href": _local_file(folder, rel, where + " report"),
             "thumbnail": _local_file(folder, e["thumbnail"], where + " thumbnail") if e.get("thumbnail") else None,
         })
-    _copy_assets(folder)
-    html = _environment().get_template("index.html.j2").render(
+    html = _jinja().get_template("index.html.j2").render(
         title=title, subtitle=subtitle, entries=rows, generator=_generator())
-    path = os.path.join(folder, "index.html")
-    _write_atomic(path, html)
-    return path
+    write_owned(folder, {**_assets(), "index.html": html})
+    return os.path.join(folder, "index.html")

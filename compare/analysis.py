@@ -1,0 +1,495 @@
+"""The research API: a comparison's steps as functions returning plain data, and
+:func:`compare_scene`, which runs them all and returns one :class:`SceneComparison`.
+
+A research script builds its own table or plot from these; ``shadecmp report`` is one
+user of :func:`compare_scene`. Every row is a JSON-able dict: the scene's name, ``mode``,
+``level`` (the tessellation) and ``triangles``, the timing of
+:func:`compare.timing.time_mode`, the metrics of :func:`compare.metrics.metrics` against
+a reference (linear RGB unless named: ``de2000_*`` is CIEDE2000, ``flip_mean`` is FLIP),
+``pixels`` compared, ``silhouette_pixels`` and ``object_edge_pixels`` counted apart, and
+``<region>_rmse``, ``<region>_de2000_mean`` for named regions (the highlight).
+
+Errors split as DESIGN.md section 5 says: *shading error* = mode vs the exact tier,
+*model error* = exact vs physical, *total error* = mode vs physical.
+
+Example (slow: it renders)::
+
+    import localmodel as lm
+    from compare.analysis import ComparisonSettings, compare_scene
+
+    comparison = compare_scene(lm.load_scene("seed-example-2"), ComparisonSettings(tiers=("exact",)))
+    comparison.equal_quality        # the cheapest level per mode reaching mean ΔE00 ≤ 1 and ≤ 2.3
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+
+import numpy as np
+
+import localmodel as lm
+from reference import Reference
+from reference import render as render_reference
+
+from .comparison import ComparisonSettings, SceneComparison
+from .metrics import METRICS, compared_mask, error_maps, metrics, silhouette
+from .timing import RUNS, environment, time_mode
+
+__all__ = [
+    "ComparisonSettings", "SceneComparison", "TESSELLATION", "ROW_ERRORS", "MIN_CONVERGED_SPP",
+    "tessellated_objects", "with_tessellation", "default_levels", "tessellation_level", "evaluate_modes",
+    "tessellation_sweep", "parameter_sweep", "parse_range", "parse_sweep", "pareto_front", "equal_quality",
+    "coarse_level", "highlight_mask", "model_error", "path_tracer_curve", "crossover", "debiased_rmse",
+    "compare_scene",
+]
+
+TESSELLATION = {"sphere": ("slices", "stacks"), "torus": ("sides", "rings")}
+"""The fields a tessellation level sets, per shape (GLUT's parameterisation)."""
+
+ROW_ERRORS = (*(m.name for m in METRICS.values() if m.scalar), "max_error_pixel", "pixels", "noise_rmse",
+              "significant", "significant_share")
+"""The keys of :func:`compare.metrics.metrics` a row carries."""
+
+MIN_CONVERGED_SPP = 256
+"""The physical reference gets at least this many spp, so that the path tracer's own curve
+(up to a quarter of it) is measured against something better converged than itself."""
+
+
+# ---- Tessellation ---------------------------------------------------------------------------
+
+def tessellated_objects(scene: lm.Scene) -> list[int]:
+    """Indices of the lit spheres and tori: the objects a tessellation sweep refines
+    (unlit markers keep their own tessellation)."""
+    return [k for k, o in enumerate(scene.objects) if o.lit and o.shape in TESSELLATION]
+
+
+def with_tessellation(scene: lm.Scene, level: int) -> lm.Scene:
+    """The scene with every lit sphere and torus tessellated level × level.
+
+    A field given as ``"$name"`` is changed through its parameter, so parameters shared by
+    several objects stay shared.
+    """
+    doc = scene.document
+    params = dict(scene.parameters)
+    for k in tessellated_objects(scene):
+        obj = doc["objects"][k]
+        for key in TESSELLATION[scene.objects[k].shape]:
+            value = obj.get(key)
+            if isinstance(value, str) and value.startswith("$"):
+                params[value[1:]] = float(level)
+            else:
+                obj[key] = int(level)
+    return scene.edited(doc, **params)
+
+
+def default_levels(scene: lm.Scene, quick: bool = False) -> list[int]:
+    """Log-spaced levels, 4…400 for spheres, 4…800 for tori (fewer with ``quick``),
+    always including the scene's own level."""
+    shapes = {scene.objects[k].shape for k in tessellated_objects(scene)}
+    if not shapes:
+        return []
+    top = 800 if "torus" in shapes else 400
+    levels = {int(round(x)) for x in np.geomspace(4, top, 6 if quick else 11)}
+    levels.add(tessellation_level(scene))
+    return sorted(levels)
+
+
+def tessellation_level(scene: lm.Scene) -> int | None:
+    """The first lit sphere's slices (or torus' sides), None without one."""
+    ks = tessellated_objects(scene)
+    if not ks:
+        return None
+    p = dict(scene.objects[ks[0]].params)
+    return int(p[TESSELLATION[scene.objects[ks[0]].shape][0]])
+
+
+# ---- Evaluating modes ---------------------------------------------------------------------
+
+def _errors(m: dict, prefix: str = "") -> dict:
+    return {prefix + k: m[k] for k in ROW_ERRORS if k in m}
+
+
+def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] = lm.MODES,
+                   precision: str = "float32", samples: int = 1, runs: int = RUNS,
+                   regions: dict | None = None, keep_images: bool = False, flip: bool = True):
+    """Render, time and measure each mode against ``reference``.
+
+    ``regions``: optional named (H, W) masks (e.g. ``{"highlight": mask}``); each adds
+    ``<name>_rmse``, ``<name>_de2000_mean`` and ``<name>_pixels`` over that region. Returns
+    ``(rows, extras)``; with ``keep_images``, ``extras`` holds ``images`` (mode → (H, W, 3)
+    linear image), ``mask`` (the compared pixels) and ``coverage`` (the local model's).
+    ``flip=False`` skips FLIP and SSIM (the slowest metrics; sweeps).
+    """
+    vis = lm.visibility(scene, samples)
+    ref = reference
+    mask = compared_mask(vis.coverage, ref.coverage, ref.image, vis.objects, ref.objects)
+    sil = silhouette(vis.coverage, ref.coverage, vis.objects, ref.objects)
+    clamped = scene.options.clamp
+    rows, images = [], {}
+    for mode in modes:
+        timing, colour = time_mode(scene, vis, mode, precision, runs)
+        img = lm.resolve(vis, colour)
+        m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
+        row = {"scene": scene.name, "mode": mode, "level": tessellation_level(scene),
+               "triangles": len(vis.geometry.faces), "reference": ref.tier, "precision": precision,
+               "samples": samples, **timing, **_errors(m), "silhouette_pixels": sil["mismatch_pixels"],
+               "silhouette_share": sil["mismatch_share"], "object_edge_pixels": sil["object_mismatch_pixels"]}
+        for name, region in (regions or {}).items():
+            sub = mask & region
+            if sub.any():
+                rm = metrics(img, ref.image, ref.variance, sub, clamped=clamped, flip=False, ssim=False)
+                row[f"{name}_rmse"], row[f"{name}_de2000_mean"] = rm["rmse"], rm["de2000_mean"]
+                row[f"{name}_pixels"] = rm["pixels"]
+        rows.append(row)
+        if keep_images:
+            images[mode] = img
+    return rows, ({"images": images, "mask": mask, "coverage": vis.coverage} if keep_images else {})
+
+
+def tessellation_sweep(scene: lm.Scene, levels: Iterable[int] | None = None, modes: Sequence[str] = lm.MODES,
+                       reference: Reference | None = None, regions: dict | None = None,
+                       progress: Callable[[int], object] | None = None, **kw) -> list[dict]:
+    """Every mode at every tessellation level against one reference (default: exact),
+    without FLIP and SSIM (they would dominate the sweep's time).
+
+    The references do not depend on the tessellation (the exact tier uses the true
+    surfaces), so one reference serves every level. ``progress``: an optional callable
+    taking the number of steps done (e.g. a tqdm's ``update``).
+    """
+    reference = reference or render_reference(scene, "exact")
+    rows = []
+    for level in (levels if levels is not None else default_levels(scene)):
+        level_rows, _ = evaluate_modes(with_tessellation(scene, level), reference, modes, regions=regions,
+                                       flip=False, **kw)
+        rows += level_rows
+        if progress:
+            progress(1)
+    return rows
+
+
+def parse_range(text: str) -> list[float]:
+    """``"start:stop:step"`` (stop excluded, as ``range``; at most 10000 values) or
+    ``"a,b,c"`` → the values. Raises ValueError with the rule."""
+    try:
+        if ":" in text:
+            parts = [float(x) for x in text.split(":")]
+            if len(parts) != 3 or parts[2] == 0 or not all(math.isfinite(p) for p in parts):
+                raise ValueError
+            start, stop, step = parts
+            count = math.ceil((stop - start) / step - 1e-9)
+            if count <= 0 or count > 10000:
+                raise ValueError
+            return [start + i * step for i in range(count)]
+        values = [float(x) for x in text.split(",") if x.strip()]
+        if not values or not all(math.isfinite(v) for v in values):
+            raise ValueError
+        return values
+    except ValueError:
+        raise ValueError(f"{text!r}: expected start:stop:step (stop excluded, nonzero step, at most 10000 "
+                         "values) or a,b,c with numbers") from None
+
+
+def parse_sweep(text: str) -> tuple[str, list[float]]:
+    """``"name=start:stop:step"`` or ``"name=a,b,c"`` → ``(name, values)``."""
+    name, sep, spec = text.partition("=")
+    if not sep or not name.strip():
+        raise ValueError(f"--sweep {text!r}: expected name=start:stop:step or name=a,b,c")
+    try:
+        return name.strip(), parse_range(spec)
+    except ValueError as e:
+        raise ValueError(f"--sweep {name.strip()}={e}") from None
+
+
+def parameter_sweep(scene: lm.Scene, name: str, values: Iterable[float], modes: Sequence[str] = lm.MODES,
+                    tier: str = "exact", progress: Callable[[int], object] | None = None, **kw) -> list[dict]:
+    """Every mode at every value of a scene ``$parameter``, each against its own reference."""
+    if name not in scene.parameters:
+        known = ", ".join(scene.parameters) or "none"
+        raise lm.SceneError(scene.source, f"parameters.{name}", f"is not a parameter of this scene (it has: {known})")
+    rows = []
+    for v in values:
+        s = scene.with_parameters(**{name: v})
+        value_rows, _ = evaluate_modes(s, render_reference(s, tier, progress=False), modes, flip=False, **kw)
+        for r in value_rows:
+            r["parameter"], r["value"] = name, v
+        rows += value_rows
+        if progress:
+            progress(1)
+    return rows
+
+
+# ---- Reading rows -------------------------------------------------------------------------
+
+def pareto_front(rows: Sequence[dict], cost: str = "shade_ms", error: str = "de2000_mean") -> list[dict]:
+    """The rows no other row beats in both cost and error (ties kept), cheapest first."""
+    ordered = sorted(rows, key=lambda r: (r[cost], r[error]))
+    front, best = [], math.inf
+    for r in ordered:
+        if r[error] < best or (front and r[error] == best and r[cost] == front[-1][cost]):
+            front.append(r)
+            best = min(best, r[error])
+    return front
+
+
+def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3), error: str = "de2000_mean",
+                  cost: str = "shade_ms") -> list[dict]:
+    """For each mode and threshold, the cheapest row with ``error`` at most the threshold
+    (``None`` fields where no level reaches it)."""
+    out = []
+    for mode in dict.fromkeys(r["mode"] for r in rows):
+        for t in thresholds:
+            ok = [r for r in rows if r["mode"] == mode and r[error] is not None and r[error] <= t]
+            best = min(ok, key=lambda r: r[cost]) if ok else None
+            out.append({"mode": mode, "threshold": t, "error": error, "level": best and best["level"],
+                        "triangles": best and best["triangles"], "cost": cost, cost: best and best[cost],
+                        "value": best and best[error]})
+    return out
+
+
+def coarse_level(rows: Sequence[dict], own_level: int | None) -> int | None:
+    """The level whose images teach most: the finest where Gouraud still fails at the
+    highlight (mean ΔE00 > 2.3 there), else the level nearest 16; never the scene's own."""
+    levels = sorted({r["level"] for r in rows if r["level"] != own_level})
+    if not levels:
+        return None
+    fails = [r["level"] for r in rows if r["mode"] == "gouraud" and r["level"] != own_level
+             and (r.get("highlight_de2000_mean") or 0) > 2.3]
+    return max(fails) if fails else min(levels, key=lambda n: abs(math.log(n / 16)))
+
+
+# ---- References ---------------------------------------------------------------------------
+
+def highlight_mask(scene: lm.Scene, exact: Reference, share: float = 0.25) -> np.ndarray:
+    """(H, W) pixels where the exact specular term is at least ``share`` of its maximum:
+    the exact tier minus the exact tier of the scene with every specular reflectance 0."""
+    doc = scene.document
+    for obj in doc["objects"]:
+        for side in ("material", "back"):
+            if isinstance(obj.get(side), dict):
+                obj[side]["specular"] = [0.0, 0.0, 0.0]
+    diffuse_only = render_reference(scene.edited(doc), "exact", samples=exact.samples)
+    spec = np.nan_to_num(exact.image - diffuse_only.image).max(axis=2)
+    top = spec.max()
+    return spec >= share * top if top > 0 else np.zeros(spec.shape, bool)
+
+
+def _compared(a: Reference, b: Reference) -> np.ndarray:
+    return (compared_mask(a.coverage, b.coverage, a.image, a.objects, b.objects)
+            & np.isfinite(b.image).all(axis=2))
+
+
+def model_error(exact: Reference, physical: Reference, clamped: bool = True) -> dict:
+    """Exact vs physical over pixels both cover fully: the local model's model error
+    (FLIP and SSIM left out)."""
+    m = metrics(exact.image, physical.image, physical.variance, _compared(exact, physical), clamped=clamped,
+                flip=False, ssim=False)
+    return {**_errors(m), "reference": "physical", "mode": "exact"}
+
+
+def debiased_rmse(rmse: float, noise_rmse: float | None) -> float:
+    """RMSE against a noisy reference overstates the error by its noise: sqrt(rmse² − σ²)."""
+    if noise_rmse is None:
+        return rmse
+    return math.sqrt(max(rmse * rmse - noise_rmse * noise_rmse, 0.0))
+
+
+def path_tracer_curve(scene: lm.Scene, converged: Reference, spp_levels: Sequence[int] | None = None,
+                      progress: Callable[[int], object] | None = None) -> list[dict]:
+    """The physical renderer's own error against a longer-converged physical reference,
+    at increasing spp, with its run time: the equal-time view's curve.
+
+    Each point is rendered with a seed the converged reference does not use and timed end
+    to end when rendered (a point from the disk cache keeps the time of its render).
+    ``rmse_debiased`` removes the converged reference's own noise.
+    """
+    if spp_levels is None:
+        top = max(2, (converged.spp or 2) // 4)
+        spp_levels = sorted({int(x) for x in np.geomspace(2, top, max(2, int(math.log2(top)) + 1))} | {top})
+    mask = compared_mask(converged.coverage, converged.coverage, converged.image, converged.objects,
+                         converged.objects)
+    rows = []
+    for k, spp in enumerate(spp_levels):
+        r = render_reference(scene, "physical", spp=int(spp), seed=converged.seed + 7919 * (k + 1),
+                             samples=converged.samples, progress=False)
+        m = metrics(r.image, converged.image, converged.variance, mask, clamped=scene.options.clamp, flip=False,
+                    ssim=False)
+        rows.append({"mode": "path tracer", "spp": int(spp), "seconds": r.seconds, "frame_ms": r.seconds * 1e3,
+                     **_errors(m), "rmse_debiased": debiased_rmse(m["rmse"], m.get("noise_rmse"))})
+        if progress:
+            progress(1)
+    return rows
+
+
+def crossover(curve: Sequence[dict], total_rows: Sequence[dict], error: str = "rmse_debiased") -> list[dict]:
+    """For each local mode (rows against the physical reference), the path tracer's run time
+    at which its error falls to the mode's total error (log-log interpolation on the
+    curve); ``None`` when the curve never gets there, and the mode's own frame time."""
+    pts = sorted((c["seconds"], c[error]) for c in curve)
+    out = []
+    for r in total_rows:
+        target = debiased_rmse(r["rmse"], r.get("noise_rmse")) if error == "rmse_debiased" else r[error]
+        t_cross, first = None, False
+        for (t0, e0), (t1, e1) in zip(pts, pts[1:]):
+            if e0 >= target >= e1 and e0 > 0 and e1 > 0 and t0 > 0 and t1 > 0 and e0 != e1:
+                f = (math.log(e0) - math.log(target)) / (math.log(e0) - math.log(e1))
+                t_cross = math.exp(math.log(t0) + f * (math.log(t1) - math.log(t0)))
+                break
+        if pts and pts[0][1] <= target:
+            t_cross, first = pts[0][0], True      # already at the first point
+        out.append({"mode": r["mode"], "level": r.get("level"), "total_error": target, "frame_ms": r["frame_ms"],
+                    "crossover_s": t_cross, "at_first_point": first,
+                    "time_ratio": (t_cross * 1e3 / r["frame_ms"]) if t_cross else None})
+    return out
+
+
+def _reference_summary(ref: Reference, **extra) -> dict:
+    return {"tier": ref.tier, "integrator": ref.integrator, "spp": ref.spp, "samples": ref.samples,
+            "seed": ref.seed, "seconds": ref.seconds, "cached": ref.cached,
+            "stderr": ({k: ref.stderr.get(k) for k in ("target", "measure", "rms", "p99", "max", "capped")}
+                       if ref.tier == "physical" else None),
+            "mapping_why": ref.mapping.get("why") if ref.tier == "physical" else None,
+            "notes": list(ref.notes), **extra}
+
+
+# ---- The whole comparison -----------------------------------------------------------------
+
+def _add_level_views(comparison: SceneComparison, extras: dict, exact: Reference,
+                     modes: Sequence[str], level: int | None, clamped: bool, flip: bool) -> None:
+    """The modes' images at one level and their error maps against exact."""
+    for mode in modes:
+        key = f"{mode}-{'own' if level is None else level}"
+        comparison.add_image(key, extras["images"][mode], kind="mode", mode=mode, level=level,
+                             own=level is None)
+        maps = error_maps(extras["images"][mode], exact.image, extras["mask"], clamped=clamped, flip=flip)
+        for kind, values in maps.items():
+            comparison.add_map(f"{key}:{kind}", values, image=key, against="exact", kind=kind)
+
+
+def _scene_summary(scene: lm.Scene) -> dict:
+    return {"name": scene.name, "source": scene.source, "description": scene.document.get("description", ""),
+            "parameters": dict(scene.parameters), "text": scene_text(scene)}
+
+
+def scene_text(scene: lm.Scene) -> str:
+    """The scene as written (its TOML file, or its document as JSON), with its source and
+    parameter values on the first line: what reproduces it."""
+    import json
+    import os
+    from importlib import resources
+
+    src = scene.source
+    path = None
+    if src.startswith("builtin:"):
+        path = resources.files("localmodel") / "scenes" / f"{src.split(':', 1)[1]}.toml"
+    elif os.path.isfile(src):
+        path = src
+    params = ", ".join(f"{k} = {v:g}" for k, v in scene.parameters.items())
+    head = f"# {src}" + (f"; parameters: {params}" if params else "") + "\n"
+    if path is not None:
+        with open(path, encoding="utf-8") as f:
+            return head + f.read()
+    return head + json.dumps(scene.document, indent=1, default=str)
+
+
+def compare_scene(scene, settings: ComparisonSettings | None = None, *,
+                  progress: bool | None = None) -> SceneComparison:
+    """Compute one scene's whole comparison (what ``shadecmp report`` shows).
+
+    Steps: the exact reference and its highlight region; each mode at the scene's own
+    tessellation (images, error maps with FLIP); the tessellation sweep, its Pareto front,
+    equal-quality table and a coarse level's images; with the physical tier, its
+    reference (target standard error: ``settings.stderr``, else a quarter of the model
+    error's RMSE from a 16-spp pilot, at least 0.001; at least :data:`MIN_CONVERGED_SPP`
+    spp), the model error and its maps, the modes against physics, the path tracer's
+    curve and the crossover; the parameter sweeps; the scene's stability cases.
+
+    Parameters
+    ----------
+    scene : Scene, or what :func:`localmodel.load_scene` takes
+    settings : ComparisonSettings, optional
+    progress : bool, optional
+        A progress bar (default: when writing to a terminal).
+
+    Returns
+    -------
+    SceneComparison
+    """
+    import time
+
+    from tqdm.auto import tqdm
+
+    from .stability import stability, stability_table
+
+    settings = settings or ComparisonSettings()
+    scene = scene if isinstance(scene, lm.Scene) else lm.load_scene(scene)
+    t_start = time.perf_counter()
+    levels = list(settings.levels) if settings.levels is not None else default_levels(scene, settings.quick)
+    steps = 4 + len(levels) + (4 if settings.physical else 0) + sum(len(v) for _, v in settings.sweeps)
+    bar = tqdm(total=steps, desc=f"compare {scene.name}", unit="step",
+               disable=None if progress is None else not progress)
+    k, clamped = settings.samples, scene.options.clamp
+    try:
+        # ---- Exact reference and the modes at the scene's own tessellation ----
+        exact = render_reference(scene, "exact", samples=k, progress=False)
+        hl = highlight_mask(scene, exact)
+        regions = {"highlight": hl} if hl.any() else {}
+        own, extras = evaluate_modes(scene, exact, settings.modes, samples=k, regions=regions, keep_images=True)
+        level = tessellation_level(scene)
+        comparison = SceneComparison(scene=_scene_summary(scene), settings=settings, level=level, modes=own,
+                                     references=[_reference_summary(exact)], regions=regions)
+        comparison.add_image("exact", exact.image, kind="reference", tier="exact")
+        _add_level_views(comparison, extras, exact, settings.modes, None, clamped, flip=True)
+        bar.update(2)
+
+        # ---- Tessellation sweep ----
+        if levels:
+            rows = tessellation_sweep(scene, levels, settings.modes, reference=exact, regions=regions, samples=k,
+                                      progress=bar.update)
+            comparison.sweep, comparison.pareto = rows, pareto_front(rows)
+            comparison.equal_quality = equal_quality(rows)
+            comparison.coarse_level = coarse_level(rows, level)
+            if comparison.coarse_level is not None:
+                _, cx = evaluate_modes(with_tessellation(scene, comparison.coarse_level), exact, settings.modes,
+                                       samples=k, keep_images=True, flip=False, runs=1)
+                _add_level_views(comparison, cx, exact, settings.modes, comparison.coarse_level, clamped,
+                                 flip=False)
+        bar.update(1)
+
+        # ---- Physics ----
+        if settings.physical:
+            if settings.stderr:
+                target, why = settings.stderr, "as asked"
+            else:
+                pilot = render_reference(scene, "physical", spp=16, samples=k, progress=False)
+                target = max(1e-3, model_error(exact, pilot, clamped)["rmse"] / 4)
+                why = "a quarter of the model error's RMSE (16-spp pilot), at least 0.001"
+            phys = render_reference(scene, "physical", stderr=target, max_spp=settings.max_spp,
+                                    min_spp=min(MIN_CONVERGED_SPP, settings.max_spp), samples=k,
+                                    progress=progress)
+            comparison.references.append(_reference_summary(phys, target=target, target_why=why))
+            comparison.add_image("physical", phys.image, kind="reference", tier="physical")
+            bar.update(1)
+            comparison.model_error = model_error(exact, phys, clamped)
+            comparison.totals, _ = evaluate_modes(scene, phys, settings.modes, samples=k, flip=False)
+            for kind, values in error_maps(exact.image, phys.image, _compared(exact, phys), clamped=clamped,
+                                           flip=False).items():
+                comparison.add_map(f"model:{kind}", values, image="exact", against="physical", kind=kind)
+            bar.update(1)
+            comparison.path_tracer = path_tracer_curve(scene, phys)
+            comparison.crossover = crossover(comparison.path_tracer, comparison.totals)
+            bar.update(2)
+
+        # ---- Parameter sweeps ----
+        for name, values in settings.sweeps:
+            rows = parameter_sweep(scene, name, values, settings.modes, samples=k, progress=bar.update)
+            comparison.parameter_sweeps.append({"name": name, "values": list(values), "rows": rows})
+
+        # ---- Stability of the scene's own cases ----
+        comparison.stability = stability_table(stability(scene))
+        comparison.environment = environment()
+        comparison.seconds = time.perf_counter() - t_start
+        bar.update(1)
+        return comparison
+    finally:
+        bar.close()

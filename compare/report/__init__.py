@@ -1,0 +1,65 @@
+"""Reports: a comparison presented as one folder that opens offline from disk.
+
+    comparison = compare.analysis.compare_scene(scene)        # compute one object
+    compare.report.write_scene(comparison, "reports/seed-example-2")   # present it
+
+:func:`write_scene` draws the figures and error maps :mod:`compare.report.build` asks for
+(:mod:`compare.report.plots`), writes the page (:mod:`compare.report.html`) and
+``results.json`` (:meth:`SceneComparison.save`) into a folder built beside its destination
+and swapped in at the end (:func:`localmodel._files.build_folder`): an interrupted run
+leaves the previous report or none, never half of one, and a folder shadecmp did not make
+is never replaced. :func:`write_study` does the same for a study's page;
+:func:`write_index` links several reports.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+from localmodel._files import build_folder, ensure_folder
+
+from ..comparison import SceneComparison, StudyComparison
+from . import build, html, plots
+
+__all__ = ["write_scene", "write_study", "write_index", "draw", "build", "html", "plots"]
+
+
+def draw(folder: str, figures: Sequence[dict] = (), maps: Sequence[dict] = (), arrays: dict | None = None) -> None:
+    """Draw :mod:`compare.report.build`'s figures and error maps into ``folder``."""
+    for f in figures:
+        getattr(plots, f["plot"])(path=os.path.join(folder, f["file"]), **f["args"])
+    for m in maps:
+        os.makedirs(os.path.join(folder, os.path.dirname(m["file"])), exist_ok=True)
+        plots.error_map(os.path.join(folder, m["file"]), arrays[m["map"]], title=m["title"], label=m["bar"],
+                        vmin=m["vmin"], vmax=m["vmax"], symmetric=m["symmetric"], cmap=m["cmap"])
+
+
+def write_scene(comparison: SceneComparison, folder: str | os.PathLike) -> str:
+    """Write ``comparison``'s report into ``folder`` (replaced whole, or left as it was);
+    return the page's path. A comparison read back from ``results.json`` has no arrays:
+    its page has no images and no error maps."""
+    folder = os.fspath(folder)
+    page, figures, maps = build.scene_page(comparison)
+    with build_folder(folder, "report") as tmp:
+        draw(tmp, figures, maps, comparison.maps)
+        html.write_report(tmp, page)
+        comparison.save(tmp)
+    return os.path.join(folder, "index.html")
+
+
+def write_study(study: StudyComparison, folder: str | os.PathLike) -> str:
+    """Write a study's page into ``folder`` (an existing folder of shadecmp's, the study's
+    output folder, which also holds its results and task store); return its path."""
+    folder = os.fspath(folder)
+    page, figures = build.study_page(study)
+    draw(folder, figures)
+    return html.write_report(folder, page)
+
+
+def write_index(root: str | os.PathLike, comparisons: Sequence[SceneComparison], folders: Sequence[str],
+                title: str = "shadecmp reports") -> str:
+    """``root/index.html`` linking the reports in ``root/<folder>/``."""
+    root = os.fspath(root)
+    ensure_folder(root)
+    return html.write_index(root, [build.index_entry(c, f) for c, f in zip(comparisons, folders)], title=title)
