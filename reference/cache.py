@@ -6,12 +6,17 @@ name and renamed into place, so a reader sees a whole entry or none; an entry th
 not load, whose checksums do not match, or whose key differs is deleted and reported as
 a miss, never returned.
 
+The key holds the scene, the settings, the versions of the libraries and a hash of the
+code that makes a reference (:func:`code_hash`), so an entry made by older code is
+never found by newer code.
+
 Location: ``$SHADECMP_CACHE``, else ``$XDG_CACHE_HOME/shadecmp/references``, else
 ``~/.cache/shadecmp/references``.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -21,7 +26,7 @@ import zipfile
 
 import numpy as np
 
-__all__ = ["cache_dir", "cache_key", "load", "store", "FORMAT"]
+__all__ = ["cache_dir", "cache_key", "code_hash", "load", "store", "FORMAT", "CODE_PACKAGES"]
 
 FORMAT = 2
 """Bumped whenever the entry layout or the meaning of a stored field changes."""
@@ -34,8 +39,57 @@ def cache_dir() -> str:
     return os.path.join(base, "shadecmp", "references")
 
 
+CODE_PACKAGES = ("reference", "localmodel")
+"""The packages whose sources :func:`code_hash` covers: ``reference`` (both tiers, the
+Mitsuba plugins, the surfaces, this cache) and the whole of ``localmodel``, which
+``import reference`` loads in full (the scene's defaults and validation, the lighting
+function the exact tier evaluates, the transforms, the sample rays, the meshes)."""
+
+
+def _package_folders() -> tuple[str, ...]:
+    import importlib
+
+    return tuple(os.path.dirname(os.path.abspath(importlib.import_module(p).__file__)) for p in CODE_PACKAGES)
+
+
+def code_hash(folders: tuple[str, ...] | None = None) -> str:
+    """SHA-256 of the Python sources that make a reference.
+
+    Every ``*.py`` file under each folder of ``folders`` (default: the installed
+    :data:`CODE_PACKAGES`), named by its path relative to the folder's parent
+    (``reference/exact.py``), in sorted order. Whole packages rather than a chosen list of
+    modules: a file that does not matter costs a cache miss after it is edited, a
+    forgotten one would return references made by older code. The content, not the
+    location, counts: the same sources anywhere give the same hash. The installed
+    packages' hash is computed once per process.
+    """
+    return _installed_code_hash() if folders is None else _hash_sources(tuple(folders))
+
+
+@functools.lru_cache(maxsize=1)
+def _installed_code_hash() -> str:
+    return _hash_sources(_package_folders())
+
+
+def _hash_sources(folders: tuple[str, ...]) -> str:
+    h = hashlib.sha256()
+    for folder in folders:
+        parent = os.path.dirname(os.path.abspath(folder))
+        files = []
+        for root, dirs, names in os.walk(folder):
+            dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+            files += [os.path.join(root, n) for n in names if n.endswith(".py")]
+        for path in sorted(files, key=lambda p: os.path.relpath(p, parent)):
+            h.update(os.path.relpath(path, parent).replace(os.sep, "/").encode() + b"\0")
+            with open(path, "rb") as f:
+                data = f.read()
+            h.update(len(data).to_bytes(8, "little") + data)
+    return h.hexdigest()
+
+
 def versions() -> dict:
-    """Versions of everything whose change could change a reference image."""
+    """Versions of everything whose change could change a reference image, the code
+    included (``"code"``: :func:`code_hash`)."""
     import drjit
     import mitsuba
 
@@ -43,12 +97,12 @@ def versions() -> dict:
     from localmodel._platform import VARIANT
 
     return {"shadecmp": localmodel.__version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
-            "numpy": np.__version__, "variant": VARIANT, "format": FORMAT}
+            "numpy": np.__version__, "variant": VARIANT, "format": FORMAT, "code": code_hash()}
 
 
 def cache_key(settings: dict) -> str:
     """SHA-256 of ``settings`` (plain data: the scene's ``to_dict``, tier, spp, ...) and
-    :func:`versions`."""
+    :func:`versions` (library versions and the hash of the code)."""
     blob = json.dumps({"settings": settings, "versions": versions()}, sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import zipfile
 
 import numpy as np
 import pytest
@@ -75,6 +77,92 @@ def test_a_corrupt_entry_is_rendered_again_never_returned(cache, damage):
     np.testing.assert_array_equal(a.image, b.image)
     c = reference.render(scene, "exact", cache_dir=cache)      # stored again, whole
     assert c.cached
+
+
+def forge(path, **arrays):
+    """Rewrite the entry at ``path`` as a whole, valid zip (every CRC-32 right) holding its
+    own header (``__meta__``: key and SHA-256 of each array) and ``arrays`` in place of the
+    stored ones."""
+    with np.load(path, allow_pickle=False) as z:
+        stored = {name: z[name] for name in z.files}
+    stored.update(arrays)
+    with open(path, "wb") as f:
+        np.savez(f, **stored)
+    with zipfile.ZipFile(path) as z:
+        assert z.testzip() is None                      # zipfile finds nothing wrong
+
+
+def test_an_entry_whose_arrays_do_not_match_its_checksums_is_rendered_again(cache):
+    scene = lm.load_scene(SMALL)
+    a = reference.render(scene, "exact", cache_dir=cache)
+    (name,) = entries(cache)
+    forged = a.image.copy()
+    forged[a.coverage > 0] += 0.25                     # a plausible image, not the one its header describes
+    forge(os.path.join(cache, name), image=forged)
+    with pytest.warns(UserWarning, match=r"corrupt reference cache entry .*checksum mismatch in 'image'"):
+        b = reference.render(scene, "exact", cache_dir=cache)
+    assert not b.cached
+    np.testing.assert_array_equal(b.image, a.image)
+    assert reference.render(scene, "exact", cache_dir=cache).cached       # stored again, whole
+
+
+def test_an_entry_written_for_another_key_is_rendered_again(cache):
+    one = lm.load_scene(SMALL)
+    other = lm.load_scene({**SMALL, "light_model": {"ambient": [0.1, 0.1, 0.1]}})
+    a = reference.render(one, "exact", cache_dir=cache)
+    b = reference.render(other, "exact", cache=False)
+    assert a.key != b.key and not np.array_equal(a.image, b.image)
+    # a's entry, whole and with matching checksums, under b's name
+    shutil.copy(os.path.join(cache, f"{a.key}.npz"), os.path.join(cache, f"{b.key}.npz"))
+    with pytest.warns(UserWarning, match=r"corrupt reference cache entry .*another key"):
+        c = reference.render(other, "exact", cache_dir=cache)
+    assert not c.cached
+    np.testing.assert_array_equal(c.image, b.image)
+
+
+def copy_code(folder):
+    """The installed ``reference`` and ``localmodel`` sources, copied under ``folder``."""
+    for package in reference.cache.CODE_PACKAGES:
+        source = os.path.dirname(__import__(package).__file__)
+        shutil.copytree(source, folder / package, ignore=shutil.ignore_patterns("__pycache__"))
+    return tuple(str(folder / p) for p in reference.cache.CODE_PACKAGES)
+
+
+@pytest.mark.parametrize("edited", ["reference/physical.py", "reference/exact.py", "localmodel/lighting.py",
+                                    "localmodel/scene.py", "localmodel/transforms.py"])
+def test_the_code_hash_covers_the_code_that_makes_a_reference(tmp_path, edited):
+    folders = copy_code(tmp_path)
+    assert reference.cache.code_hash(folders) == reference.cache.code_hash()     # content, not location
+    assert reference.cache.versions()["code"] == reference.cache.code_hash()
+    with open(tmp_path / edited, "a") as f:
+        f.write("\n# edited\n")
+    assert reference.cache.code_hash(folders) != reference.cache.code_hash()
+
+
+def test_a_reference_made_by_other_code_is_not_found(tmp_path, cache):
+    """The key of the same scene and settings, computed by a copy of the code with one
+    comment added to reference/physical.py, differs from this code's key."""
+    copy_code(tmp_path)
+    with open(tmp_path / "reference" / "physical.py", "a") as f:
+        f.write("\n# edited\n")
+    program = ("import json, sys, localmodel as lm, reference; "
+               "print(reference.__file__); "
+               "print(reference.render(lm.load_scene(json.loads(sys.argv[1])), 'exact', cache_dir=sys.argv[2]).key)")
+    r = subprocess.run([sys.executable, "-c", program, json.dumps(SMALL), cache], capture_output=True, text=True,
+                       cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert r.returncode == 0, r.stderr
+    where, key = r.stdout.split()
+    assert where.startswith(str(tmp_path))                   # the copy ran, not the installed code
+    ours = reference.render(lm.load_scene(SMALL), "exact", cache_dir=cache)
+    assert key != ours.key and not ours.cached                # its entry is not ours
+    assert entries(cache) == sorted([f"{key}.npz", f"{ours.key}.npz"])
+
+
+def test_tests_keep_references_in_a_temporary_folder(reference_cache_in_a_temporary_folder):
+    folder = reference.cache.cache_dir()
+    assert folder == reference_cache_in_a_temporary_folder == os.environ["SHADECMP_CACHE"]
+    home = os.path.join(os.path.expanduser("~"), ".cache")
+    assert not os.path.abspath(folder).startswith(os.path.abspath(home) + os.sep)
 
 
 def test_no_cache_neither_reads_nor_writes(cache):
