@@ -2,9 +2,16 @@
 
 Written from the specification (OpenGL 2.1 section 2.14.1), not from
 ``localmodel/lighting.py``: one point at a time in vectorised numpy, no term left out.
+It reads the scene as plain data (:meth:`Scene.to_dict`: the light's ``position``,
+``frame``, ``transform`` and ``spot_direction``, the camera's eye, center and up) and
+builds the matrices itself, from the GL/GLU man pages, with none of
+``localmodel.transforms`` or the Scene's ``view``/``modelview``/``eye_position``: a wrong
+matrix there shows up as a wrong colour here.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -17,45 +24,137 @@ def _unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
+# ---- Matrices, from the man pages (column vectors, M multiplies on the right) -------------
+
+def gl_translate(x, y, z):
+    """glTranslate(3G): [[1, 0, 0, x], [0, 1, 0, y], [0, 0, 1, z], [0, 0, 0, 1]]."""
+    return np.array([[1.0, 0.0, 0.0, x], [0.0, 1.0, 0.0, y], [0.0, 0.0, 1.0, z], [0.0, 0.0, 0.0, 1.0]])
+
+
+def gl_scale(x, y, z):
+    """glScale(3G): diag(x, y, z, 1)."""
+    return np.array([[x, 0.0, 0.0, 0.0], [0.0, y, 0.0, 0.0], [0.0, 0.0, z, 0.0], [0.0, 0.0, 0.0, 1.0]])
+
+
+def gl_rotate(angle, x, y, z):
+    """glRotate(3G): ``angle`` degrees about (x, y, z), normalised; c = cos, s = sin::
+
+        x²(1−c)+c   xy(1−c)−zs  xz(1−c)+ys  0
+        yx(1−c)+zs  y²(1−c)+c   yz(1−c)−xs  0
+        xz(1−c)−ys  yz(1−c)+xs  z²(1−c)+c   0
+        0           0           0           1
+    """
+    r = math.sqrt(x * x + y * y + z * z)
+    if r == 0.0:
+        return np.eye(4)
+    x, y, z = x / r, y / r, z / r
+    c, s = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    C = 1.0 - c
+    return np.array([[x * x * C + c, x * y * C - z * s, x * z * C + y * s, 0.0],
+                     [y * x * C + z * s, y * y * C + c, y * z * C - x * s, 0.0],
+                     [x * z * C - y * s, y * z * C + x * s, z * z * C + c, 0.0],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def glu_look_at(eye, center, up):
+    """gluLookAt(3G): F = center − eye, f = F/‖F‖, UP' = up/‖up‖, s = f × UP', u = s' × f
+    with s' = s/‖s‖ (the man page's own formula leaves s unnormalised; GLU normalises it),
+    M = [[s', 0], [u, 0], [−f, 0], [0, 0, 0, 1]] (rows), and the result is
+    M · glTranslate(−eye): rotate after moving the eye to the origin."""
+    eye, center, up = (np.array(v, dtype=np.float64) for v in (eye, center, up))
+    F = center - eye
+    f = F / math.sqrt(F @ F)
+    UP = up / math.sqrt(up @ up)
+    s = np.array([f[1] * UP[2] - f[2] * UP[1], f[2] * UP[0] - f[0] * UP[2], f[0] * UP[1] - f[1] * UP[0]])
+    s = s / math.sqrt(s @ s)
+    u = np.array([s[1] * f[2] - s[2] * f[1], s[2] * f[0] - s[0] * f[2], s[0] * f[1] - s[1] * f[0]])
+    M = np.eye(4)
+    M[0, :3], M[1, :3], M[2, :3] = s, u, -f
+    return M @ gl_translate(-eye[0], -eye[1], -eye[2])
+
+
+_CALLS = {"translate": gl_translate, "rotate": gl_rotate, "scale": gl_scale}
+
+
+def gl_calls(ops):
+    """The matrix left by calling ``ops`` (``[{"translate": [x, y, z]}, {"rotate": [...]}, ...]``)
+    in order on the identity: each call multiplies the current matrix on the right."""
+    M = np.eye(4)
+    for op in ops:
+        (name, args), = op.items()
+        M = M @ _CALLS[name](*args)
+    return M
+
+
+def view_matrix(scene):
+    """World to eye: gluLookAt of the scene's camera."""
+    cam = scene.to_dict()["camera"]
+    return glu_look_at(cam["eye"], cam["center"], cam["up"])
+
+
+def object_modelview(scene, index=0):
+    """Object ``index`` to eye: the view, then its transform calls."""
+    return view_matrix(scene) @ gl_calls(scene.to_dict()["objects"][index]["transform"])
+
+
+def eye_lights(scene):
+    """Each light's eye-space homogeneous position (4,) and spot direction (3,), as OpenGL
+    takes them at glLightfv: times the modelview current then, view × its transform calls
+    (frame "world", set after gluLookAt) or its transform calls alone (frame "eye")."""
+    view = view_matrix(scene)
+    out = []
+    for li in scene.to_dict()["lights"]:
+        M = gl_calls(li["transform"])
+        if li["frame"] == "world":
+            M = view @ M
+        out.append((M @ np.array(li["position"], dtype=np.float64),
+                    M[:3, :3] @ np.array(li["spot_direction"], dtype=np.float64)))
+    return out
+
+
+# ---- Lighting ---------------------------------------------------------------------------
+
 def gl_light(V, n, material, scene):
     """Primary and secondary (specular, or zeros) colours, unclamped, (N, 3) float64.
 
     V, n: (N, 3) eye-space points and normals (n used as given); material: a
-    localmodel.Material; scene: a localmodel.Scene (its lights, light model, options).
+    localmodel.Material (or a dict of its fields); scene: a localmodel.Scene, read as
+    plain data (:meth:`Scene.to_dict`).
     """
+    d = scene.to_dict()
+    model, options = d["light_model"], d["options"]
+    m = material if isinstance(material, dict) else {k: getattr(material, k) for k in
+                                                      ("ambient", "diffuse", "specular", "emission", "shininess")}
     V = np.asarray(V, np.float64)
     n = np.asarray(n, np.float64)
-    if scene.options.normalize:
+    if options["normalize"]:
         n = _unit(n)
-    a_m, d_m, s_m, e_m = (np.array(getattr(material, k)[:3]) for k in ("ambient", "diffuse", "specular", "emission"))
-    shin = material.shininess
-    c = np.broadcast_to(e_m + a_m * np.array(scene.light_model.ambient[:3]), V.shape).copy()
+    a_m, d_m, s_m, e_m = (np.array(m[k][:3]) for k in ("ambient", "diffuse", "specular", "emission"))
+    shin = m["shininess"]
+    c = np.broadcast_to(e_m + a_m * np.array(model["ambient"][:3]), V.shape).copy()
     spec_total = np.zeros_like(V)
-    view = scene.camera.view
-    E = _unit(-V) if scene.light_model.local_viewer else np.broadcast_to([0.0, 0.0, 1.0], V.shape)
-    for li in scene.lights:
-        p = li.eye_position(view)
+    E = _unit(-V) if model["local_viewer"] else np.broadcast_to([0.0, 0.0, 1.0], V.shape)
+    for li, (p, s_dir) in zip(d["lights"], eye_lights(scene)):
         if p[3] != 0:
             VP = p[:3] / p[3] - V
-            d = np.linalg.norm(VP, axis=1)
-            L = VP / d[:, None]
-            k0, k1, k2 = li.attenuation
-            att = 1.0 / (k0 + k1 * d + k2 * d * d)
+            dist = np.linalg.norm(VP, axis=1)
+            L = VP / dist[:, None]
+            k0, k1, k2 = li["attenuation"]
+            att = 1.0 / (k0 + k1 * dist + k2 * dist * dist)
         else:
             L = np.broadcast_to(_unit(p[:3]), V.shape)
             att = np.ones(len(V))
-        if li.spot_cutoff != 180.0:
-            s_hat = li.eye_spot_direction(view)
-            s_hat = s_hat / np.linalg.norm(s_hat)
+        if li["spot_cutoff"] != 180.0:
+            s_hat = s_dir / np.linalg.norm(s_dir)
             cos_a = -L @ s_hat
-            inside = cos_a >= np.cos(np.radians(li.spot_cutoff))
+            inside = cos_a >= np.cos(np.radians(li["spot_cutoff"]))
             with np.errstate(invalid="ignore", divide="ignore"):
-                powed = np.where(li.spot_exponent == 0, 1.0, np.maximum(cos_a, 0.0) ** li.spot_exponent)
+                powed = np.where(li["spot_exponent"] == 0, 1.0, np.maximum(cos_a, 0.0) ** li["spot_exponent"])
             spot = np.where(inside, powed, 0.0)
         else:
             spot = np.ones(len(V))
         nL = _dot(n, L)
-        if scene.options.specular == "blinn":
+        if options["specular"] == "blinn":
             h = _unit(L + E)
             cos_s = np.maximum(_dot(n, h), 0.0)
         else:
@@ -63,13 +162,13 @@ def gl_light(V, n, material, scene):
             cos_s = np.maximum(_dot(R, E), 0.0)
         power = np.ones_like(cos_s) if shin == 0 else cos_s ** shin
         f = (nL > 0).astype(np.float64)
-        a_i, d_i, s_i = (np.array(getattr(li, k)[:3]) for k in ("ambient", "diffuse", "specular"))
+        a_i, d_i, s_i = (np.array(li[k][:3]) for k in ("ambient", "diffuse", "specular"))
         w = (att * spot)[:, None]
         amb_diff = a_m * a_i + np.maximum(nL, 0.0)[:, None] * d_m * d_i
         spec = (f * power)[:, None] * s_m * s_i
         c += w * amb_diff
         spec_total += w * spec
-    if scene.light_model.separate_specular:
+    if model["separate_specular"]:
         return c, spec_total
     return c + spec_total, np.zeros_like(c)
 
@@ -77,7 +176,7 @@ def gl_light(V, n, material, scene):
 def gl_color(V, n, material, scene):
     """Final colour with GL's clamps (vertex colours, then the colour sum)."""
     p, s = gl_light(V, n, material, scene)
-    if scene.options.clamp:
+    if scene.to_dict()["options"]["clamp"]:
         p, s = np.clip(p, 0, 1), np.clip(s, 0, 1)
         return np.clip(p + s, 0, 1)
     return p + s

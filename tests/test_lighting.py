@@ -8,7 +8,7 @@ import pytest
 import localmodel as lm
 from localmodel.lighting import LightingSetup, light, precision_types
 
-from numpy_model import gl_light
+from numpy_model import eye_lights, gl_light
 
 RNG = np.random.default_rng(7)
 
@@ -71,6 +71,14 @@ CASES = {
     "moving_light": {"lights.0.transform": [{"translate": [0.0, 0.0, -4.0]}, {"rotate": [45.0, 1.0, 0.0, 0.0]}]},
     "no_specular": {"objects.0.material.specular": [0.0, 0.0, 0.0]},
     "constant_attenuation_only": {"lights.0.attenuation": [2.0, 0.0, 0.0]},
+    # gluLookAt away from the origin: the world-frame lights are moved and turned by the view
+    "camera_away_from_the_origin": {"camera.eye": [1.5, 2.0, 3.0], "camera.center": [0.0, 0.5, -4.0],
+                                    "camera.up": [0.2, 1.0, 0.0],
+                                    "lights.0.spot_cutoff": 50.0, "lights.0.spot_direction": [-0.2, -0.8, -1.0]},
+    "moving_light_seen_from_away": {"camera.eye": [-2.0, 1.0, 2.5], "camera.center": [0.0, 0.0, -4.0],
+                                    "lights.0.transform": [{"translate": [0.5, 0.0, -3.0]},
+                                                           {"rotate": [35.0, 0.3, 1.0, 0.0]},
+                                                           {"scale": [1.5, 0.5, 1.0]}]},
 }
 
 
@@ -121,7 +129,7 @@ def test_no_specular_on_the_unlit_side():
                           "objects.0.material.emission": [0.0, 0.0, 0.0],
                           "lights.0.ambient": [0.0, 0.0, 0.0], "light_model.ambient": [0.0, 0.0, 0.0]})
     V, n = points()
-    L = np.array(scene.lights[0].eye_position(scene.camera.view)[:3]) - V
+    L = eye_lights(scene)[0][0][:3] - V
     back = np.einsum("ij,ij->i", n, L) <= 0
     p, _ = evaluate(scene, V, n)
     assert back.sum() > 100

@@ -7,12 +7,13 @@ import pytest
 
 import localmodel as lm
 
-from numpy_model import gl_color, sphere_hits
+from numpy_model import gl_color, object_modelview, sphere_hits
 
 
-def sphere_scene(slices, stacks, size=96, **light):
+def sphere_scene(slices, stacks, size=(112, 80), **light):
+    """A lit unit sphere in a non-square image (so that the aspect ratio counts)."""
     return lm.load_scene({
-        "camera": {"width": size, "height": size, "fovy": 30.0},
+        "camera": {"width": size[0], "height": size[1], "fovy": 30.0},
         "lights": [{"position": [2.0, 2.0, 1.0, 1.0], "diffuse": [0.8, 0.7, 0.6], "specular": [1, 1, 1],
                     "ambient": [0.1, 0.1, 0.1], **light}],
         "objects": [{"shape": "sphere", "radius": 1.0, "slices": slices, "stacks": stacks,
@@ -22,7 +23,8 @@ def sphere_scene(slices, stacks, size=96, **light):
 
 
 def exact_sphere(scene):
-    hit, P, N = sphere_hits(scene.camera, (0.0, 0.0, -4.0), 1.0)
+    """Exact hits and colours of the sphere, placed by the numpy model's own matrices."""
+    hit, P, N = sphere_hits(scene.camera, object_modelview(scene)[:3, 3], 1.0)
     img = np.zeros(P.shape)
     img[hit] = gl_color(P[hit], N[hit], scene.objects[0].material, scene)
     return hit, img
@@ -123,17 +125,23 @@ def test_render_returns_height_width_3_linear_rgb_row_0_at_the_top():
     np.testing.assert_allclose(img[rows[0] + 1, 20], [0.25, 0.5, 0.75])  # linear, not sRGB-encoded
 
 
-def test_supersampling_box_filters_a_stratified_grid():
-    scene = sphere_scene(24, 16, size=48)
-    one = lm.render(scene, "phong", samples=1)
-    four = lm.render(scene, "phong", samples=4)
-    vis4 = lm.visibility(scene, samples=4)
-    edge = (vis4.coverage > 0) & (vis4.coverage < 1)
-    assert edge.sum() > 10
-    # edge pixels are blended with the black background, interior pixels stay close
-    inner = vis4.coverage == 1
-    assert np.abs(four[inner] - one[inner]).mean() < 0.01
-    assert (four[edge].sum(-1) < one[edge].sum(-1) + 1e-6).mean() > 0.5
+@pytest.mark.parametrize("k", [2, 3])
+def test_supersampling_box_filters_a_stratified_grid(k):
+    """samples = k puts k×k samples at (i + (a + 0.5)/k, j + (b + 0.5)/k) and averages them:
+    the pixel centres of the same view at k times the width and height, box filtered."""
+    W, H = 56, 40
+    scene = sphere_scene(24, 16, size=(W, H))
+    fine = lm.render(sphere_scene(24, 16, size=(k * W, k * H)), "phong", samples=1)
+    expected = fine.reshape(H, k, W, k, 3).mean(axis=(1, 3))
+    image = lm.render(scene, "phong", samples=k)
+    vis = lm.visibility(scene, samples=k)
+    edge = (vis.coverage > 0) & (vis.coverage < 1)
+    assert edge.sum() > 20                                  # the rim is partly covered
+    # a sample within rounding of a triangle edge may land on the neighbour: a few pixels
+    close = np.abs(image - expected).max(axis=2) < 1e-5
+    assert close.mean() > 0.995, np.argwhere(~close)[:10]
+    np.testing.assert_allclose(vis.coverage, (fine.max(axis=2) > 0).reshape(H, k, W, k).mean(axis=(1, 3)),
+                               atol=2 / k ** 2 + 1e-12)
 
 
 def test_two_sided_lighting_uses_the_back_material_and_the_flipped_normal():

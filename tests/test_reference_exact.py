@@ -8,9 +8,11 @@ import pytest
 import localmodel as lm
 import reference
 
-from numpy_model import gl_color, sphere_hits
+from numpy_model import gl_color, object_modelview, sphere_hits
 
 CENTRE = (0.3, -0.2, -4.0)
+SIZE = (88, 64)
+"""Width and height of the sphere scenes: not square, so that the aspect ratio counts."""
 
 LIGHTS = {
     "directional": {"position": [1.0, 2.0, 3.0, 0.0], "diffuse": [0.8, 0.7, 0.6], "specular": [1, 1, 1],
@@ -22,9 +24,13 @@ LIGHTS = {
 }
 
 
-def sphere_scene(light, local_viewer=False, slices=12, size=80, transform=None, specular="blinn"):
+AWAY = {"eye": [0.9, 0.8, -1.2], "center": [0.3, -0.2, -4.0], "up": [0.3, 1.0, 0.0]}
+"""A camera away from the origin, looking at the sphere's centre."""
+
+
+def sphere_scene(light, local_viewer=False, slices=12, size=SIZE, transform=None, specular="blinn", camera=None):
     return lm.load_scene({
-        "camera": {"width": size, "height": size, "fovy": 35.0},
+        "camera": {"width": size[0], "height": size[1], "fovy": 35.0, **(camera or {})},
         "light_model": {"local_viewer": local_viewer, "ambient": [0.05, 0.05, 0.05]},
         "options": {"specular": specular},
         "lights": [light],
@@ -36,28 +42,38 @@ def sphere_scene(light, local_viewer=False, slices=12, size=80, transform=None, 
 
 
 def closed_form(scene):
-    hit, P, N = sphere_hits(scene.camera, CENTRE, 1.0)
+    """The unit sphere's exact hits and colours; its centre (the object's origin) placed in
+    eye space by the numpy model's own gluLookAt and glTranslate/glRotate."""
+    hit, P, N = sphere_hits(scene.camera, object_modelview(scene)[:3, 3], 1.0)
     img = np.zeros(P.shape)
     img[hit] = gl_color(P[hit], N[hit], scene.objects[0].material, scene)
     return hit, img
+
+
+def assert_matches_the_closed_form(scene):
+    ref = reference.render(scene, "exact", cache=False)
+    hit, expected = closed_form(scene)
+    both = hit & (ref.coverage > 0)
+    assert both.sum() > 1000
+    assert expected[both].max() > 0.3          # something is lit
+    # Relative error with a floor of 1e-3 (a pixel at 1e-6 of black has no relative scale).
+    rel = np.abs(ref.image - expected)[both] / np.maximum(np.abs(expected[both]), 1e-3)
+    assert rel.max() < 1e-5, rel.max()
+    # Coverage agrees except where a pixel centre lies within float32 rounding of the rim.
+    assert (hit != (ref.coverage > 0)).sum() <= 2
+    assert ref.variance is None and ref.tier == "exact"
 
 
 @pytest.mark.parametrize("local_viewer", [False, True])
 @pytest.mark.parametrize("specular", ["blinn", "phong"])
 @pytest.mark.parametrize("light", sorted(LIGHTS))
 def test_exact_sphere_matches_the_closed_form_to_1e_5(light, local_viewer, specular):
-    scene = sphere_scene(LIGHTS[light], local_viewer, specular=specular)
-    ref = reference.render(scene, "exact", cache=False)
-    hit, expected = closed_form(scene)
-    both = hit & (ref.coverage > 0)
-    # Coverage agrees except where a pixel centre lies within float32 rounding of the rim.
-    assert (hit != (ref.coverage > 0)).sum() <= 2
-    assert both.sum() > 1000
-    assert expected[both].max() > 0.3          # something is lit
-    # Relative error with a floor of 1e-3 (a pixel at 1e-6 of black has no relative scale).
-    rel = np.abs(ref.image - expected)[both] / np.maximum(np.abs(expected[both]), 1e-3)
-    assert rel.max() < 1e-5, rel.max()
-    assert ref.variance is None and ref.tier == "exact"
+    assert_matches_the_closed_form(sphere_scene(LIGHTS[light], local_viewer, specular=specular))
+
+
+@pytest.mark.parametrize("light", sorted(LIGHTS))
+def test_exact_sphere_seen_from_a_camera_away_from_the_origin_matches_the_closed_form(light):
+    assert_matches_the_closed_form(sphere_scene(LIGHTS[light], local_viewer=True, camera=AWAY))
 
 
 def test_exact_does_not_depend_on_the_tessellation_but_phong_converges_to_it():
@@ -82,10 +98,11 @@ def test_an_ellipsoid_is_solved_exactly_through_its_proxy():
     assert ref.mapping["surfaces"][0]["segments"]          # a proxy was built
     assert ref.mapping["residual"]["0"]["after"] < 1e-13
     # Independent: the ellipsoid as a sphere in its own frame, rays mapped into it.
-    W = H = 80
+    W, H = SIZE
     t = np.tan(np.radians(35.0) / 2)
     j, i = np.meshgrid(np.arange(H), np.arange(W), indexing="ij")
-    d = np.stack([(2 * (i + 0.5) / W - 1) * t, (1 - 2 * (j + 0.5) / H) * t, -np.ones((H, W))], -1).reshape(-1, 3)
+    d = np.stack([(2 * (i + 0.5) / W - 1) * t * W / H, (1 - 2 * (j + 0.5) / H) * t, -np.ones((H, W))],
+                 -1).reshape(-1, 3)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     S = np.array([1.6, 1.0, 1.0])
     c = np.array(CENTRE)
@@ -175,7 +192,7 @@ def test_a_mesh_without_reference_is_undefined_not_faked(tmp_path):
 
 
 def test_supersampled_exact_uses_the_local_models_strata():
-    scene = sphere_scene(LIGHTS["directional"], size=32, slices=400)
+    scene = sphere_scene(LIGHTS["directional"], size=(40, 28), slices=400)
     ref = reference.render(scene, "exact", samples=3, cache=False)
     vis = lm.visibility(scene, samples=3)
     # Same strata: the fraction covered agrees with the (fine) local model except at the rim.
