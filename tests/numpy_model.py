@@ -147,7 +147,10 @@ def gl_light(V, n, material, scene):
         if li["spot_cutoff"] != 180.0:
             s_hat = s_dir / np.linalg.norm(s_dir)
             cos_a = -L @ s_hat
-            inside = cos_a >= np.cos(np.radians(li["spot_cutoff"]))
+            # cos(90°) is 0 exactly (numpy's cos(π/2) is 6e-17, which would leave out the
+            # points exactly 90° off the axis that OpenGL's ≥ comparison takes in)
+            cos_cutoff = 0.0 if li["spot_cutoff"] == 90.0 else np.cos(np.radians(li["spot_cutoff"]))
+            inside = cos_a >= cos_cutoff
             with np.errstate(invalid="ignore", divide="ignore"):
                 powed = np.where(li["spot_exponent"] == 0, 1.0, np.maximum(cos_a, 0.0) ** li["spot_exponent"])
             spot = np.where(inside, powed, 0.0)
@@ -180,6 +183,40 @@ def gl_color(V, n, material, scene):
         p, s = np.clip(p, 0, 1), np.clip(s, 0, 1)
         return np.clip(p + s, 0, 1)
     return p + s
+
+
+def _unit_or_zero(v):
+    """v/|v|, and 0 for v = 0 (the documented result of renormalising a zero normal)."""
+    length = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.divide(v, length, out=np.zeros_like(v), where=length > 0)
+
+
+def shade_visibility(scene, vis, mode):
+    """What each shading mode must make of a visibility buffer's (face, b1, b2) per pixel
+    sample, for a scene of one object lit one-sided: its vertices and normals put in eye space by this
+    model's own matrices (normals by the inverse transpose), then flat = the provoking
+    (last) vertex's colour, gouraud = the barycentric mix of the vertex colours, phong =
+    the colour at the mixed position with the mixed normal renormalised (0 stays 0).
+    Pixel centres only (samples = 1); (H, W, 3) float64, zero where uncovered."""
+    M = object_modelview(scene)
+    mesh = scene.objects[0].mesh
+    P = mesh.positions @ M[:3, :3].T + M[:3, 3]
+    N = mesh.normals @ np.linalg.inv(M[:3, :3])
+    valid = np.asarray(vis.valid)
+    face = mesh.faces[np.asarray(vis.prim)[valid]]
+    b1, b2 = np.asarray(vis.b1, np.float64)[valid], np.asarray(vis.b2, np.float64)[valid]
+    b = np.stack([1.0 - b1 - b2, b1, b2], axis=1)[..., None]
+    material = scene.objects[0].material
+    if mode == "flat":
+        colour = gl_color(P[face[:, 2]], N[face[:, 2]], material, scene)
+    elif mode == "gouraud":
+        corners = [gl_color(P[face[:, k]], N[face[:, k]], material, scene) for k in range(3)]
+        colour = sum(b[:, k] * corners[k] for k in range(3))
+    else:
+        colour = gl_color((b * P[face]).sum(axis=1), _unit_or_zero((b * N[face]).sum(axis=1)), material, scene)
+    out = np.zeros((valid.size, 3))
+    out[valid] = colour
+    return out.reshape(scene.camera.height, scene.camera.width, 3)
 
 
 def sphere_hits(camera, center, radius):

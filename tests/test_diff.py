@@ -55,24 +55,27 @@ def ramp(h=16, w=16):
 # ---- The summary and the per-pixel errors -----------------------------------------------
 
 
-def test_summary_is_idiffs_mean_rms_psnr_and_equals_compare_metrics():
+def test_summary_is_idiffs_mean_rms_psnr_and_max_error():
+    """idiff's summary over every compared channel value: mean |d|, sqrt(mean d²),
+    20·log10(1/RMS) and the largest |d| with its pixel (x, y), computed here by hand."""
     rng = np.random.default_rng(3)
-    ref = ramp()
+    ref = ramp(16, 20)
     test = np.clip(ref + rng.normal(0.0, 0.01, ref.shape), 0.0, 1.0)
+    test[5, 13, 1] = ref[5, 13, 1] + 0.2                  # the largest error, at x = 13, y = 5
     r = diff_images(test, ref)
-    m = cm.metrics(test, ref, flip=False, peak=1.0)
-    assert r.pixels == 256
-    assert r.mean_error == pytest.approx(m["mae"], rel=1e-12)
-    assert r.rms_error == pytest.approx(m["rmse"], rel=1e-12)
-    assert r.psnr == pytest.approx(m["psnr"], rel=1e-12)
-    assert r.max_error == pytest.approx(m["max_error"], rel=1e-12)
-    row, col = m["max_error_pixel"]
-    assert r.max_error_xy == [col, row]                    # (x, y): column, then row
+    d = test - ref
+    rms = math.sqrt(float(np.mean(d * d)))
+    assert r.pixels == 320
+    assert r.mean_error == pytest.approx(float(np.mean(np.abs(d))), rel=1e-12)
+    assert r.rms_error == pytest.approx(rms, rel=1e-12)
+    assert r.psnr == pytest.approx(20 * math.log10(1 / rms), rel=1e-12)
+    assert r.max_error == pytest.approx(0.2, rel=1e-9)
+    assert r.max_error_xy == [13, 5]                       # (x, y): column, then row
     text = r.summary().splitlines()
     assert text[0] == 'Comparing "test" and "reference"'
-    assert f"  Mean error = {m['mae']:.6g}" in text and f"  RMS error = {m['rmse']:.6g}" in text
-    assert f"  Peak SNR = {m['psnr']:.6g}" in text
-    assert any(s.startswith(f"  Max error = {m['max_error']:.6g} @ ({col}, {row})") for s in text)
+    assert f"  Mean error = {np.mean(np.abs(d)):.6g}" in text and f"  RMS error = {rms:.6g}" in text
+    assert f"  Peak SNR = {20 * math.log10(1 / rms):.6g}" in text
+    assert any(s.startswith(f"  Max error = {0.2:.6g} @ (13, 5)") for s in text), text
     assert text[-1] == "FAILURE"                           # idiff's default fail threshold is 1e-6
 
 
@@ -101,19 +104,47 @@ def test_relmse_smape_and_relative_errors_follow_their_formulas():
     assert pixel_errors(test, ref, "relative")[0, 1] == pytest.approx(rel)
 
 
-def test_flip_and_de2000_errors_are_compare_metrics_error_maps():
+def de2000_by_hand(test, ref):
+    """CIEDE2000 of linear sRGB pixels: RGB -> XYZ by the matrix derived from the sRGB
+    primaries and D65 (IEC 61966-2-1's, unrounded), XYZ -> L*a*b* (white Y = 1), then
+    colour-science's CIE 2000 difference (checked against Sharma et al. in test_metrics)."""
+    import colour
+
+    space = colour.RGB_COLOURSPACES["sRGB"]
+    M = colour.normalised_primary_matrix(space.primaries, space.whitepoint)
+    white = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    with colour.domain_range_scale("reference"):
+        lab = [colour.XYZ_to_Lab(np.einsum("ij,...j->...i", M, x), white) for x in (test, ref)]
+        return np.asarray(colour.delta_E(lab[0], lab[1], method="CIE 2000"))
+
+
+def flip_by_hand(test, ref, mode):
+    """FLIP's map from NVIDIA's flip-evaluator itself (its implementation is FLIP's
+    definition; there is no second one to check against): the reference first, linear
+    input (inputsRGB False), LDR values clipped to [0, 1]."""
+    import flip_evaluator
+
+    if mode == "LDR":
+        test, ref = np.clip(test, 0, 1), np.clip(ref, 0, 1)
+    flip_map, _, _ = flip_evaluator.evaluate(np.ascontiguousarray(ref, np.float32),
+                                             np.ascontiguousarray(test, np.float32), mode, inputsRGB=False,
+                                             applyMagma=False, computeMeanError=False, parameters={})
+    return np.asarray(flip_map, np.float64).reshape(ref.shape[:2])
+
+
+def test_flip_and_de2000_errors_follow_their_definitions():
     rng = np.random.default_rng(5)
-    ref = ramp(24, 24)
+    ref = ramp(24, 28)
     test = np.clip(ref + rng.normal(0.0, 0.05, ref.shape), 0.0, 1.0)
-    maps = cm.error_maps(test, ref)
-    np.testing.assert_allclose(pixel_errors(test, ref, "de2000"), maps["de2000"], rtol=1e-12)
-    np.testing.assert_allclose(pixel_errors(test, ref, "flip"), maps["flip"], rtol=1e-12)
+    de = de2000_by_hand(test, ref)
+    np.testing.assert_allclose(pixel_errors(test, ref, "de2000"), de, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(pixel_errors(test, ref, "flip"), flip_by_hand(test, ref, "LDR"), rtol=1e-6)
     r = diff_images(test, ref, metric="de2000", fail=cm.JND_CIEDE2000, failpercent=100.0)
-    assert r.metric_mean == pytest.approx(np.mean(maps["de2000"]))
-    assert r.thresholds["fail"]["pixels"] == int(np.sum(maps["de2000"] > cm.JND_CIEDE2000)) > 0
-    # HDR values switch FLIP to HDR-FLIP, as compare.metrics(clamped=False).
-    np.testing.assert_allclose(pixel_errors(4 * test, 4 * ref, "flip"),
-                               cm.error_maps(4 * test, 4 * ref, clamped=False)["flip"], rtol=1e-12)
+    assert r.metric_mean == pytest.approx(np.mean(de), rel=1e-9)
+    assert r.thresholds["fail"]["pixels"] == int(np.sum(de > 2.3)) > 0
+    # HDR values switch FLIP to HDR-FLIP.
+    np.testing.assert_allclose(pixel_errors(4 * test, 4 * ref, "flip"), flip_by_hand(4 * test, 4 * ref, "HDR"),
+                               rtol=1e-6)
 
 
 def test_failpercent_allows_exactly_that_share_and_hardfail_overrides_it():

@@ -7,7 +7,7 @@ import pytest
 
 import localmodel as lm
 
-from numpy_model import gl_color, object_modelview, sphere_hits
+from numpy_model import gl_color, object_modelview, shade_visibility, sphere_hits
 
 
 def sphere_scene(slices, stacks, size=(112, 80), **light):
@@ -102,8 +102,9 @@ def test_one_visibility_buffer_serves_every_mode_and_many_reshades():
         s = lm.load_scene(d)
         for mode in lm.MODES:
             images[mode, shininess] = lm.resolve(vis, lm.shade(s, vis, mode))
-            np.testing.assert_array_equal(images[mode, shininess], lm.render(s, mode))
-    assert not np.array_equal(images["phong", 5.0], images["phong", 40.0])
+            np.testing.assert_allclose(images[mode, shininess], shade_visibility(s, vis, mode),
+                                       atol=2e-5, err_msg=f"{mode}, shininess {shininess}")
+    assert np.abs(images["phong", 5.0] - images["phong", 40.0]).max() > 0.1     # the reshade did change it
 
 
 def test_shade_refuses_a_visibility_buffer_of_another_geometry():

@@ -16,6 +16,8 @@ from compare import independent as ind
 from compare import stability as st
 from localmodel.lighting import cos_cutoff
 
+from numpy_model import eye_lights, gl_color, object_modelview, shade_visibility
+
 F32_MAX = float(np.finfo(np.float32).max)
 
 
@@ -84,7 +86,7 @@ def test_ok_cases_meet_the_stated_float32_bound(battery):
             assert r["max_rel_err_float64"] <= st.FLOAT64_BOUND, r["case"]
 
 
-@pytest.mark.parametrize("case, verdict", [
+VERDICTS = [
     ("light_on_surface_linear", "undefined (documented)"),
     ("light_1e-20_from_surface_quadratic", "precision loss"),
     ("zero_normals_normalize", "undefined (documented)"),
@@ -101,9 +103,148 @@ def test_ok_cases_meet_the_stated_float32_bound(battery):
     ("highlight_sampling_100000", "precision loss"),
     ("spot_direction_zero_refused", "ok"),
     ("tessellation_refused", "ok"),
-])
+]
+
+
+@pytest.mark.parametrize("case, verdict", VERDICTS)
 def test_verdicts_of_the_cases_that_say_where_precision_is_lost(battery, case, verdict):
+    """The battery's verdict is the one listed; the listed verdicts are justified, case by
+    case, by the independent measurement of the next test."""
     assert battery[case]["verdict"] == verdict, battery[case]["reason"]
+
+
+def independent_errors(case):
+    """The kernel's largest relative error in float32 and float64 at the case's points,
+    measured against the numpy model (tests/numpy_model.py, float64) in this file's own
+    way, not compare.stability's: points in eye space by the numpy model's matrices,
+    |x − r| / max(|r|, FLOOR_FRACTION · scale) per channel (compare.stability's
+    documented measure), over all points and over the points farther than 1e-6 from the
+    terminator (|n̂·L| > 1e-6) and a spot cone's edge. The offset ``delta`` of a light
+    1e-20 from a point is applied as (P − V) − delta, which float64 holds exactly.
+    Returns (float32, float32 off the band, float64, x32, r, singular),
+    ``singular`` marking points where the light is at the point or n = 0."""
+    probe = case.build()
+    scene = probe.scene
+    V, n = np.asarray(probe.V, float), np.asarray(probe.n, float)
+    index = np.zeros(len(V), int) if probe.index is None else np.asarray(probe.index)
+    if probe.object_space:
+        Ve, ne = np.empty_like(V), np.empty_like(n)
+        for k in np.unique(index):
+            M = object_modelview(scene, k)
+            sel = index == k
+            Ve[sel] = V[sel] @ M[:3, :3].T + M[:3, 3]
+            ne[sel] = n[sel] @ np.linalg.inv(M[:3, :3])
+        V, n = Ve, ne
+    x32 = st.kernel_colour(scene, V, n, probe.index, probe.front, "float32", probe.renormalize)
+    x64 = st.kernel_colour(scene, V, n, probe.index, probe.front, "float64", probe.renormalize)
+    n_ref = n / np.linalg.norm(n, axis=1, keepdims=True) if probe.renormalize else n
+    r = np.empty_like(x32)
+    with np.errstate(all="ignore"):
+        for k in np.unique(index):
+            sel = index == k
+            Vr = V[sel]
+            if probe.delta is not None:           # P − (V + delta) = (P − V) − delta, exact in float64
+                (p, _), = eye_lights(scene)
+                assert np.all(Vr == p[:3] / p[3])
+                Vr = p[:3] / p[3] + np.asarray(probe.delta, float)[sel]
+                r[sel] = gl_color_near_light(Vr, n_ref[sel], scene.objects[k].material, scene, probe.delta[sel])
+            else:
+                r[sel] = gl_color(Vr, n_ref[sel], scene.objects[k].material, scene)
+    singular = ~np.isfinite(r).all(axis=1) | (np.linalg.norm(n, axis=1) == 0)
+    band = np.zeros(len(V), bool)
+    n_hat = n / np.where(np.linalg.norm(n, axis=1, keepdims=True) > 0, np.linalg.norm(n, axis=1, keepdims=True), 1)
+    for li, (p, s_dir) in zip(scene.to_dict()["lights"], eye_lights(scene)):
+        with np.errstate(all="ignore"):
+            L = p[:3] / p[3] - V if p[3] != 0 else np.broadcast_to(p[:3], V.shape)
+            L = L / np.linalg.norm(L, axis=1, keepdims=True)
+            band |= np.abs(np.einsum("ij,ij->i", n_hat, L)) < st.BAND
+            if li["spot_cutoff"] != 180.0:
+                cos_a = -L @ (s_dir / np.linalg.norm(s_dir))
+                edge = 0.0 if li["spot_cutoff"] == 90.0 else math.cos(math.radians(li["spot_cutoff"]))
+                band |= np.abs(cos_a - edge) < st.BAND
+    ok = ~singular
+    scale = probe.scale if probe.scale is not None else float(np.max(np.abs(r[ok])))
+    floor = st.FLOOR_FRACTION * scale
+
+    def rel(x, sel):
+        if not sel.any():
+            return 0.0
+        return float(np.max(np.abs(x[sel] - r[sel]) / np.maximum(np.abs(r[sel]), floor)))
+
+    return rel(x32, ok), rel(x32, ok & ~band), rel(x64, ok), x32, r, singular
+
+
+def gl_color_near_light(V, n, material, scene, delta):
+    """gl_color for points at V + delta whose light is at V: the light's vector P − V is
+    −delta, exactly (what gl_color would compute as the difference of two numbers 1e20
+    times larger than it)."""
+    (li,) = scene.to_dict()["lights"]
+    m = {k: np.array(getattr(material, k)[:3]) for k in ("ambient", "diffuse", "specular", "emission")}
+    VP = -np.asarray(delta, float)
+    d = np.linalg.norm(VP, axis=1)
+    L = VP / d[:, None]
+    k0, k1, k2 = li["attenuation"]
+    att = 1.0 / (k0 + k1 * d + k2 * d * d)
+    E = -V / np.linalg.norm(V, axis=1, keepdims=True)       # the probe's scenes use a local viewer
+    assert scene.light_model.local_viewer and scene.options.specular == "blinn"
+    nL = np.einsum("ij,ij->i", n, L)
+    h = L + E
+    h /= np.linalg.norm(h, axis=1, keepdims=True)
+    spec = np.where(nL > 0, np.maximum(np.einsum("ij,ij->i", n, h), 0) ** material.shininess, 0.0)
+    a = np.array(scene.light_model.ambient[:3])
+    return (m["emission"] + m["ambient"] * a
+            + att[:, None] * (m["ambient"] * np.array(li["ambient"][:3])
+                              + np.maximum(nL, 0)[:, None] * m["diffuse"] * np.array(li["diffuse"][:3])
+                              + spec[:, None] * m["specular"] * np.array(li["specular"][:3])))
+
+
+def documented_at_the_singular_points(case, x32):
+    """localmodel.lighting.light, Notes: a light at the point has L = 0 (no diffuse, no
+    specular) and keeps att·a_m·a_i, att capped at float32's largest value when k0 = 0;
+    a zero normal under GL_NORMALIZE stays 0: emission and ambient only."""
+    probe = case.build()
+    scene = probe.scene
+    m = scene.objects[0].material
+    (li,) = scene.lights
+    k0 = li.attenuation[0]
+    att = F32_MAX if k0 == 0 else 1.0 / k0
+    expected = (np.array(m.emission[:3]) + np.array(m.ambient[:3]) * np.array(scene.light_model.ambient[:3])
+                + att * np.array(m.ambient[:3]) * np.array(li.ambient[:3]))
+    return np.broadcast_to(np.minimum(expected, F32_MAX), x32.shape)
+
+
+@pytest.mark.parametrize("case, verdict", [v for v in VERDICTS if v[0] != "highlight_sampling_100000"])
+def test_each_listed_verdict_follows_from_an_independent_measurement(case, verdict):
+    """ok: float32 within FLOAT32_BOUND and float64 within FLOAT64_BOUND of the numpy
+    model at every point (stricter than the rule, which leaves out the points within 1e-6
+    of a discontinuity); precision loss: float32 beyond FLOAT32_BOUND (a loss that is
+    really there), finite, and within the case's stated loss bound; undefined
+    (documented): the documented result where the equation is undefined, within the
+    bounds elsewhere; refused: loading raises a SceneError naming the field.
+    ``highlight_sampling_100000`` is a sampling case (pixel centres against the pixel
+    integral), checked by test_the_references_resolve_a_highlight_narrower_than_a_pixel."""
+    c = next(c for c in st.CASES if c.name == case)
+    if c.kind == "refused":
+        with pytest.raises(lm.SceneError) as info:
+            lm.load_scene(c.build())
+        assert info.value.field == c.refused_field
+        return
+    e32_all, e32_off_band, e64, x32, r, singular = independent_errors(c)
+    assert np.isfinite(x32).all()
+    if case == "light_1e-20_from_surface_quadratic":
+        # the kernel's input holds the light at the point: the documented d = 0 result...
+        np.testing.assert_allclose(x32, documented_at_the_singular_points(c, x32), rtol=1e-6)
+        singular = np.ones(len(x32), bool)
+    if verdict == "ok":
+        assert e32_all <= st.FLOAT32_BOUND and e64 <= st.FLOAT64_BOUND, (e32_all, e64)
+    elif verdict == "precision loss":
+        assert e32_all > st.FLOAT32_BOUND, e32_all
+        bound = c.loss_bound if c.loss_bound is not None else c.build().loss_bound
+        if bound is not None:
+            assert e32_all <= bound, (e32_all, bound)
+    else:
+        assert singular.any() and e32_off_band <= st.FLOAT32_BOUND, e32_off_band
+        np.testing.assert_allclose(x32[singular], documented_at_the_singular_points(c, x32)[singular], rtol=1e-6)
 
 
 def test_the_references_resolve_a_highlight_narrower_than_a_pixel_with_stated_samples(battery):
@@ -190,9 +331,24 @@ def test_a_light_exactly_behind_the_point_gives_no_specular():
     np.testing.assert_allclose(kernel(doc, [[0, 0, -3]], n), 1.0)
 
 
-def test_a_point_at_the_eye_with_a_local_viewer_is_finite():
-    c = kernel(scene_doc([LIGHT], MAT, local_viewer=True), [[0, 0, 0]], [[0, 0, 1]])
-    assert np.isfinite(c).all()
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_a_point_at_the_eye_with_a_local_viewer_has_E_zero(precision):
+    """Documented: E = normalize(0) = 0, so Blinn's h = normalize(L) = L and the specular
+    term is (n⊙L)^s (what is left when the viewer sits on the point)."""
+    L = np.array(LIGHT["position"][:3]) / np.linalg.norm(LIGHT["position"][:3])   # P − V with V = 0
+    rng = np.random.default_rng(11)
+    n = rng.normal(size=(40, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[0] = L                                                                      # n·L = 1
+    c = kernel(scene_doc([LIGHT], MAT, local_viewer=True, global_ambient=(0.1, 0.1, 0.1)), np.zeros((40, 3)), n,
+               precision)
+    nL = n @ L
+    a_m, d_m, s_m, e_m = (np.array(MAT[k]) for k in ("ambient", "diffuse", "specular", "emission"))
+    expected = (e_m + a_m * 0.1 + a_m * 0.3
+                + np.maximum(nL, 0)[:, None] * d_m * 0.8
+                + (np.where(nL > 0, np.maximum(nL, 0) ** MAT["shininess"], 0.0))[:, None] * s_m * 1.0)
+    assert (nL > 0).sum() > 10 and (nL < 0).sum() > 10
+    np.testing.assert_allclose(c, expected, rtol=1e-5 if precision == "float32" else 1e-12)
 
 
 @pytest.mark.parametrize("renormalize", [False, True])
@@ -299,12 +455,25 @@ def test_a_far_positional_light_is_its_direction():
             np.testing.assert_allclose(c, ref.astype(float), rtol=1e-12)
 
 
-def test_images_of_degenerate_and_cancelling_geometry_are_finite_in_every_mode():
-    for cancel in (False, True):
-        scene = st._mesh_render_probe(cancel).scene
-        for mode in lm.MODES:
-            for precision in ("float32", "float64"):
-                assert np.isfinite(lm.render(scene, mode, precision)).all(), (cancel, mode, precision)
+@pytest.mark.parametrize("cancel", [False, True], ids=["degenerate_faces", "cancelling_normals"])
+def test_images_of_degenerate_and_cancelling_geometry_are_their_documented_colours_in_every_mode(cancel):
+    """Zero-area, collinear and repeated-index faces cover no pixel and leave the good
+    faces' colours as the numpy model gives them; a sheet drawn twice with opposite
+    windings has vertex normals that cancel to 0, which is lit by emission and ambient
+    only (documented): e + a_m·a_global + a_m·a_i = 0.2·0.2 + 0.2·0.1 = 0.06, every mode."""
+    scene = st._mesh_render_probe(cancel).scene
+    vis = lm.visibility(scene)
+    covered = vis.coverage > 0
+    assert covered.sum() > 50
+    for mode in lm.MODES:
+        expected = shade_visibility(scene, vis, mode)
+        if cancel:
+            np.testing.assert_allclose(expected[covered], 0.06, rtol=1e-12)
+        for precision in ("float32", "float64"):
+            image = lm.render(scene, mode, precision)
+            assert np.isfinite(image).all(), (mode, precision)
+            np.testing.assert_allclose(image, expected, atol=2e-5 if precision == "float32" else 1e-9,
+                                       err_msg=f"{mode} {precision}")
 
 
 # ---- Scene-derived cases ---------------------------------------------------------------------------
