@@ -17,6 +17,7 @@ from scipy import stats
 
 import localmodel as lm
 import reference
+from colour_by_hand import de2000_by_hand
 from compare import metrics as cm
 from compare.diff import (EXIT_FAIL, EXIT_FILE, EXIT_PASS, EXIT_SIZE, EXIT_WARN, SizeMismatch, diff_images,
                           load_image, pixel_errors, save_image, z_test)
@@ -102,20 +103,6 @@ def test_relmse_smape_and_relative_errors_follow_their_formulas():
     Y = cm.SRGB_COLOURSPACE.matrix_RGB_to_XYZ[1]
     rel = abs(test[0, 1] @ Y - ref[0, 1] @ Y) / (abs(ref[0, 1] @ Y) + eps)
     assert pixel_errors(test, ref, "relative")[0, 1] == pytest.approx(rel)
-
-
-def de2000_by_hand(test, ref):
-    """CIEDE2000 of linear sRGB pixels: RGB -> XYZ by the matrix derived from the sRGB
-    primaries and D65 (IEC 61966-2-1's, unrounded), XYZ -> L*a*b* (white Y = 1), then
-    colour-science's CIE 2000 difference (checked against Sharma et al. in test_metrics)."""
-    import colour
-
-    space = colour.RGB_COLOURSPACES["sRGB"]
-    M = colour.normalised_primary_matrix(space.primaries, space.whitepoint)
-    white = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
-    with colour.domain_range_scale("reference"):
-        lab = [colour.XYZ_to_Lab(np.einsum("ij,...j->...i", M, x), white) for x in (test, ref)]
-        return np.asarray(colour.delta_E(lab[0], lab[1], method="CIE 2000"))
 
 
 def flip_by_hand(test, ref, mode):

@@ -1,6 +1,13 @@
 """Regression tests of shadecmp itself: golden images of the built-in scenes, flat, Gouraud,
 Phong and exact, checked by compare.testing (DESIGN.md section 5, "Regression use").
 
+These are change detectors, not oracles: the golden images are shadecmp's own output, so
+they say that an image changed, never that it is right (they would have kept a wrong
+attenuation term as faithfully as a right one). Correctness is checked against real
+OpenGL (test_conformance_gl.py), the numpy model (numpy_model.py: test_lighting,
+test_modes, test_reference_exact) and the calibration of the physical tier
+(test_reference_calibration.py).
+
 The images are ``tests/golden/<scene>-<mode>.npy``, written by ``tests/golden/make_golden.py``
 (40x40, reduced tessellation). After an intended change of the images, rewrite them with
 ``pytest -p compare.pytest_plugin --update-references tests/test_golden.py`` (the same

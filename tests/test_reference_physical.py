@@ -8,6 +8,8 @@ import pytest
 import localmodel as lm
 import reference
 
+from numpy_model import sphere_hits, view_matrix
+
 CENTRE = np.array([0.0, 0.0, -4.0])
 
 
@@ -105,9 +107,10 @@ def test_point_and_spot_lights_are_calibrated_at_D0(kind):
     D0 = entry["D0"]
     np.testing.assert_allclose(D0, np.linalg.norm(np.array([0.5, 2.0, -1.0]) - CENTRE), rtol=1e-12)
     # OpenGL (no attenuation) and physics (1/d²) differ exactly by (D0/d)² on a Lambertian
-    # surface: check the ratio at every lit pixel from the exact tier's own hit points.
-    hits = reference.trace(scene)
-    d = np.linalg.norm(hits.P - np.array(entry["position"]), axis=1).reshape(64, 64)
+    # surface: check the ratio at every lit pixel, at the closed-form hit points (the camera
+    # is at the origin: eye space is world space).
+    _, P, _ = sphere_hits(scene.camera, CENTRE, 1.0)
+    d = np.linalg.norm(P - np.array([0.5, 2.0, -1.0]), axis=2)
     lit = lit_interior(phys, exact)
     assert lit.sum() > 200
     ratio = phys.image[lit] / exact.image[lit] * (d[lit, None] / D0) ** 2
@@ -133,8 +136,8 @@ def test_with_a_floor_the_model_error_is_where_the_shadow_is():
     assert phys.integrator == "path" and "2 lit objects" in phys.mapping["why"]
     # Independent shadow test: rays from the floor's hit points toward the light, against
     # the sphere in eye space.
-    hits = reference.trace(scene)
-    view = scene.camera.view
+    hits = reference.trace(scene)     # the floor's hit points (a cube: the exact tier's own trace)
+    view = view_matrix(scene)            # the numpy model's own gluLookAt
     L = view[:3, :3] @ np.array([0.6, 1.0, 0.5])
     L /= np.linalg.norm(L)
     c = view[:3, :3] @ CENTRE + view[:3, 3]

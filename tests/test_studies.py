@@ -248,7 +248,19 @@ def test_serial_run_writes_results_sidecar_report_and_task_files(serial):
     assert len(set(started(trace))) == len(started(trace)) == SMALL_TASKS      # each task ran once
     rows = results(out)
     assert len(rows) == 4 * 2 * 3 + 1 + 2 * 2 * 3
-    assert all(r["status"] == "done" and float(r["de2000_mean"]) >= 0 for r in rows.values())
+    assert all(r["status"] == "done" for r in rows.values())
+    # every evaluation against the exact tier, recomputed here: the scene at its grid point and
+    # level, localmodel.render, the exact reference, the compared pixels (fully covered in
+    # both, one object) and ΔE00 and RMSE by hand
+    evaluations = [r for r in rows.values() if r["kind"] == "evaluate" and r["scene"] == "sphere"]
+    assert len(evaluations) == 4 * 2 * 3
+    for r in evaluations:
+        assert (r["scene_name"], r["tier"]) == ("seed-example-2", "exact")
+        expected = independent_errors(float(r["param:shininess"]), float(r["param:spin_angle"]), int(r["level"]),
+                                      r["mode"])
+        assert int(r["pixels"]) == expected["pixels"]
+        assert float(r["de2000_mean"]) == pytest.approx(expected["de2000_mean"], rel=1e-6), r["key"]
+        assert float(r["rmse"]) == pytest.approx(expected["rmse"], rel=1e-6), r["key"]
     model = [r for r in rows.values() if r["kind"] == "model_error"]
     assert len(model) == 1 and float(model[0]["rmse"]) > 0.1         # the seed's light: no 1/d² in OpenGL
     meta = json.loads(read(os.path.join(out, "results.json")))
@@ -263,6 +275,30 @@ def test_serial_run_writes_results_sidecar_report_and_task_files(serial):
                  "model error", "llvm_ad_rgb"):
         assert text in page, text
     assert os.path.exists(os.path.join(out, "time-sphere-0.png"))
+
+
+def independent_errors(shininess, spin_angle, level, mode):
+    """ΔE00 mean, RMSE and the compared pixel count of one evaluation of the SMALL study's
+    first scene, computed without compare.metrics or compare.study."""
+    import numpy as np
+
+    import localmodel as lm
+    import reference
+    from colour_by_hand import de2000_by_hand
+
+    scene = lm.load_scene("seed-example-2", spin_angle=spin_angle, slices=level, stacks=level)
+    doc = scene.document
+    doc["camera"]["width"] = doc["camera"]["height"] = 48
+    doc["objects"][0]["material"]["shininess"] = shininess                     # the lit sphere; 1 is the marker
+    scene = scene.edited(doc)
+    image = lm.render(scene, mode)
+    ref = reference.render(scene, "exact")
+    vis = lm.visibility(scene)
+    mask = ((vis.coverage == 1) & (ref.coverage == 1) & (vis.objects == ref.objects) & (vis.objects >= 0)
+            & np.isfinite(ref.image).all(axis=2))
+    d = image[mask] - ref.image[mask]
+    return {"pixels": int(mask.sum()), "rmse": float(np.sqrt(np.mean(d * d))),
+            "de2000_mean": float(np.mean(de2000_by_hand(image[mask], ref.image[mask])))}
 
 
 def test_local_cluster_with_2_workers_gives_the_serial_results(serial, small_file, tmp_path, capsys):
