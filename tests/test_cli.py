@@ -1,4 +1,7 @@
-"""The shadecmp command line: render and scenes (exit 2 with one line on bad input)."""
+"""The shadecmp command line: render and scenes (exit 2 with one line on bad input).
+
+``run`` starts ``python -m compare.cli``; ``run_here`` calls ``compare.cli.main`` in this
+process (tests/cli_in_process.py), for the variants of a behaviour a process has shown."""
 
 from __future__ import annotations
 
@@ -7,6 +10,7 @@ import sys
 
 import numpy as np
 
+from cli_in_process import run_main
 from localmodel.imageio import read_image
 
 
@@ -14,11 +18,18 @@ def run(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "compare.cli", *args], capture_output=True, text=True, cwd=cwd)
 
 
+def run_here(*args, cwd=None):
+    from compare.cli import main
+
+    return run_main(main, args, cwd)
+
+
 def test_render_writes_a_linear_exr_and_an_srgb_png(tmp_path):
     exr, png = tmp_path / "a.exr", tmp_path / "a.png"
     r = run("render", "seed-example-2", "--mode", "gouraud", "--set", "slices=24", "--set", "stacks=24", "-o", str(exr))
     assert r.returncode == 0, r.stderr
-    r = run("render", "seed-example-2", "--mode", "gouraud", "--set", "slices=24", "--set", "stacks=24", "-o", str(png))
+    r = run_here("render", "seed-example-2", "--mode", "gouraud", "--set", "slices=24", "--set", "stacks=24", "-o",
+                 str(png))
     assert r.returncode == 0, r.stderr
     lin, dec = read_image(str(exr)), read_image(str(png))   # dec: the PNG decoded to linear
     assert lin.shape == dec.shape == (500, 500, 3)
@@ -43,12 +54,12 @@ def test_bad_parameter_exits_2_without_traceback(tmp_path):
 
 
 def test_unwritable_output_exits_2(tmp_path):
-    r = run("render", "seed-example-2", "-o", str(tmp_path / "missing" / "x.png"))
+    r = run_here("render", "seed-example-2", "-o", str(tmp_path / "missing" / "x.png"))
     assert r.returncode == 2 and "does not exist" in r.stderr
 
 
 def test_scenes_lists_the_builtins_with_parameters():
-    r = run("scenes")
+    r = run_here("scenes")
     assert r.returncode == 0
     for name in ("seed-example-1", "seed-example-2", "seed-coefficients", "seed-light-frames"):
         assert name in r.stdout

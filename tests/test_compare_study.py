@@ -12,6 +12,7 @@ import pytest
 
 import localmodel as lm
 import reference
+from cli_in_process import run_main
 from compare import study
 from compare.report import ReportSettings, report_scene, report_scenes
 
@@ -155,16 +156,13 @@ def test_report_with_physics_splits_the_error_and_times_the_path_tracer(tmp_path
     assert data["references"][1]["tier"] == "physical"
 
 
+@pytest.mark.slow
 def test_several_scenes_get_an_index(tmp_path):
     a, b = ball_scene(8, size=24), ball_scene(10, size=24)
     b = b.edited({**b.document, "name": "other"})
     page = report_scenes([a, b], str(tmp_path), ReportSettings(tiers=("exact",), levels=[8], progress=False))
     assert page.endswith("index.html") and os.path.exists(page)
     assert (tmp_path / "scene" / "index.html").exists() and (tmp_path / "other" / "index.html").exists()
-
-
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "compare.cli", *args], capture_output=True, text=True)
 
 
 @pytest.mark.parametrize("args, message", [
@@ -177,11 +175,15 @@ def run(*args):
     (["nonexistent-scene"], "nonexistent-scene"),
 ])
 def test_cli_report_refuses_bad_arguments_in_one_line(args, message):
-    r = run("report", "seed-example-2", *args) if args[0] != "nonexistent-scene" else run("report", *args)
+    from compare.cli import main      # in this process (tests/cli_in_process.py); test_cli.py runs the process
+
+    argv = ["report", "seed-example-2", *args] if args[0] != "nonexistent-scene" else ["report", *args]
+    r = run_main(main, argv)
     assert r.returncode == 2, r.stderr
     assert message in r.stderr and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_the_documented_example_script_runs(tmp_path):
     script = os.path.join(os.path.dirname(__file__), "..", "examples", "gouraud_vs_phong.py")
     r = subprocess.run([sys.executable, script, str(tmp_path)], capture_output=True, text=True)

@@ -17,16 +17,24 @@ from scipy import stats
 
 import localmodel as lm
 import reference
+from cli_in_process import run_main
 from colour_by_hand import de2000_by_hand
 from compare import metrics as cm
 from compare.diff import (EXIT_FAIL, EXIT_FILE, EXIT_PASS, EXIT_SIZE, EXIT_WARN, SizeMismatch, diff_images,
                           load_image, pixel_errors, save_image, z_test)
 
 
-def run(*args, cwd=None):
-    """``python -m compare.diff ...`` (shadecmp diff on its own)."""
+def run_process(*args, cwd=None):
+    """``python -m compare.diff ...`` (shadecmp diff on its own), a process of its own."""
     return subprocess.run([sys.executable, "-m", "compare.diff", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd)
+
+
+def run(*args, cwd=None):
+    """``compare.diff.main(args)`` in this process (tests/cli_in_process.py)."""
+    from compare.diff import main
+
+    return run_main(main, args, cwd)
 
 
 def write_png(path, values, bitdepth):
@@ -349,7 +357,7 @@ def files(tmp_path):
 
 
 def test_cli_exit_0_pass_prints_idiffs_summary(files):
-    r = run(files / "same.exr", files / "ref.exr")
+    r = run_process(files / "same.exr", files / "ref.exr")
     assert r.returncode == EXIT_PASS, r.stdout + r.stderr
     lines = r.stdout.splitlines()
     assert lines[0] == f'Comparing "{files / "same.exr"}" and "{files / "ref.exr"}"'
@@ -368,7 +376,7 @@ def test_cli_exit_1_warning(files):
 
 def test_cli_exit_2_failure_writes_the_error_map(files):
     out = files / "diff.exr"
-    r = run(files / "big.exr", files / "ref.exr", "--fail", "0.01", "--warn", "0.001", "-o", out)
+    r = run_process(files / "big.exr", files / "ref.exr", "--fail", "0.01", "--warn", "0.001", "-o", out)
     assert r.returncode == EXIT_FAIL, r.stdout + r.stderr
     assert r.stdout.splitlines()[-1] == "FAILURE"
     assert "  2 pixels (0.7812%) over 0.01 (fail, 0% allowed)" in r.stdout

@@ -14,6 +14,7 @@ import pytest
 
 import localmodel as lm
 import reference
+from cli_in_process import run_main
 from localmodel.imageio import read_image
 
 SMALL = {"camera": {"width": 24, "height": 24, "fovy": 35.0},
@@ -206,6 +207,8 @@ def test_cli_reference_writes_image_variance_and_metadata(tmp_path, cache):
     (["-o", "ref.jpg"], "must end in .png"),
 ])
 def test_cli_reference_refuses_bad_arguments_in_one_line(args, message):
-    r = run("reference", "seed-example-2", *args)
+    from compare.cli import main      # in this process; the test above runs the process
+
+    r = run_main(main, ["reference", "seed-example-2", *args])
     assert r.returncode == 2 and message in r.stderr
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr

@@ -16,6 +16,7 @@ from compare import independent as ind
 from compare import stability as st
 from localmodel.lighting import cos_cutoff
 
+from cli_in_process import run_main
 from numpy_model import eye_lights, gl_color, object_modelview, shade_visibility
 
 F32_MAX = float(np.finfo(np.float32).max)
@@ -534,7 +535,7 @@ def test_cli_scene_argument_derives_the_cases(tmp_path):
     (["--case", "spot_cutoff_90", "--json", "/nonexistent-folder/x.json"], "does not exist"),
 ])
 def test_cli_bad_input_exits_2_with_one_line_and_no_output(tmp_path, args, message):
-    r = run_cli(*args, cwd=tmp_path)
+    r = run_main(st.main, args, cwd=tmp_path)          # in this process; test_cli_runs_cases runs the process
     assert r.returncode == 2, r.stdout + r.stderr
     assert "Traceback" not in r.stderr and message in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -544,7 +545,7 @@ def test_cli_bad_input_exits_2_with_one_line_and_no_output(tmp_path, args, messa
 def test_cli_bad_scene_file_names_file_field_and_rule(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('[[lights]]\nspot_cutoff = 95.0\n[[objects]]\nshape = "sphere"\n')
-    r = run_cli(str(p), "--json", str(tmp_path / "out.json"))
+    r = run_main(st.main, [str(p), "--json", str(tmp_path / "out.json")])
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert f"{p}: lights[0].spot_cutoff: must be in [0, 90] or equal 180" in r.stderr
     assert not (tmp_path / "out.json").exists()

@@ -301,6 +301,7 @@ def independent_errors(shininess, spin_angle, level, mode):
             "de2000_mean": float(np.mean(de2000_by_hand(image[mask], ref.image[mask])))}
 
 
+@pytest.mark.slow
 def test_local_cluster_with_2_workers_gives_the_serial_results(serial, small_file, tmp_path, capsys):
     _, serial_out, _ = serial
     trace = str(tmp_path / "trace.jsonl")
@@ -316,6 +317,7 @@ def test_local_cluster_with_2_workers_gives_the_serial_results(serial, small_fil
     assert results(tmp_path / "out") == results(serial_out)                  # identical, timing aside
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_study_is_replaced_and_the_study_completes_identically(dask_client, tmp_path):
     path = write(tmp_path / "heavy.toml", HEAVY)
     base = run_study(path, tmp_path / "serial", workers=0, cache_dir=False, progress=False, log=None, report=False)
@@ -353,6 +355,7 @@ def test_a_worker_killed_mid_study_is_replaced_and_the_study_completes_identical
     assert results(tmp_path / "dask") == results(tmp_path / "serial")
 
 
+@pytest.mark.slow
 def test_a_task_that_keeps_failing_is_retried_reported_and_run_again_next_time(dask_client, tmp_path):
     path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
                                         'scene = "seed-example-2"\nedit = { "camera.width" = 32, "camera.height" = 32 }\n')
@@ -376,6 +379,7 @@ def test_a_task_that_keeps_failing_is_retried_reported_and_run_again_next_time(d
     assert again["tasks"]["computed"] == 2 and again["tasks"]["failed"] == 0
 
 
+@pytest.mark.slow
 def test_an_interrupted_study_restarted_recomputes_nothing_it_finished(serial, small_file, tmp_path):
     _, serial_out, _ = serial
     out, cache = str(tmp_path / "out"), str(tmp_path / "cache")
@@ -464,6 +468,7 @@ def test_a_damaged_task_file_is_run_again(serial, small_file, tmp_path):
     assert results(out) == results(serial_out)
 
 
+@pytest.mark.slow
 def test_timings_of_two_machines_are_never_on_one_axis(serial, small_file, tmp_path):
     _, serial_out, _ = serial
     out = tmp_path / "out"
