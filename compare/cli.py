@@ -29,8 +29,6 @@ import time
 
 __all__ = ["EXIT_STATUS", "UsageError", "build_parser", "main"]
 
-_python_show_warning = None
-
 
 class UsageError(Exception):
     """A command-line mistake: printed as one line, exit status 2."""
@@ -524,22 +522,26 @@ def _status(e: BaseException) -> tuple[int, str]:
     raise e
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None):
-    """shadecmp's own warnings as one line (``shadecmp: warning: ...``); others as Python shows them."""
-    text = str(message)
-    if text.startswith("shadecmp: "):
-        print(f"shadecmp: warning: {text[len('shadecmp: '):]}", file=file or sys.stderr)
-    else:
-        _python_show_warning(message, category, filename, lineno, file, line)
-
-
 def main(argv: list[str] | None = None) -> int:
-    """``shadecmp``: run one subcommand; return its exit status."""
-    global _python_show_warning
+    """``shadecmp``: run one subcommand; return its exit status. shadecmp's own warnings
+    are one line each (``shadecmp: warning: ...``)."""
     import warnings
 
-    if warnings.showwarning is not _show_warning:
-        _python_show_warning, warnings.showwarning = warnings.showwarning, _show_warning
+    python_show = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = str(message)
+        if text.startswith("shadecmp: "):
+            print(f"shadecmp: warning: {text[len('shadecmp: '):]}", file=file or sys.stderr)
+        else:
+            python_show(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     args.argv = argv

@@ -17,6 +17,8 @@ from scipy import stats
 
 import localmodel as lm
 import reference
+from cli_in_process import run_main
+from colour_by_hand import de2000_by_hand
 from compare import metrics as cm
 from compare.metrics import pixel_errors
 from compare.regression.diff import EXIT_FAIL, EXIT_FILE, EXIT_PASS, EXIT_SIZE, EXIT_WARN, SizeMismatch, diff_images
@@ -25,10 +27,17 @@ from localmodel.imageio import read_image as load_image
 from localmodel.imageio import write_image as save_image
 
 
-def run(*args, cwd=None):
-    """``shadecmp diff ...`` (as ``python -m compare diff``)."""
+def run_process(*args, cwd=None):
+    """``shadecmp diff ...`` (as ``python -m compare diff``), a process of its own."""
     return subprocess.run([sys.executable, "-m", "compare", "diff", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd)
+
+
+def run(*args, cwd=None):
+    """``shadecmp diff ...`` through ``compare.cli.main`` in this process (tests/cli_in_process.py)."""
+    from compare.cli import main
+
+    return run_main(main, ["diff", *args], cwd)
 
 
 def write_png(path, values, bitdepth):
@@ -58,24 +67,27 @@ def ramp(h=16, w=16):
 # ---- The summary and the per-pixel errors -----------------------------------------------
 
 
-def test_summary_is_idiffs_mean_rms_psnr_and_equals_compare_metrics():
+def test_summary_is_idiffs_mean_rms_psnr_and_max_error():
+    """idiff's summary over every compared channel value: mean |d|, sqrt(mean d²),
+    20·log10(1/RMS) and the largest |d| with its pixel (x, y), computed here by hand."""
     rng = np.random.default_rng(3)
-    ref = ramp()
+    ref = ramp(16, 20)
     test = np.clip(ref + rng.normal(0.0, 0.01, ref.shape), 0.0, 1.0)
+    test[5, 13, 1] = ref[5, 13, 1] + 0.2                  # the largest error, at x = 13, y = 5
     r = diff_images(test, ref)
-    m = cm.metrics(test, ref, flip=False, peak=1.0)
-    assert r.pixels == 256
-    assert r.mean_error == pytest.approx(m["mae"], rel=1e-12)
-    assert r.rms_error == pytest.approx(m["rmse"], rel=1e-12)
-    assert r.psnr == pytest.approx(m["psnr"], rel=1e-12)
-    assert r.max_error == pytest.approx(m["max_error"], rel=1e-12)
-    row, col = m["max_error_pixel"]
-    assert r.max_error_xy == [col, row]                    # (x, y): column, then row
+    d = test - ref
+    rms = math.sqrt(float(np.mean(d * d)))
+    assert r.pixels == 320
+    assert r.mean_error == pytest.approx(float(np.mean(np.abs(d))), rel=1e-12)
+    assert r.rms_error == pytest.approx(rms, rel=1e-12)
+    assert r.psnr == pytest.approx(20 * math.log10(1 / rms), rel=1e-12)
+    assert r.max_error == pytest.approx(0.2, rel=1e-9)
+    assert r.max_error_xy == [13, 5]                       # (x, y): column, then row
     text = r.summary().splitlines()
     assert text[0] == 'Comparing "test" and "reference"'
-    assert f"  Mean error = {m['mae']:.6g}" in text and f"  RMS error = {m['rmse']:.6g}" in text
-    assert f"  Peak SNR = {m['psnr']:.6g}" in text
-    assert any(s.startswith(f"  Max error = {m['max_error']:.6g} @ ({col}, {row})") for s in text)
+    assert f"  Mean error = {np.mean(np.abs(d)):.6g}" in text and f"  RMS error = {rms:.6g}" in text
+    assert f"  Peak SNR = {20 * math.log10(1 / rms):.6g}" in text
+    assert any(s.startswith(f"  Max error = {0.2:.6g} @ (13, 5)") for s in text), text
     assert text[-1] == "FAILURE"                           # idiff's default fail threshold is 1e-6
 
 
@@ -104,19 +116,33 @@ def test_relmse_smape_and_relative_errors_follow_their_formulas():
     assert pixel_errors(test, ref, "relative")[0, 1] == pytest.approx(rel)
 
 
-def test_flip_and_de2000_errors_are_compare_metrics_error_maps():
+def flip_by_hand(test, ref, mode):
+    """FLIP's map from NVIDIA's flip-evaluator itself (its implementation is FLIP's
+    definition; there is no second one to check against): the reference first, linear
+    input (inputsRGB False), LDR values clipped to [0, 1]."""
+    import flip_evaluator
+
+    if mode == "LDR":
+        test, ref = np.clip(test, 0, 1), np.clip(ref, 0, 1)
+    flip_map, _, _ = flip_evaluator.evaluate(np.ascontiguousarray(ref, np.float32),
+                                             np.ascontiguousarray(test, np.float32), mode, inputsRGB=False,
+                                             applyMagma=False, computeMeanError=False, parameters={})
+    return np.asarray(flip_map, np.float64).reshape(ref.shape[:2])
+
+
+def test_flip_and_de2000_errors_follow_their_definitions():
     rng = np.random.default_rng(5)
-    ref = ramp(24, 24)
+    ref = ramp(24, 28)
     test = np.clip(ref + rng.normal(0.0, 0.05, ref.shape), 0.0, 1.0)
-    maps = cm.error_maps(test, ref)
-    np.testing.assert_allclose(pixel_errors(test, ref, "de2000"), maps["de2000"], rtol=1e-12)
-    np.testing.assert_allclose(pixel_errors(test, ref, "flip"), maps["flip"], rtol=1e-12)
+    de = de2000_by_hand(test, ref)
+    np.testing.assert_allclose(pixel_errors(test, ref, "de2000"), de, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(pixel_errors(test, ref, "flip"), flip_by_hand(test, ref, "LDR"), rtol=1e-6)
     r = diff_images(test, ref, metric="de2000", fail=cm.JND_CIEDE2000, failpercent=100.0)
-    assert r.metric_mean == pytest.approx(np.mean(maps["de2000"]))
-    assert r.thresholds["fail"]["pixels"] == int(np.sum(maps["de2000"] > cm.JND_CIEDE2000)) > 0
-    # HDR values switch FLIP to HDR-FLIP, as compare.metrics(clamped=False).
-    np.testing.assert_allclose(pixel_errors(4 * test, 4 * ref, "flip"),
-                               cm.error_maps(4 * test, 4 * ref, clamped=False)["flip"], rtol=1e-12)
+    assert r.metric_mean == pytest.approx(np.mean(de), rel=1e-9)
+    assert r.thresholds["fail"]["pixels"] == int(np.sum(de > 2.3)) > 0
+    # HDR values switch FLIP to HDR-FLIP.
+    np.testing.assert_allclose(pixel_errors(4 * test, 4 * ref, "flip"), flip_by_hand(4 * test, 4 * ref, "HDR"),
+                               rtol=1e-6)
 
 
 def test_failpercent_allows_exactly_that_share_and_hardfail_overrides_it():
@@ -334,7 +360,7 @@ def files(tmp_path):
 
 
 def test_cli_exit_0_pass_prints_idiffs_summary(files):
-    r = run(files / "same.exr", files / "ref.exr")
+    r = run_process(files / "same.exr", files / "ref.exr")
     assert r.returncode == EXIT_PASS, r.stdout + r.stderr
     lines = r.stdout.splitlines()
     assert lines[0] == f'Comparing "{files / "same.exr"}" and "{files / "ref.exr"}"'
@@ -353,7 +379,7 @@ def test_cli_exit_1_warning(files):
 
 def test_cli_exit_2_failure_writes_the_error_map(files):
     out = files / "diff.exr"
-    r = run(files / "big.exr", files / "ref.exr", "--fail", "0.01", "--warn", "0.001", "-o", out)
+    r = run_process(files / "big.exr", files / "ref.exr", "--fail", "0.01", "--warn", "0.001", "-o", out)
     assert r.returncode == EXIT_FAIL, r.stdout + r.stderr
     assert r.stdout.splitlines()[-1] == "FAILURE"
     assert "  2 pixels (0.7812%) over 0.01 (fail, 0% allowed)" in r.stdout

@@ -247,7 +247,19 @@ def test_serial_run_writes_results_sidecar_report_and_task_files(serial):
     assert len(set(started(trace))) == len(started(trace)) == SMALL_TASKS      # each task ran once
     rows = results(out)
     assert len(rows) == 4 * 2 * 3 + 1 + 2 * 2 * 3
-    assert all(r["status"] == "done" and float(r["de2000_mean"]) >= 0 for r in rows.values())
+    assert all(r["status"] == "done" for r in rows.values())
+    # every evaluation against the exact tier, recomputed here: the scene at its grid point and
+    # level, localmodel.render, the exact reference, the compared pixels (fully covered in
+    # both, one object) and ΔE00 and RMSE by hand
+    evaluations = [r for r in rows.values() if r["kind"] == "evaluate" and r["scene"] == "sphere"]
+    assert len(evaluations) == 4 * 2 * 3
+    for r in evaluations:
+        assert (r["scene_name"], r["tier"]) == ("seed-example-2", "exact")
+        expected = independent_errors(float(r["param:shininess"]), float(r["param:spin_angle"]), int(r["level"]),
+                                      r["mode"])
+        assert int(r["pixels"]) == expected["pixels"]
+        assert float(r["de2000_mean"]) == pytest.approx(expected["de2000_mean"], rel=1e-6), r["key"]
+        assert float(r["rmse"]) == pytest.approx(expected["rmse"], rel=1e-6), r["key"]
     model = [r for r in rows.values() if r["kind"] == "model_error"]
     assert len(model) == 1 and float(model[0]["rmse"]) > 0.1         # the seed's light: no 1/d² in OpenGL
     meta = json.loads(read(os.path.join(out, "results.json")))
@@ -264,6 +276,31 @@ def test_serial_run_writes_results_sidecar_report_and_task_files(serial):
     assert os.path.exists(os.path.join(out, "time-sphere-0.png"))
 
 
+def independent_errors(shininess, spin_angle, level, mode):
+    """ΔE00 mean, RMSE and the compared pixel count of one evaluation of the SMALL study's
+    first scene, computed without compare.metrics or compare.study."""
+    import numpy as np
+
+    import localmodel as lm
+    import reference
+    from colour_by_hand import de2000_by_hand
+
+    scene = lm.load_scene("seed-example-2", spin_angle=spin_angle, slices=level, stacks=level)
+    doc = scene.document
+    doc["camera"]["width"] = doc["camera"]["height"] = 48
+    doc["objects"][0]["material"]["shininess"] = shininess                     # the lit sphere; 1 is the marker
+    scene = scene.edited(doc)
+    image = lm.render(scene, mode)
+    ref = reference.render(scene, "exact")
+    vis = lm.visibility(scene)
+    mask = ((vis.coverage == 1) & (ref.coverage == 1) & (vis.objects == ref.objects) & (vis.objects >= 0)
+            & np.isfinite(ref.image).all(axis=2))
+    d = image[mask] - ref.image[mask]
+    return {"pixels": int(mask.sum()), "rmse": float(np.sqrt(np.mean(d * d))),
+            "de2000_mean": float(np.mean(de2000_by_hand(image[mask], ref.image[mask])))}
+
+
+@pytest.mark.slow
 def test_local_cluster_with_2_workers_gives_the_serial_results(serial, small_file, tmp_path, capsys):
     _, serial_out, _ = serial
     trace = str(tmp_path / "trace.jsonl")
@@ -279,6 +316,7 @@ def test_local_cluster_with_2_workers_gives_the_serial_results(serial, small_fil
     assert results(tmp_path / "out") == results(serial_out)                  # identical, timing aside
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_study_is_replaced_and_the_study_completes_identically(dask_client, tmp_path):
     path = write(tmp_path / "heavy.toml", HEAVY)
     base = run_study(path, tmp_path / "serial", workers=0, cache_dir=False, progress=False, log=None, report=False)
@@ -316,6 +354,7 @@ def test_a_worker_killed_mid_study_is_replaced_and_the_study_completes_identical
     assert results(tmp_path / "dask") == results(tmp_path / "serial")
 
 
+@pytest.mark.slow
 def test_a_task_that_keeps_failing_is_retried_reported_and_run_again_next_time(dask_client, tmp_path):
     # A mesh the study was planned with, gone before the workers read it: the reference task raises.
     mesh = tmp_path / "tri.obj"
@@ -356,6 +395,7 @@ def test_an_unwritable_reference_cache_warns_and_the_study_goes_on(serial, tmp_p
     assert not_a_folder.read_text() == ""
 
 
+@pytest.mark.slow
 def test_an_interrupted_study_restarted_recomputes_nothing_it_finished(serial, small_file, tmp_path):
     _, serial_out, _ = serial
     out, cache = str(tmp_path / "out"), str(tmp_path / "cache")
@@ -444,6 +484,7 @@ def test_a_damaged_task_file_is_run_again(serial, small_file, tmp_path):
     assert results(out) == results(serial_out)
 
 
+@pytest.mark.slow
 def test_timings_of_two_machines_are_never_on_one_axis(serial, small_file, tmp_path):
     _, serial_out, _ = serial
     out = tmp_path / "out"
