@@ -1,0 +1,157 @@
+"""OpenGL's own frame time for a scene and shading mode (DESIGN.md section 5, "OpenGL's time").
+
+Flat and Gouraud are drawn by the fixed-function pipeline (:mod:`compare.opengl.fixed`'s
+state), Phong by the GLSL program (:mod:`compare.opengl.glsl`), from vertex buffer objects
+uploaded once before the first frame, as a GL program keeps its buffers
+(:mod:`compare.opengl.buffers`). Every matrix comes from the scene file through GL/GLU
+calls (:mod:`compare.opengl.state`).
+
+Setup, once, not timed: the framebuffer (RGBA32F colour, 32-bit depth, ``width x
+height``), the buffers, the GLSL program (compiled and linked), ``glGenQueries``.
+
+One frame, timed: ``glClear`` (colour and depth); ``gluPerspective``; ``glShadeModel``;
+the light model; eye-frame lights, ``gluLookAt``, world-frame lights; per object push,
+transforms, materials, (Phong: ``glUseProgram`` + uniforms), ``glDrawElements``, pop; then
+``glFinish``. The frame re-issues the camera and light state, as a display callback does.
+**Read-back (``glReadPixels``) is not part of a frame.**
+
+Clocks:
+
+- ``"GL_TIME_ELAPSED"`` (where the context has GL 3.3 or ``GL_ARB_timer_query``):
+  ``glBeginQuery(GL_TIME_ELAPSED)`` before the clear, ``glEndQuery`` after the last draw,
+  ``glFinish``, ``glGetQueryObjectui64v(GL_QUERY_RESULT)``: the GL implementation's
+  own measure of the commands' execution, in nanoseconds. On llvmpipe it is the span of
+  the rasteriser threads' work (earliest start to latest end over its threads,
+  ``lp_query.c``), which leaves out the vertex processing llvmpipe does on the calling
+  thread when the draw is issued (the per-vertex lighting of Gouraud and flat); the
+  wall-clock samples are returned beside it for that reason.
+- ``"glFinish wall time"``: ``time.perf_counter`` before the clear and after
+  ``glFinish`` (the Python call overhead of the frame's GL calls included).
+"""
+
+from __future__ import annotations
+
+import time
+
+from . import buffers, context, framebuffer, glsl, state
+from .fixed import check_fixed_function
+
+__all__ = ["time_frames", "METHODS"]
+
+METHODS = ("auto", "GL_TIME_ELAPSED", "glFinish wall time")
+
+
+def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
+                method: str = "auto") -> tuple[list[float], dict]:
+    """Time ``frames`` frames of ``scene`` in ``mode`` in real OpenGL.
+
+    Parameters
+    ----------
+    scene : localmodel.Scene
+    mode : "flat" | "gouraud" (fixed function; ``options.specular = "blinn"``,
+        ``options.flat = "provoking"``) | "phong" (the GLSL program)
+    frames : int
+        Timed frames (samples returned), ≥ 1.
+    warmup : int
+        Frames drawn first and discarded (shader generation and first-use costs in the
+        driver), ≥ 0.
+    method : "auto" | "GL_TIME_ELAPSED" | "glFinish wall time"
+        "auto": timer queries where the context has them, else wall time.
+
+    Returns
+    -------
+    samples : list[float]
+        Seconds per timed frame, in order, by ``method`` (warm-up frames excluded). No
+        statistics: the median and its interval are the caller's.
+    about : dict
+        ``method`` (the clock used), ``frame`` (what one frame includes, in words),
+        ``readback_included`` (False), ``warmup`` and ``frames``, ``wall_s`` (the
+        wall-clock seconds of the same frames, whatever the method), ``mode``, ``shader``
+        ("fixed-function" or "GLSL 1.20"), ``width``, ``height``, ``triangles`` (submitted
+        per frame), ``renderer``, ``version`` (``GL_RENDERER``, ``GL_VERSION``) and
+        ``timer_query`` (whether the context has it).
+
+    Raises
+    ------
+    ValueError
+        An unknown mode or method, ``GL_TIME_ELAPSED`` asked for where it does not exist,
+        or what fixed-function GL does not do (see :func:`~compare.opengl.render_gl`).
+    RuntimeError
+        No GL context, or a GL error.
+    """
+    if mode == "phong":
+        glsl.check_glsl(scene)
+    else:
+        check_fixed_function(scene, mode)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))} (got {method!r})")
+    if frames < 1 or warmup < 0:
+        raise ValueError(f"frames must be >= 1 and warmup >= 0 (got {frames}, {warmup})")
+    gl = context.info()
+    if method == "auto":
+        method = "GL_TIME_ELAPSED" if gl["timer_query"] else "glFinish wall time"
+    elif method == "GL_TIME_ELAPSED" and not gl["timer_query"]:
+        raise ValueError(f"this context has no timer queries (GL 3.3 or GL_ARB_timer_query): {gl['version']}")
+    query = method == "GL_TIME_ELAPSED"
+
+    data = state.scene_data(scene)
+    cam = data["camera"]
+    W, H = cam["width"], cam["height"]
+    from OpenGL import GL
+    samples, wall = [], []
+    with context.current():
+        bufs = [buffers.upload_mesh(o.mesh) for o in scene.objects]
+        q = GL.glGenQueries(1) if query else None
+        q = int(q[0]) if query and hasattr(q, "__len__") else q
+        try:
+            with framebuffer.framebuffer(W, H, data["options"]["clamp"]):
+                if mode == "phong":
+                    glsl.program(len(data["lights"]))          # compiled before the first frame
+                draws = [b.draw for b in bufs]
+
+                def frame() -> None:
+                    framebuffer.clear()
+                    state.set_projection(cam)
+                    GL.glShadeModel(GL.GL_FLAT if mode == "flat" else GL.GL_SMOOTH)
+                    state.set_light_model(data["light_model"], data["options"])
+                    state.set_view_and_lights(data)
+                    if mode == "phong":
+                        before_draw = glsl.use_program(data)
+                        state.draw_objects(data, draws, before_draw)
+                        GL.glUseProgram(0)
+                    else:
+                        state.draw_objects(data, draws)
+
+                for k in range(warmup + frames):
+                    t0 = time.perf_counter()
+                    if query:
+                        GL.glBeginQuery(GL.GL_TIME_ELAPSED, q)
+                    frame()
+                    if query:
+                        GL.glEndQuery(GL.GL_TIME_ELAPSED)
+                    GL.glFinish()
+                    t1 = time.perf_counter()
+                    if query:
+                        ns = GL.glGetQueryObjectui64v(q, GL.GL_QUERY_RESULT)
+                        ns = int(ns[0]) if hasattr(ns, "__len__") else int(ns)
+                    if k >= warmup:
+                        wall.append(t1 - t0)
+                        samples.append(ns * 1e-9 if query else t1 - t0)
+                framebuffer.check_error("while timing")
+        finally:
+            if query:
+                GL.glDeleteQueries(1, [q])
+            for b in bufs:
+                b.delete()
+    shader = "GLSL 1.20" if mode == "phong" else "fixed-function"
+    about = {
+        "method": method,
+        "frame": (f"glClear + camera/light state + every object drawn from vertex buffer objects ({shader}) "
+                  "+ glFinish; glReadPixels not included"),
+        "readback_included": False,
+        "warmup": warmup, "frames": frames, "wall_s": wall,
+        "mode": mode, "shader": shader, "width": W, "height": H,
+        "triangles": int(sum(len(o.mesh.faces) for o in scene.objects)),
+        "renderer": gl["renderer"], "version": gl["version"], "timer_query": gl["timer_query"],
+    }
+    return samples, about
