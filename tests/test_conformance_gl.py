@@ -1,7 +1,11 @@
-"""Conformance: localmodel's flat and Gouraud images against real fixed-function OpenGL.
+"""Conformance: localmodel's images against real OpenGL (Mesa's llvmpipe, headless).
 
-The oracle (``gl_oracle.py``) draws each scene through Mesa's llvmpipe, headless. For
-every scene and mode (``"gouraud"``, ``"flat"``), at pixel centres (``samples=1``):
+The oracle (``compare.opengl``) draws each scene through Mesa: flat and Gouraud by the
+fixed-function pipeline (``render_gl``), per-pixel Phong by a GLSL 1.20 program over the
+same fixed-function lighting state (``render_glsl``), every matrix built by GL/GLU from the
+scene file (never copied from localmodel). For every scene and mode (``"gouraud"``,
+``"flat"``, ``"phong"``; the seed's R.V specular in ``"phong"`` only), at pixel centres
+(``samples=1``):
 
 - colour: over pixels covered in both images where both rasterised the *same* triangle,
   at least 99.9% have max-channel |difference| <= 1/255 and none has more than 2/255;
@@ -12,9 +16,13 @@ every scene and mode (``"gouraud"``, ``"flat"``), at pixel centres (``samples=1`
   to the same edge rule, and is left out of the colour comparison (it compares two
   different triangles' flat colours).
 
+The cameras include non-square images and off-centre, tilted views, so that a wrong view
+matrix or aspect ratio in localmodel fails here on colour.
+
 If no GL context can be created the module is skipped, loudly: conformance was NOT
-checked. That is the only allowed skip. Diagnosed discrepancies are strict xfails with
-the diagnosis as the reason (``XFAIL``): the one left is Mesa's.
+checked. That is the only allowed skip (and under ``CI=1`` it fails the run:
+``tests/conftest.py``). Diagnosed discrepancies are strict xfails with the diagnosis as
+the reason (``XFAIL``): the one left is Mesa's fixed-function pipeline's.
 """
 
 from __future__ import annotations
@@ -29,17 +37,17 @@ import pytest
 import localmodel
 from localmodel import geometry
 
-import gl_oracle
+from compare import opengl
 
-_OK, _WHY = gl_oracle.gl_available()
+_OK, _WHY = opengl.available()
 if not _OK:
-    _MSG = (f"CONFORMANCE NOT CHECKED: no OpenGL context could be created ({_WHY}); "
-            "localmodel was NOT compared with fixed-function OpenGL")
+    _MSG = f"CONFORMANCE NOT CHECKED: {_WHY}; localmodel was NOT compared with OpenGL"
     print("\n" + "!" * 78 + f"\n!!! {_MSG}\n" + "!" * 78, file=sys.stderr)
     warnings.warn(_MSG)
     pytest.skip(_MSG, allow_module_level=True)
 
-MODES = ("gouraud", "flat")
+MODES = ("gouraud", "flat", "phong")
+FIXED_FUNCTION = ("gouraud", "flat")   # drawn by GL's fixed-function pipeline; "phong" by the GLSL program
 TOL_PIXEL = 1.0 / 255.0     # per-pixel max-channel difference ...
 TOL_SHARE = 0.999           # ... met by this share of the compared pixels
 TOL_MAX = 2.0 / 255.0       # and never exceeded
@@ -55,7 +63,7 @@ TOL_MAX = 2.0 / 255.0       # and never exceeded
 # to the 1/256 grid (2 at the image border, where clipping makes new endpoints, aside):
 # 1e-4 px alone cannot be met by GL.
 EDGE_TOL_TIE = 1e-4
-EDGE_TOL = max(EDGE_TOL_TIE, 2.0 ** -gl_oracle.subpixel_bits() / math.sqrt(2.0))
+EDGE_TOL = max(EDGE_TOL_TIE, 2.0 ** -opengl.subpixel_bits() / math.sqrt(2.0))
 
 
 # ---- Geometry helpers -------------------------------------------------------------------
@@ -501,6 +509,141 @@ def shininess0_attenuated():
     }
 
 
+# ---- Cameras: non-square images, off-centre eyes, tilted up vectors --------------------
+# The eye is off the origin and off every axis, the center off the axes, the up vector
+# tilted, and the objects stand before a wall of two large triangles under close lights,
+# so that the image has steep colour gradients everywhere. A wrong view matrix (gluLookAt's
+# rotation and translation in the wrong order moves the eye by R·eye − eye: a few pixels
+# here) or aspect ratio in localmodel then leaves two overlapping images that differ in
+# colour on the same triangles, instead of an empty comparison.
+
+def wall(size: float) -> dict:
+    """A square of two triangles in the xy plane, front +z, whose origin lies deep inside
+    one of them (0.35·size from the diagonal, 0.25·size from the sides): placed at the
+    point a camera looks at, it fills the view with one triangle, which a slightly wrong
+    camera still sees (so the pixels compare the same triangle)."""
+    d = sheet(1, size)
+    return {**d, "positions": d["positions"] + [-size / 4.0, size / 4.0, 0.0]}
+
+
+@scene
+def camera_wide_off_centre():
+    # 160x120 (W/H = 4/3); a wall, a sphere and a cube under an attenuated positional light,
+    # a spotlight and a directional light; local viewer
+    return {
+        "camera": {"eye": [0.35, -0.2, 0.25], "center": [1.1, 0.7, -4.6], "up": [0.3, 1.0, 0.1],
+                   "fovy": 40.0, "width": 160, "height": 120},
+        "light_model": {"ambient": [0.1, 0.1, 0.1], "local_viewer": True},
+        "lights": [
+            {"position": [2.0, 1.6, -4.2, 1.0], "attenuation": [0.2, 0.3, 0.15],
+             "diffuse": [1.0, 0.85, 0.7], "specular": [1.0, 1.0, 1.0]},
+            {"position": [0.0, 2.0, -3.5, 1.0], "spot_direction": [0.4, -0.5, -1.0], "spot_cutoff": 30.0,
+             "spot_exponent": 6.0, "diffuse": [0.3, 0.5, 1.0], "specular": [0.3, 0.5, 1.0]},
+            {"position": [-0.5, 1.0, 0.8, 0.0], "diffuse": [0.15, 0.15, 0.1]},
+        ],
+        "objects": [
+            {**wall(30.0), "transform": [{"translate": [1.1, 0.7, -6.5]}, {"rotate": [10.0, 0.0, 1.0, 0.0]}],
+             "material": mat((0.7, 0.7, 0.6), specular=(0.5, 0.5, 0.5), shininess=12.0)},
+            {"shape": "sphere", "radius": 0.7, "slices": 16, "stacks": 12,
+             "transform": [{"translate": [1.4, 1.0, -4.9]}],
+             "material": mat((0.8, 0.4, 0.3), specular=(0.7, 0.7, 0.7), shininess=30.0)},
+            {"shape": "cube", "size": 0.8, "transform": [{"translate": [0.4, 0.2, -4.3]},
+                                                        {"rotate": [25.0, 0.3, 1.0, 0.0]}],
+             "material": mat((0.3, 0.7, 0.5), specular=(0.4, 0.4, 0.4), shininess=8.0)},
+        ],
+    }
+
+
+@scene
+def camera_tall_rolled():
+    # 90x200 (W/H = 0.45), up rolled well off vertical; a torus and a box scaled non-uniformly
+    # (GL_NORMALIZE) before a wall; local viewer, an eye-frame light
+    return {
+        "camera": {"eye": [-0.3, 0.4, 0.2], "center": [-1.2, -0.6, -4.0], "up": [-0.5, 1.0, 0.3],
+                   "fovy": 50.0, "width": 90, "height": 200},
+        "light_model": {"ambient": [0.08, 0.08, 0.1], "local_viewer": True},
+        "options": {"normalize": True},
+        "lights": [
+            {"position": [-0.6, 0.4, -4.8, 1.0], "attenuation": [0.2, 0.4, 0.2],
+             "diffuse": [1.0, 0.9, 0.8], "specular": [1.0, 1.0, 1.0]},
+            {"position": [0.3, 0.5, 0.0, 1.0], "frame": "eye", "attenuation": [0.5, 0.1, 0.0],
+             "diffuse": [0.2, 0.3, 0.6], "specular": [0.3, 0.3, 0.6]},
+        ],
+        "objects": [
+            {"shape": "torus", "inner": 0.2, "outer": 0.5, "sides": 12, "rings": 18,
+             "transform": [{"translate": [-1.2, -0.2, -4.2]}, {"rotate": [-35.0, 1.0, 0.2, 0.0]}],
+             "material": mat((0.8, 0.7, 0.3), specular=(0.8, 0.8, 0.8), shininess=24.0)},
+            {"shape": "cube", "size": 0.4, "transform": [{"translate": [-1.0, -1.4, -4.6]},
+                                                        {"rotate": [20.0, 0.0, 1.0, 0.0]},
+                                                        {"scale": [1.0, 3.0, 1.2]}],
+             "material": mat((0.4, 0.5, 0.9), specular=(0.5, 0.5, 0.5), shininess=10.0)},
+            {**wall(40.0), "transform": [{"translate": [-1.2, -0.6, -6.0]}],
+             "material": mat((0.6, 0.6, 0.6), specular=(0.3, 0.3, 0.3), shininess=6.0)},
+        ],
+    }
+
+
+@scene
+def light_frames_off_centre():
+    # the light frames under a non-trivial view (144x96): "world" fixed, "world" moved by its
+    # own transform (a spot), "eye" at the eye, "eye" with its own transform (a spot that
+    # follows the viewer)
+    return {
+        "camera": {"eye": [0.4, 0.3, -0.3], "center": [-0.8, 0.5, -5.0], "up": [0.15, 1.0, -0.2],
+                   "fovy": 45.0, "width": 144, "height": 96},
+        "light_model": {"ambient": [0.05, 0.05, 0.05]},
+        "lights": [
+            {"position": [0.5, 2.0, -4.0, 1.0], "frame": "world", "attenuation": [0.5, 0.1, 0.05],
+             "diffuse": [0.7, 0.2, 0.2], "specular": [1.0, 0.4, 0.4]},
+            {"position": [1.5, 0.3, 0.0, 1.0], "frame": "world",
+             "transform": [{"translate": [-0.8, 0.5, -5.5]}, {"rotate": [60.0, 0.0, 1.0, 0.0]}],
+             "spot_direction": [-1.0, -0.1, 0.1], "spot_cutoff": 40.0, "spot_exponent": 3.0,
+             "diffuse": [0.2, 0.8, 0.2], "specular": [0.3, 1.0, 0.3]},
+            {"position": [0.0, 0.0, 0.0, 1.0], "frame": "eye", "attenuation": [0.3, 0.1, 0.02],
+             "diffuse": [0.2, 0.2, 0.7], "specular": [0.3, 0.3, 1.0]},
+            {"position": [0.6, 0.4, 0.0, 1.0], "frame": "eye",
+             "transform": [{"rotate": [-25.0, 0.0, 0.0, 1.0]}, {"translate": [0.0, 0.3, 0.0]}],
+             "spot_direction": [-0.1, -0.15, -1.0], "spot_cutoff": 12.0, "spot_exponent": 2.0,
+             "diffuse": [0.6, 0.6, 0.2], "specular": [0.5, 0.5, 0.2]},
+        ],
+        "objects": [
+            {"shape": "cube", "size": 0.9, "transform": [{"translate": [-1.3, 0.3, -4.8]},
+                                                        {"rotate": [35.0, 0.2, 1.0, 0.0]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.6, 0.6, 0.6), shininess=20.0)},
+            {"shape": "sphere", "radius": 0.5, "slices": 16, "stacks": 12,
+             "transform": [{"translate": [-0.2, 0.6, -5.2]}],
+             "material": mat((0.8, 0.8, 0.8), specular=(0.8, 0.8, 0.8), shininess=40.0)},
+            {**wall(30.0), "transform": [{"translate": [-0.8, 0.5, -7.0]}, {"rotate": [-10.0, 0.0, 1.0, 0.0]}],
+             "material": mat((0.6, 0.6, 0.6), specular=(0.4, 0.4, 0.4), shininess=10.0)},
+        ],
+    }
+
+
+# ---- The seed's Phong specular (R.V): per-pixel Phong only, against the GLSL program ----
+
+@scene
+def rv_specular_local_viewer():
+    # options.specular = "phong" (the seed's (R.E)^s) with a local viewer, shininess 0 ... 128
+    return {**_shininess_row(True), "options": {"specular": "phong"}}
+
+
+@scene
+def rv_specular_two_sided():
+    # the seed's R.E with two-sided lighting (back material, -n), an infinite viewer and a
+    # spotlight on a directional light; 120x90
+    doc = _two_sided(True)
+    doc["camera"] = {**doc["camera"], "width": 120, "height": 90}
+    doc["options"] = {"specular": "phong"}
+    doc["lights"].append({"position": [0.0, -1.0, 0.2, 0.0], "spot_direction": [0.0, 1.0, 0.1],
+                          "spot_cutoff": 50.0, "spot_exponent": 2.0, "diffuse": [0.3, 0.3, 0.2],
+                          "specular": [0.6, 0.6, 0.4]})
+    return doc
+
+
+GLSL_ONLY = {"rv_specular_local_viewer", "rv_specular_two_sided"}
+"""Scenes fixed-function GL cannot draw (the seed's R.V specular): checked in phong mode only."""
+
+
 # The built-in scenes, at reduced tessellation (their own resolution).
 BUILTINS = {
     "seed-example-1": {"sides": 40, "rings": 40},
@@ -552,8 +695,19 @@ def edge_distance(edges, pixels: np.ndarray) -> np.ndarray:
 
 # ---- The test --------------------------------------------------------------------------
 
-_CASES = [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=XFAIL[n])) if n in XFAIL else n
-          for n in list(SCENES) + list(BUILTINS)]
+def _case(name: str, mode: str):
+    # XFAIL's diagnoses are of Mesa's fixed-function pipeline: the GLSL program is not affected.
+    marks = [pytest.mark.xfail(strict=True, reason=XFAIL[name])] if name in XFAIL and mode in FIXED_FUNCTION else []
+    return pytest.param(name, mode, marks=marks, id=f"{name}-{mode}")
+
+
+_CASES = [_case(n, m) for n in list(SCENES) + list(BUILTINS) for m in MODES
+          if m == "phong" or n not in GLSL_ONLY]
+
+
+def render_oracle(scene, mode: str):
+    """Real GL's image: fixed function for flat and Gouraud, the GLSL program for Phong."""
+    return opengl.render_glsl(scene) if mode == "phong" else opengl.render_gl(scene, mode)
 _CACHE: dict = {}
 
 
@@ -570,7 +724,7 @@ def _prepared(name: str):
         cov = vis.coverage > 0
         prim = np.where(cov, np.array(vis.prim).astype(np.int64).reshape(H, W), -1)
         _CACHE.clear()
-        _CACHE[name] = (s, cov, prim, gl_oracle.render_gl_prims(s), window_edges(s))
+        _CACHE[name] = (s, cov, prim, opengl.render_gl_prims(s), window_edges(s))
     return _CACHE[name]
 
 
@@ -588,11 +742,10 @@ def _where_tied(mask, edges, what: str) -> str | None:
             f"triangle edge (worst {d[k]:.3g} px at row {px[k][0]}, col {px[k][1]})")
 
 
-@pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("name", _CASES)
+@pytest.mark.parametrize("name, mode", _CASES)
 def test_matches_opengl(name, mode):
     scene, cov_lm, prim_lm, prim_gl, edges = _prepared(name)
-    rgb_gl, cov_gl = gl_oracle.render_gl(scene, mode)
+    rgb_gl, cov_gl = render_oracle(scene, mode)
     img = localmodel.render(scene, mode, samples=1)
     problems = []
 
@@ -619,15 +772,15 @@ def test_matches_opengl(name, mode):
     if share < TOL_SHARE or d.max() > TOL_MAX:
         problems.append(f"colour: {share:.5f} of {d.size} compared pixels within 1/255 "
                         f"(need {TOL_SHARE}), {worst} (limit 2/255)")
-    assert not problems, f"{name} [{mode}] vs {gl_oracle.gl_info()}:\n  " + "\n  ".join(problems)
+    assert not problems, f"{name} [{mode}] vs {opengl.describe()}:\n  " + "\n  ".join(problems)
 
 
 def test_oracle_refuses_what_gl_does_not_do():
-    """Phong shading, the seed's R.V specular and centroid flat shading are not OpenGL."""
+    """Phong shading, the seed's R.V specular and centroid flat shading are not fixed-function OpenGL."""
     s = load("attenuation_w1")
     with pytest.raises(ValueError):
-        gl_oracle.render_gl(s, "phong")
+        opengl.render_gl(s, "phong")
     doc = SCENES["attenuation_w1"]()
     for opt in ({"specular": "phong"}, {"flat": "centroid"}):
         with pytest.raises(ValueError):
-            gl_oracle.render_gl(localmodel.load_scene({**doc, "options": opt}), "gouraud")
+            opengl.render_gl(localmodel.load_scene({**doc, "options": opt}), "gouraud")
