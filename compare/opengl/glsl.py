@@ -29,14 +29,16 @@ Per fragment, exactly DESIGN.md section 3 (OpenGL 2.1 section 2.14.1 evaluated p
   ``GL_CLAMP_FRAGMENT_COLOR`` clamps once more (a no-op then);
 - alpha: the material's diffuse alpha (lit), ``gl_Color``'s alpha (unlit).
 
-GL calls made by :func:`render_glsl`, in order: the framebuffer
+GL calls made by :func:`render_glsl`, in order: the vertex buffers
+(:func:`~compare.opengl.buffers.upload_mesh`), the framebuffer
 (:func:`~compare.opengl.framebuffer.framebuffer`), ``gluPerspective``
 (:func:`~compare.opengl.state.set_projection`), ``glShadeModel(GL_SMOOTH)``, the light
-model, ``glUseProgram`` + ``glUniform1i`` of the scene-wide uniforms, eye-frame lights,
-``gluLookAt``, world-frame lights (:func:`~compare.opengl.state.set_view_and_lights`), per
-object push, transforms, materials, ``glUniform1i(lit)``, the draw from vertex buffers,
-pop (:func:`~compare.opengl.state.draw_objects`); ``glUseProgram(0)``, ``glFinish``,
-``glReadPixels``.
+model, eye-frame lights, ``gluLookAt``, world-frame lights
+(:func:`~compare.opengl.state.set_view_and_lights`), ``glUseProgram`` + ``glUniform1i`` of
+the scene-wide uniforms (:func:`use_program`; the program compiled on first use), per object
+push, transforms, materials, ``glUniform1i(lit)``, the draw, pop
+(:func:`~compare.opengl.state.draw_objects`); ``glUseProgram(0)``, ``glFinish``,
+``glReadPixels`` (:func:`~compare.opengl.framebuffer.read_rgba`).
 """
 
 from __future__ import annotations
