@@ -134,6 +134,20 @@ def test_gl_light_positions_match_localmodel_frames(name):
 
 
 @needs_gl
+def test_gl_reads_the_scene_with_its_parameters_substituted():
+    """seed-light-frames' green light turns by $light_angle: GL's position follows the value."""
+    from OpenGL import GL
+    positions = {}
+    for angle in (0.0, 50.0):
+        scene = localmodel.load_scene("seed-light-frames", light_angle=angle)
+        with context.current():
+            state.set_view_and_lights(state.scene_data(scene))
+            positions[angle] = np.array(GL.glGetLightfv(GL.GL_LIGHT1, GL.GL_POSITION), np.float64)
+        np.testing.assert_allclose(positions[angle], scene.lights[1].eye_position(scene.camera.view), atol=1e-5)
+    assert np.abs(positions[0.0] - positions[50.0]).max() > 1.0
+
+
+@needs_gl
 def test_the_context_serves_any_thread():
     scene = _scene("spot_directional")
     here, _ = opengl.render_gl(scene, "gouraud")
@@ -185,6 +199,10 @@ def test_time_frames_by_wall_clock_returns_the_wall_samples():
     scene = localmodel.load_scene("seed-example-2", slices=12, stacks=12)
     samples, about = opengl.time_frames(scene, "gouraud", frames=3, warmup=0, method="glFinish wall time")
     assert about["method"] == "glFinish wall time" and samples == about["wall_s"] and about["warmup"] == 0
+    assert "caveat" not in about
+    samples, about = opengl.time_frames(scene, "phong", frames=2, warmup=0, method="glFinish wall time",
+                                        readback=True)
+    assert about["readback_included"] is True and "glReadPixels (RGBA float)" in about["frame"]
 
 
 @needs_gl

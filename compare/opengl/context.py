@@ -35,6 +35,7 @@ EGL_PLATFORM_SURFACELESS_MESA = 0x31DD
 _lock = threading.RLock()
 _context = None        # (display, context) once created
 _failure = None        # the one-line reason once creation failed
+_depth = 0             # nesting of current() on the thread holding _lock
 
 
 def _egl_error(e: BaseException) -> str:
@@ -146,15 +147,17 @@ def current():
     if not ok:
         raise RuntimeError(why)
     from OpenGL import EGL
+    global _depth
     with _lock:
         display, context = _context
-        outer = EGL.eglGetCurrentContext() == context
-        if not outer and not EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, context):
+        if _depth == 0 and not EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, context):
             raise RuntimeError("eglMakeCurrent failed")
+        _depth += 1
         try:
             yield
         finally:
-            if not outer:
+            _depth -= 1
+            if _depth == 0:
                 _release()
 
 

@@ -216,6 +216,8 @@ def use_program(data: dict):
     prog = program(len(data["lights"]))
     GL.glUseProgram(prog)
     loc = {name: GL.glGetUniformLocation(prog, name) for name in UNIFORMS}
+    if missing := [name for name, at in loc.items() if at == -1]:   # an unset uniform would read as false
+        raise RuntimeError(f"the GLSL program has no uniform {', '.join(missing)}")
     lm, opt = data["light_model"], data["options"]
     values = {"phong_specular": opt["specular"] == "phong", "local_viewer": lm["local_viewer"],
               "two_side": lm["two_side"], "separate_specular": lm["separate_specular"],

@@ -13,7 +13,9 @@ One frame, timed: ``glClear`` (colour and depth); ``gluPerspective``; ``glShadeM
 the light model; eye-frame lights, ``gluLookAt``, world-frame lights; per object push,
 transforms, materials, (Phong: ``glUseProgram`` + uniforms), ``glDrawElements``, pop; then
 ``glFinish``. The frame re-issues the camera and light state, as a display callback does.
-**Read-back (``glReadPixels``) is not part of a frame.**
+**Read-back (``glReadPixels``) is not part of a frame** unless ``readback=True`` asks for
+it (then ``glReadPixels(GL_RGBA, GL_FLOAT)`` of the whole image follows the draws, inside
+the timed span and, with the timer query, inside the query).
 
 Clocks:
 
@@ -22,9 +24,12 @@ Clocks:
   ``glFinish``, ``glGetQueryObjectui64v(GL_QUERY_RESULT)``: the GL implementation's
   own measure of the commands' execution, in nanoseconds. On llvmpipe it is the span of
   the rasteriser threads' work (earliest start to latest end over its threads,
-  ``lp_query.c``), which leaves out the vertex processing llvmpipe does on the calling
-  thread when the draw is issued (the per-vertex lighting of Gouraud and flat); the
-  wall-clock samples are returned beside it for that reason.
+  ``lp_query.c``), which leaves out vertex processing llvmpipe does on the calling thread
+  while the draw is issued (fixed-function lighting, the vertex shader). Measured here
+  (seed-example-2, 500x500, 319,380 triangles, Mesa 22.3.6 on 2 shared cores): Gouraud
+  30 ms by the query against 90 ms of wall time per frame, and 31 ms against 61 ms at
+  16x16 pixels, where there is almost nothing to rasterise. The wall-clock samples are
+  returned beside the query's for that reason (``wall_s``), and ``caveat`` says so.
 - ``"glFinish wall time"``: ``time.perf_counter`` before the clear and after
   ``glFinish`` (the Python call overhead of the frame's GL calls included).
 """
@@ -42,7 +47,7 @@ METHODS = ("auto", "GL_TIME_ELAPSED", "glFinish wall time")
 
 
 def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
-                method: str = "auto") -> tuple[list[float], dict]:
+                method: str = "auto", readback: bool = False) -> tuple[list[float], dict]:
     """Time ``frames`` frames of ``scene`` in ``mode`` in real OpenGL.
 
     Parameters
@@ -57,6 +62,8 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
         driver), ≥ 0.
     method : "auto" | "GL_TIME_ELAPSED" | "glFinish wall time"
         "auto": timer queries where the context has them, else wall time.
+    readback : bool
+        Include ``glReadPixels`` of the image in every frame (default: not included).
 
     Returns
     -------
@@ -65,11 +72,12 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
         statistics: the median and its interval are the caller's.
     about : dict
         ``method`` (the clock used), ``frame`` (what one frame includes, in words),
-        ``readback_included`` (False), ``warmup`` and ``frames``, ``wall_s`` (the
+        ``readback_included`` (``readback``), ``warmup`` and ``frames``, ``wall_s`` (the
         wall-clock seconds of the same frames, whatever the method), ``mode``, ``shader``
         ("fixed-function" or "GLSL 1.20"), ``width``, ``height``, ``triangles`` (submitted
         per frame), ``renderer``, ``version`` (``GL_RENDERER``, ``GL_VERSION``) and
-        ``timer_query`` (whether the context has it).
+        ``timer_query`` (whether the context has it); ``caveat`` (a sentence) where the
+        timer query is known to leave work out (llvmpipe), absent otherwise.
 
     Raises
     ------
@@ -121,6 +129,8 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
                         GL.glUseProgram(0)
                     else:
                         state.draw_objects(data, draws)
+                    if readback:
+                        framebuffer.read_rgba(W, H)
 
                 for k in range(warmup + frames):
                     t0 = time.perf_counter()
@@ -147,11 +157,15 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
     about = {
         "method": method,
         "frame": (f"glClear + camera/light state + every object drawn from vertex buffer objects ({shader}) "
-                  "+ glFinish; glReadPixels not included"),
-        "readback_included": False,
+                  + ("+ glReadPixels (RGBA float) + glFinish" if readback else "+ glFinish; glReadPixels not included")),
+        "readback_included": bool(readback),
         "warmup": warmup, "frames": frames, "wall_s": wall,
         "mode": mode, "shader": shader, "width": W, "height": H,
         "triangles": int(sum(len(o.mesh.faces) for o in scene.objects)),
         "renderer": gl["renderer"], "version": gl["version"], "timer_query": gl["timer_query"],
     }
+    if method == "GL_TIME_ELAPSED" and "llvmpipe" in gl["renderer"]:
+        about["caveat"] = ("llvmpipe's GL_TIME_ELAPSED spans only its rasteriser threads' work: vertex processing "
+                           "done on the calling thread during the draw (lighting, the vertex shader) is left out; "
+                           "wall_s holds the whole frames")
     return samples, about
