@@ -34,13 +34,14 @@ from reference import render as render_reference
 
 from .comparison import ComparisonSettings, SceneComparison
 from .metrics import METRICS, compared_mask, error_maps, metrics, silhouette
-from .timing import RUNS, environment, time_mode
+from .timing import environment, opengl_status, tied, time_mode, time_opengl
+from .work import work_counts
 
 __all__ = [
     "ComparisonSettings", "SceneComparison", "TESSELLATION", "ROW_ERRORS", "MIN_CONVERGED_SPP",
     "tessellated_objects", "with_tessellation", "default_levels", "tessellation_level", "evaluate_modes",
-    "tessellation_sweep", "parameter_sweep", "parse_range", "parse_sweep", "pareto_front", "equal_quality",
-    "coarse_level", "highlight_mask", "model_error", "path_tracer_curve", "crossover", "debiased_rmse",
+    "tessellation_sweep", "parameter_sweep", "parse_range", "parse_sweep", "cost_order", "pareto_front",
+    "equal_quality", "COST", "WORK", "coarse_level", "highlight_mask", "model_error", "path_tracer_curve", "crossover", "debiased_rmse",
     "compare_scene",
 ]
 
@@ -111,10 +112,16 @@ def _errors(m: dict, prefix: str = "") -> dict:
 
 
 def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] = lm.MODES,
-                   precision: str = "float32", samples: int = 1, runs: int = RUNS,
-                   regions: dict | None = None, keep_images: bool = False, flip: bool = True):
+                   precision: str = "float32", samples: int = 1, runs: int | None = None,
+                   regions: dict | None = None, keep_images: bool = False, flip: bool = True,
+                   opengl: bool = False):
     """Render, time and measure each mode against ``reference``.
 
+    Each row has the mode's work counts (:func:`compare.work.work_counts`), its time
+    (:func:`compare.timing.time_mode`: kernel, host and whole-call ms with their
+    intervals; ``runs`` fixes the number of warm calls instead of repeating to the
+    target) and, with ``opengl``, the same configuration's time in real OpenGL
+    (:func:`compare.timing.time_opengl`, where a context exists).
     ``regions``: optional named (H, W) masks (e.g. ``{"highlight": mask}``); each adds
     ``<name>_rmse``, ``<name>_de2000_mean`` and ``<name>_pixels`` over that region. Returns
     ``(rows, extras)``; with ``keep_images``, ``extras`` holds ``images`` (mode → (H, W, 3)
@@ -132,9 +139,12 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
         img = lm.resolve(vis, colour)
         m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
         row = {"scene": scene.name, "mode": mode, "level": tessellation_level(scene),
-               "triangles": len(vis.geometry.faces), "reference": ref.tier, "precision": precision,
-               "samples": samples, **timing, **_errors(m), "silhouette_pixels": sil["mismatch_pixels"],
-               "silhouette_share": sil["mismatch_share"], "object_edge_pixels": sil["object_mismatch_pixels"]}
+               "reference": ref.tier, "precision": precision, "samples": samples,
+               **work_counts(scene, vis, mode, precision), **timing, **_errors(m),
+               "silhouette_pixels": sil["mismatch_pixels"], "silhouette_share": sil["mismatch_share"],
+               "object_edge_pixels": sil["object_mismatch_pixels"]}
+        if opengl:
+            row.update(time_opengl(scene, mode) or {})
         for name, region in (regions or {}).items():
             sub = mask & region
             if sub.any():
@@ -221,29 +231,81 @@ def parameter_sweep(scene: lm.Scene, name: str, values: Iterable[float], modes: 
 
 # ---- Reading rows -------------------------------------------------------------------------
 
-def pareto_front(rows: Sequence[dict], cost: str = "shade_ms", error: str = "de2000_mean") -> list[dict]:
-    """The rows no other row beats in both cost and error (ties kept), cheapest first."""
-    ordered = sorted(rows, key=lambda r: (r[cost], r[error]))
-    front, best = [], math.inf
-    for r in ordered:
-        if r[error] < best or (front and r[error] == best and r[cost] == front[-1][cost]):
-            front.append(r)
-            best = min(best, r[error])
-    return front
+COST = "kernel_ms"
+"""The cost axis of the Pareto front and the equal-quality table: the technique's time."""
+
+WORK = ("flops_per_frame", "triangles")
+"""What breaks a tie of times, in order: the least work is the cheapest."""
+
+
+def _interval(row: dict, cost: str) -> list[float]:
+    ci = row.get(f"{cost}_ci")
+    return list(ci) if ci else [row[cost], row[cost]]
+
+
+def cost_order(a: dict, b: dict, cost: str = COST, work: Sequence[str] = WORK) -> int:
+    """−1 when ``a`` is cheaper than ``b``, 1 when ``b`` is, 0 when they cost the same.
+
+    By the median of ``cost`` when the two intervals (``<cost>_ci``) do not overlap; when
+    they do, the times are tied and the work decides (``work``, in order: flops per frame,
+    then triangles); 0 when that is equal too.
+    """
+    if not tied(_interval(a, cost), _interval(b, cost)):
+        return -1 if a[cost] < b[cost] else 1
+    for w in work:
+        x, y = a.get(w), b.get(w)
+        if x is not None and y is not None and x != y:
+            return -1 if x < y else 1
+    return 0
+
+
+def _label(r: dict) -> str:
+    return f"{r['mode']} {r['level']}" if r.get("level") is not None else str(r["mode"])
+
+
+def pareto_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_mean",
+                 work: Sequence[str] = WORK) -> list[dict]:
+    """The rows no other row dominates, cheapest first: copies, each with ``tied_with``
+    (the other front rows whose time interval overlaps its own).
+
+    ``a`` dominates ``b`` when it is at most as costly (:func:`cost_order` ≤ 0) and at
+    most as wrong, and better in one of the two: a difference of times inside their
+    intervals is no difference, and ties of time are broken by work.
+    """
+    def dominates(a, b):
+        c = cost_order(a, b, cost, work)
+        return c <= 0 and a[error] <= b[error] and (c < 0 or a[error] < b[error])
+
+    front = [r for r in rows if not any(dominates(o, r) for o in rows if o is not r)]
+    front = sorted(front, key=lambda r: (r[cost], r[error]))
+    return [{**r, "tied_with": [_label(o) for o in front if o is not r and tied(_interval(r, cost), _interval(o, cost))]}
+            for r in front]
 
 
 def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3), error: str = "de2000_mean",
-                  cost: str = "shade_ms") -> list[dict]:
+                  cost: str = COST, work: Sequence[str] = WORK) -> list[dict]:
     """For each mode and threshold, the cheapest row with ``error`` at most the threshold
-    (``None`` fields where no level reaches it)."""
+    (``None`` fields where no level reaches it).
+
+    Cheapest: of the rows whose time interval overlaps the fastest one's (tied with it),
+    the one with the least work (flops per frame, then triangles). ``tied_with`` lists the
+    other levels tied in time with the fastest.
+    """
     out = []
     for mode in dict.fromkeys(r["mode"] for r in rows):
         for t in thresholds:
             ok = [r for r in rows if r["mode"] == mode and r[error] is not None and r[error] <= t]
-            best = min(ok, key=lambda r: r[cost]) if ok else None
+            best, tied_with = None, []
+            if ok:
+                fastest = min(ok, key=lambda r: r[cost])
+                tied_rows = [r for r in ok if tied(_interval(r, cost), _interval(fastest, cost))]
+                best = min(tied_rows, key=lambda r: (*(r.get(w) or 0 for w in work), r[cost]))
+                tied_with = sorted(r["level"] for r in tied_rows if r is not best and r["level"] is not None)
             out.append({"mode": mode, "threshold": t, "error": error, "level": best and best["level"],
                         "triangles": best and best["triangles"], "cost": cost, cost: best and best[cost],
-                        "value": best and best[error]})
+                        f"{cost}_ci": best and _interval(best, cost),
+                        **{w: best and best.get(w) for w in work if w != "triangles"},
+                        "value": best and best[error], "tied_with": tied_with})
     return out
 
 
@@ -343,6 +405,13 @@ def crossover(curve: Sequence[dict], total_rows: Sequence[dict], error: str = "r
     return out
 
 
+_COST_KEYS = {"first_s", "kernel_ms", "kernel_ms_ci", "host_ms", "host_ms_ci", "shade_ms", "shade_ms_ci", "runs",
+              "capped", "launches", "frame_flops", "frame_ms", "frame_ms_ci", "opengl_ms", "opengl_ms_ci",
+              "opengl_runs", "opengl_capped", "opengl_clock"}
+"""Row keys of time: the modes against physics are the same configurations as against
+exact, so they take these from those rows instead of being timed again."""
+
+
 def _reference_summary(ref: Reference, **extra) -> dict:
     return {"tier": ref.tier, "integrator": ref.integrator, "spp": ref.spp, "samples": ref.samples,
             "seed": ref.seed, "seconds": ref.seconds, "cached": ref.cached,
@@ -434,7 +503,9 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
         exact = render_reference(scene, "exact", samples=k, progress=False)
         hl = highlight_mask(scene, exact)
         regions = {"highlight": hl} if hl.any() else {}
-        own, extras = evaluate_modes(scene, exact, settings.modes, samples=k, regions=regions, keep_images=True)
+        gl = settings.opengl and opengl_status()[0]
+        own, extras = evaluate_modes(scene, exact, settings.modes, samples=k, regions=regions, keep_images=True,
+                                     opengl=gl)
         level = tessellation_level(scene)
         comparison = SceneComparison(scene=_scene_summary(scene), settings=settings, level=level, modes=own,
                                      references=[_reference_summary(exact)], regions=regions)
@@ -445,9 +516,11 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
         # ---- Tessellation sweep ----
         if levels:
             rows = tessellation_sweep(scene, levels, settings.modes, reference=exact, regions=regions, samples=k,
-                                      progress=bar.update)
+                                      progress=bar.update, opengl=gl)
             comparison.sweep, comparison.pareto = rows, pareto_front(rows)
             comparison.equal_quality = equal_quality(rows)
+            if gl and all("opengl_ms" in r for r in rows):
+                comparison.pareto_opengl = pareto_front(rows, cost="opengl_ms")
             comparison.coarse_level = coarse_level(rows, level)
             if comparison.coarse_level is not None:
                 _, cx = evaluate_modes(with_tessellation(scene, comparison.coarse_level), exact, settings.modes,
@@ -471,7 +544,8 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
             comparison.add_image("physical", phys.image, kind="reference", tier="physical")
             bar.update(1)
             comparison.model_error = model_error(exact, phys, clamped)
-            comparison.totals, _ = evaluate_modes(scene, phys, settings.modes, samples=k, flip=False)
+            totals, _ = evaluate_modes(scene, phys, settings.modes, samples=k, flip=False, runs=1)
+            comparison.totals = [{**t, **{key: o[key] for key in o if key in _COST_KEYS}} for t, o in zip(totals, own)]
             for kind, values in error_maps(exact.image, phys.image, _compared(exact, phys), clamped=clamped,
                                            flip=False).items():
                 comparison.add_map(f"model:{kind}", values, image="exact", against="physical", kind=kind)

@@ -176,7 +176,7 @@ def cmd_report(args) -> int:
         sweeps = [parse_sweep(text) for text in args.sweep]
         settings = ComparisonSettings(tiers=tiers, modes=modes, levels=levels, sweeps=sweeps, quick=args.quick,
                                       stderr=args.stderr, max_spp=args.max_spp, samples=args.samples,
-                                      command=_command_line(args.argv))
+                                      command=_command_line(args.argv), opengl=not args.no_opengl)
     except ValueError as e:
         raise UsageError(str(e)) from None
     overrides = _parse_sets(args.set)
@@ -419,6 +419,8 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--stderr", type=float, metavar="E", help="physical reference's standard error (default: a "
                                                              "quarter of the model error)")
     q.add_argument("--max-spp", type=int, default=1024, metavar="N", help="physical reference's spp cap")
+    q.add_argument("--no-opengl", action="store_true", help="do not time the configurations in real OpenGL "
+                                                            "(default: where the gl extra and a GL context exist)")
     _scene_arguments(q)
     q.set_defaults(func=cmd_report)
 

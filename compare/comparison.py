@@ -47,7 +47,8 @@ class ComparisonSettings:
     :func:`compare.analysis.default_levels`). ``sweeps``: ``((name, (value, ...)), ...)``
     parameter sweeps. ``stderr``: the physical reference's target standard error (None: a
     quarter of the model error). ``samples``: k×k sample rays per pixel everywhere.
-    ``command``: the command line that reproduces it (shown on the page).
+    ``command``: the command line that reproduces it (shown on the page). ``opengl``:
+    also time each configuration in real OpenGL, where a context exists.
     """
 
     tiers: tuple = TIERS
@@ -59,6 +60,7 @@ class ComparisonSettings:
     max_spp: int = 1024
     samples: int = 1
     command: str = ""
+    opengl: bool = True
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
@@ -116,9 +118,11 @@ class SceneComparison:
         The scene's own tessellation level (None: nothing to tessellate).
     modes : list[dict]
         Each mode at the scene's own level against the exact tier.
-    sweep, pareto, equal_quality : list[dict]
-        The tessellation sweep's rows (against exact), its Pareto front (rows of
-        ``sweep``, cheapest first) and the cheapest configuration per mode and threshold.
+    sweep, pareto, pareto_opengl, equal_quality : list[dict]
+        The tessellation sweep's rows (against exact), its Pareto front against kernel
+        time and against OpenGL's time (copies of rows of ``sweep``, cheapest first, with
+        ``tied_with``), and the cheapest configuration per mode and threshold (ties of
+        time broken by work, :func:`compare.analysis.equal_quality`).
     coarse_level : int or None
         The level whose images teach most (:func:`compare.analysis.coarse_level`).
     references : list[dict]
@@ -152,6 +156,7 @@ class SceneComparison:
     modes: list
     sweep: list = field(default_factory=list)
     pareto: list = field(default_factory=list)
+    pareto_opengl: list = field(default_factory=list)
     equal_quality: list = field(default_factory=list)
     coarse_level: int | None = None
     references: list = field(default_factory=list)

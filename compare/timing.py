@@ -1,13 +1,26 @@
-"""Run time of the shading modes, measured as DESIGN.md section 5 asks.
+"""Run time, measured so that a difference is never noise (DESIGN.md section 5, "our time").
 
-The LLVM backend is asynchronous, so every measurement ends with ``dr.sync_thread()``.
-A mode's *shading* time is the median of several warm calls of
-:func:`localmodel.shade` on a kept visibility buffer (the kernels compiled, the Python
-trace still paid, as a user pays it); its *first-run* time is the first call (tracing plus
-compiling, or loading from Dr.Jit's kernel cache in ``~/.drjit``); *visibility* is the
-ray-casting pass (acceleration structure built included); a *frame* is visibility + warm
-shading, with the acceleration structure kept between frames as a GL program keeps its
-vertex buffers (its build is ``setup_s``). Times in seconds unless the key ends in ``_ms``.
+Every time is the **median of repeated warm measurements with a 95 % confidence
+interval** (:func:`median_ci`: order statistics, distribution-free). A measurement is
+repeated until the interval's half-width is at most :data:`TARGET_HALF_WIDTH` of the
+median (5 %), or until :data:`MAX_RUNS` runs or :data:`MAX_SECONDS` of measuring, which the
+row records (``capped``). Two times whose intervals overlap are **tied**
+(:func:`tied`).
+
+A mode's shading, on a kept visibility buffer (:func:`time_mode`), is split in two:
+
+- ``kernel_ms`` — the sum of the execution times of the call's launches (kernels,
+  memsets, host functions) as Dr.Jit's kernel history records them: the time the
+  technique's work takes on the device;
+- ``host_ms`` — the rest of the call's wall time (``shade_ms``): Python tracing, uploads
+  and launching, which do not depend on the technique.
+
+``first_s`` is the first call (tracing plus compiling, or loading from Dr.Jit's kernel
+cache in ``~/.drjit``); ``visibility_s`` the visibility pass of the buffer (rasterisation
+or ray casting) and ``setup_s`` its one-time setup (eye-space transform, acceleration
+structure), kept between frames as a GL program keeps its buffers; ``frame_ms`` =
+visibility + warm shading. The LLVM backend is asynchronous: every measurement ends with
+``dr.sync_thread()``. Times in seconds unless the key ends in ``_ms``.
 """
 
 from __future__ import annotations
@@ -16,42 +29,215 @@ import os
 import platform
 import statistics
 import time
+from collections.abc import Callable, Sequence
 
 import localmodel as lm
 from localmodel._platform import VARIANT, dr
 
-__all__ = ["time_mode", "environment", "cpu_count", "cpu_name", "RUNS"]
+__all__ = ["CONFIDENCE", "MAX_RUNS", "MAX_SECONDS", "MIN_RUNS", "TARGET_HALF_WIDTH", "cpu_count", "cpu_name",
+           "budget", "environment", "median_ci", "measure", "tied", "time_mode", "time_opengl", "TIMING_NOTE"]
 
-RUNS = 5
-"""Warm runs per measurement (the median is reported)."""
+CONFIDENCE = 0.95
+TARGET_HALF_WIDTH = 0.05
+"""Repeat until the interval's half-width is at most this share of the median."""
+MIN_RUNS = 10
+MAX_RUNS = 400
+MAX_SECONDS = 3.0
+"""The cap of one measurement: at most this many runs, or this many seconds measuring."""
+GL_FRAMES, GL_MAX_FRAMES, GL_MAX_SECONDS = 6, 30, 1.5
+"""OpenGL's frames are dearer (a software rasteriser's frame of 319k triangles takes a
+tenth of a second): at least 6 (the fewest a 95 % interval of a median needs), at most 30
+or 1.5 s."""
 
+TIMING_NOTE = (f"Times: the median of warm runs with its {CONFIDENCE:.0%} confidence interval (order statistics), "
+               f"repeated until the interval's half-width is ≤ {TARGET_HALF_WIDTH:.0%} of the median or "
+               f"{MAX_RUNS} runs / {MAX_SECONDS:g} s (then marked capped). kernel ms: the sum of the call's launches "
+               "as Dr.Jit's kernel history records them (the technique's work); host ms: the rest of the call "
+               "(Python tracing, uploads, launching); shade ms: the whole warm call; first run: tracing and "
+               "compiling (or Dr.Jit's kernel cache); frame = visibility + warm shading, setup (eye-space transform, "
+               "acceleration structure) kept between frames as GL keeps its vertex buffers. Rows whose intervals "
+               "overlap are tied; the cheapest of tied rows is the one with the least work (flops per frame, then "
+               "triangles).")
+
+
+# ---- Statistics --------------------------------------------------------------------------------
+
+def median_ci(samples: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+    """``(median, low, high)``: the sample median and a distribution-free confidence
+    interval for the population median from order statistics.
+
+    With n sorted samples x₍₁₎ ≤ … ≤ x₍ₙ₎, the interval is [x₍ₖ₎, x₍ₙ₋ₖ₊₁₎] with the
+    largest k such that P(B ≤ k − 1) ≤ (1 − confidence)/2, B ~ Binomial(n, ½); its coverage
+    is 1 − 2 P(B ≤ k − 1) ≥ ``confidence``. Fewer than 6 samples cannot reach 95 %: the
+    interval is then [min, max] (coverage 1 − 2^(1−n)).
+
+    References: Conover, W. J. (1999). Practical Nonparametric Statistics, 3rd ed., §3.2.
+
+    >>> median_ci([5.0, 1.0, 3.0, 2.0, 4.0, 6.0, 7.0, 8.0, 9.0, 10.0])
+    (5.5, 2.0, 9.0)
+    """
+    from scipy.stats import binom
+
+    xs = sorted(float(x) for x in samples)
+    n = len(xs)
+    if n == 0:
+        raise ValueError("median_ci: no samples")
+    med = statistics.median(xs)
+    alpha = (1.0 - confidence) / 2.0
+    k = 0
+    while k + 1 <= n // 2 and binom.cdf(k, n, 0.5) <= alpha:     # P(B <= k) = P(B <= (k+1) - 1)
+        k += 1
+    if k == 0:
+        return med, xs[0], xs[-1]
+    return med, xs[k - 1], xs[n - k]
+
+
+def _converged(samples: Sequence[float], min_runs: int = MIN_RUNS) -> bool:
+    if len(samples) < min_runs:
+        return False
+    med, lo, hi = median_ci(samples)
+    return max(med - lo, hi - med) <= TARGET_HALF_WIDTH * abs(med)
+
+
+def budget(default: float = MAX_SECONDS) -> float:
+    """Seconds one measurement may take: ``default``, or ``$SHADECMP_TIMING_BUDGET`` when
+    set (the test suite sets it low; the statistics stay the same, the cap comes sooner)."""
+    try:
+        return min(default, float(os.environ["SHADECMP_TIMING_BUDGET"]))
+    except (KeyError, ValueError):
+        return default
+
+
+def measure(run: Callable[[], dict], key: str, *, max_runs: int = MAX_RUNS, max_seconds: float | None = None,
+            min_runs: int = MIN_RUNS) -> tuple[list[dict], bool]:
+    """Call ``run()`` (it returns one measurement: a dict of times) until the median of
+    ``key`` over the calls has a tight interval, or the cap (``max_seconds``, default
+    :func:`budget`). Returns the measurements and whether the cap was reached first."""
+    max_seconds = budget() if max_seconds is None else max_seconds
+    out, t0 = [], time.perf_counter()
+    while True:
+        out.append(run())
+        if len(out) >= min_runs and _converged([m[key] for m in out]):
+            return out, False
+        if len(out) >= max_runs or time.perf_counter() - t0 > max_seconds:
+            return out, True
+
+
+def tied(a: Sequence[float] | None, b: Sequence[float] | None) -> bool:
+    """Whether two intervals ``[low, high]`` overlap (a difference inside the noise)."""
+    if a is None or b is None:
+        return True
+    return a[0] <= b[1] and b[0] <= a[1]
+
+
+def _summary(prefix: str, values: Sequence[float]) -> dict:
+    med, lo, hi = median_ci(values)
+    return {prefix: med, f"{prefix}_ci": [lo, hi]}
+
+
+# ---- The local model's time ----------------------------------------------------------------------
 
 def time_mode(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: str = "float32",
-              runs: int = RUNS) -> tuple[dict, object]:
+              runs: int | None = None) -> tuple[dict, object]:
     """Time :func:`localmodel.shade` for one mode; returns ``(timing, colour)``.
 
-    ``timing``: ``first_s`` (first call), ``shade_ms`` (median of ``runs`` warm calls),
-    ``shade_ms_min``, ``shade_ms_max``, ``runs``, ``visibility_s`` (the ray-casting pass
-    of ``vis``), ``setup_s`` (its eye-space transform and acceleration-structure build, 0
-    when kept from an earlier pass) and ``frame_ms`` (ray casting + warm shading). ``colour`` is the last call's result.
+    ``timing``: ``first_s``; ``kernel_ms``, ``host_ms``, ``shade_ms`` with their
+    ``*_ci`` intervals (module docstring); ``runs`` and ``capped``; ``launches`` (per
+    call) and ``frame_flops`` (Σ IR flops × lanes over the call's kernels,
+    :func:`compare.work.frame_flops`); ``visibility_s``, ``setup_s``, ``frame_ms`` and
+    ``frame_ms_ci``. ``runs``: a fixed number of warm calls instead of repeating to the
+    target (e.g. 1 for images only). ``colour`` is the last call's result.
     """
+    from .work import frame_flops
+
     t0 = time.perf_counter()
     colour = lm.shade(scene, vis, mode, precision)
     dr.eval(colour)
     dr.sync_thread()
     first = time.perf_counter() - t0
-    warm = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        colour = lm.shade(scene, vis, mode, precision)
-        dr.eval(colour)
-        dr.sync_thread()
-        warm.append(time.perf_counter() - t0)
-    med = statistics.median(warm) * 1e3
-    return {"first_s": first, "shade_ms": med, "shade_ms_min": min(warm) * 1e3, "shade_ms_max": max(warm) * 1e3,
-            "runs": runs, "visibility_s": vis.seconds, "setup_s": vis.setup_seconds,
-            "frame_ms": vis.seconds * 1e3 + med}, colour
+    facts = {}
 
+    def run() -> dict:
+        nonlocal colour
+        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+            dr.kernel_history()                          # clear
+            t0 = time.perf_counter()
+            colour = lm.shade(scene, vis, mode, precision)
+            dr.eval(colour)
+            dr.sync_thread()
+            wall = time.perf_counter() - t0
+            history = dr.kernel_history()
+        kernel = sum(k.get("execution_time", 0.0) for k in history) * 1e-3      # ms → s
+        if not facts:
+            facts.update(launches=len(history), frame_flops=frame_flops(history))
+        return {"kernel": kernel * 1e3, "wall": wall * 1e3, "host": max(wall - kernel, 0.0) * 1e3}
+
+    if runs is None:
+        samples, capped = measure(run, "kernel")
+    else:
+        samples, capped = [run() for _ in range(max(1, runs))], False
+    out = {"first_s": first, **_summary("kernel_ms", [s["kernel"] for s in samples]),
+           **_summary("host_ms", [s["host"] for s in samples]), **_summary("shade_ms", [s["wall"] for s in samples]),
+           "runs": len(samples), "capped": capped, **facts,
+           "visibility_s": vis.seconds, "setup_s": vis.setup_seconds}
+    out["frame_ms"] = vis.seconds * 1e3 + out["shade_ms"]
+    out["frame_ms_ci"] = [vis.seconds * 1e3 + x for x in out["shade_ms_ci"]]
+    return out, colour
+
+
+# ---- OpenGL's time --------------------------------------------------------------------------------
+
+def time_opengl(scene: lm.Scene, mode: str) -> dict | None:
+    """The same configuration's frame time in real OpenGL (:func:`compare.opengl.time_frames`),
+    with the same statistics: ``opengl_ms``, ``opengl_ms_ci``, ``opengl_runs``,
+    ``opengl_capped``, ``opengl_clock``. None when there is no GL context (the reason is
+    :func:`opengl_status`'s) or the mode has no GL counterpart in this scene.
+
+    The clock is ``glFinish`` wall time on a software rasteriser (llvmpipe): its
+    ``GL_TIME_ELAPSED`` query spans only the rasteriser threads and leaves out the vertex
+    stage (fixed-function lighting, the vertex shader), so it would understate GL's frame
+    (``compare/opengl/timing.py``); elsewhere the timer query where the context has one.
+    """
+    ok, _ = opengl_status()
+    if not ok:
+        return None
+    from . import opengl
+
+    software = "llvmpipe" in opengl.info()["renderer"].lower() or "softpipe" in opengl.info()["renderer"].lower()
+    method = "glFinish wall time" if software else "auto"
+    t0 = time.perf_counter()
+    try:
+        frames, about = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=1, method=method)
+    except (ValueError, RuntimeError):        # a configuration GL cannot draw (e.g. beyond GL_MAX_LIGHTS)
+        return None
+    samples = [s * 1e3 for s in frames]
+    converged = lambda: _converged(samples, GL_FRAMES)  # noqa: E731
+    while not converged() and len(samples) < GL_MAX_FRAMES and time.perf_counter() - t0 < budget(GL_MAX_SECONDS):
+        more, _ = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=0, method=method)
+        samples += [s * 1e3 for s in more]
+    med, lo, hi = median_ci(samples)
+    return {"opengl_ms": med, "opengl_ms_ci": [lo, hi], "opengl_runs": len(samples),
+            "opengl_capped": not converged(), "opengl_clock": about["method"]}
+
+
+_GL_STATUS: list = []
+
+
+def opengl_status() -> tuple[bool, str]:
+    """``(available, one line)``: whether OpenGL's own time can be measured here (the
+    ``gl`` extra, PyOpenGL, and an EGL context), and what it runs on or why not."""
+    if not _GL_STATUS:
+        try:
+            from . import opengl
+        except ImportError as e:
+            _GL_STATUS.append((False, f"no OpenGL time: {e} (pip install \"shadecmp[gl]\")"))
+        else:
+            ok, why = opengl.available()
+            _GL_STATUS.append((True, f"OpenGL: {opengl.describe()}") if ok else (False, f"no OpenGL time: {why}"))
+    return _GL_STATUS[0]
+
+
+# ---- The machine ---------------------------------------------------------------------------------
 
 def cpu_name() -> str:
     """The processor's model name (``/proc/cpuinfo``, else ``platform``)."""
@@ -76,9 +262,9 @@ def environment() -> dict:
     import mitsuba
     import numpy
 
-    cores = cpu_count()
     backend = ("CUDA" if VARIANT.startswith("cuda") else "LLVM (CPU)") + f", Mitsuba variant {VARIANT}"
-    return {"hardware": f"{cpu_name()}, {cores} cores, {platform.system()} {platform.machine()}",
-            "backend": backend,
+    gl_ok, gl_line = opengl_status()
+    return {"hardware": f"{cpu_name()}, {cpu_count()} cores, {platform.system()} {platform.machine()}",
+            "backend": backend, "opengl": gl_line,
             "versions": {"shadecmp": lm.__version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
                          "numpy": numpy.__version__, "python": platform.python_version()}}

@@ -19,6 +19,9 @@ def reference_cache_in_a_temporary_folder(tmp_path_factory):
     folder = tmp_path_factory.mktemp("reference-cache")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("SHADECMP_CACHE", str(folder))
+        # Timings in the tests need their statistics, not their precision: each measurement
+        # stops after a tenth of a second (compare.timing.budget), for subprocesses too.
+        mp.setenv("SHADECMP_TIMING_BUDGET", "0.1")
         yield str(folder)
 
 

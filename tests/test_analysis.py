@@ -69,19 +69,19 @@ def test_parse_sweep_refuses_bad_text(bad):
 
 
 def test_pareto_front_and_equal_quality_on_hand_made_rows():
-    rows = [{"mode": "flat", "level": 8, "triangles": 1, "shade_ms": 1.0, "de2000_mean": 5.0},
-            {"mode": "flat", "level": 64, "triangles": 2, "shade_ms": 3.0, "de2000_mean": 2.0},
-            {"mode": "gouraud", "level": 8, "triangles": 1, "shade_ms": 1.5, "de2000_mean": 3.0},
-            {"mode": "gouraud", "level": 64, "triangles": 2, "shade_ms": 2.5, "de2000_mean": 0.8},
-            {"mode": "phong", "level": 8, "triangles": 1, "shade_ms": 2.0, "de2000_mean": 0.9},
-            {"mode": "phong", "level": 64, "triangles": 2, "shade_ms": 4.0, "de2000_mean": 0.1}]
+    rows = [{"mode": "flat", "level": 8, "triangles": 1, "kernel_ms": 1.0, "de2000_mean": 5.0},
+            {"mode": "flat", "level": 64, "triangles": 2, "kernel_ms": 3.0, "de2000_mean": 2.0},
+            {"mode": "gouraud", "level": 8, "triangles": 1, "kernel_ms": 1.5, "de2000_mean": 3.0},
+            {"mode": "gouraud", "level": 64, "triangles": 2, "kernel_ms": 2.5, "de2000_mean": 0.8},
+            {"mode": "phong", "level": 8, "triangles": 1, "kernel_ms": 2.0, "de2000_mean": 0.9},
+            {"mode": "phong", "level": 64, "triangles": 2, "kernel_ms": 4.0, "de2000_mean": 0.1}]
     front = study.pareto_front(rows)
     assert [(r["mode"], r["level"]) for r in front] == [("flat", 8), ("gouraud", 8), ("phong", 8),
                                                         ("gouraud", 64), ("phong", 64)]
     eq = {(e["mode"], e["threshold"]): e for e in study.equal_quality(rows)}
     assert eq["flat", 1.0]["level"] is None and eq["flat", 2.3]["level"] == 64
     assert eq["gouraud", 1.0]["level"] == 64 and eq["phong", 1.0]["level"] == 8
-    assert eq["phong", 1.0]["shade_ms"] == 2.0
+    assert eq["phong", 1.0]["kernel_ms"] == 2.0
 
 
 def test_crossover_interpolates_log_log():

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..comparison import SceneComparison, StudyComparison
 from ..metrics import JND_CIEDE2000, METRICS, metric_label
+from ..timing import TIMING_NOTE, tied
 from .html import format_cell
 
 __all__ = ["MODE_LABELS", "TIER_LABELS", "Column", "table", "mode_label", "level_label", "image_label",
@@ -79,35 +80,105 @@ def _metric(key: str, title: str | None = None) -> Column:
     return Column(title or metric_label(key), key, _better(key))
 
 
-MODE_COLUMNS = (
-    Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"), Column("triangles", "triangles"),
-    Column("shade ms (warm)", "shade_ms", "min"), Column("first run s", "first_s"),
-    Column("frame ms", "frame_ms", "min"), Column("setup s", "setup_s"),
+def _interval_text(ci) -> str:
+    return f"[{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
+def time_cell(row: dict, key: str):
+    """A time as its median with the interval beside it (a cell), or None."""
+    if row.get(key) is None:
+        return None
+    ci = row.get(f"{key}_ci")
+    suffix = _interval_text(ci) if ci else None
+    if row.get("capped" if key != "opengl_ms" else "opengl_capped"):
+        suffix = (suffix or "") + " capped"
+    return {"value": row[key], "suffix": suffix,
+            "title": "median [95 % confidence interval]" + (" (the run cap was reached first)"
+                                                           if row.get("capped") else "")}
+
+
+def _time(title: str, key: str) -> Column:
+    return Column(title, lambda r, key=key: time_cell(r, key))
+
+
+ERROR_COLUMNS = (
+    Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"),
     _metric("rmse", "RMSE"), _metric("de2000_mean"), _metric("de2000_p95", "p95 ΔE00"),
     _metric("de2000_above_jnd"), _metric("flip_mean", "FLIP"), _metric("ssim"),
     Column("silhouette px", "silhouette_pixels"), Column("object edge px", "object_edge_pixels"),
 )
 
-TIMING_NOTE = ("Time: warm shading (median of 5, synchronised); first run includes tracing and compiling (or "
-               "Dr.Jit's kernel cache); frame = ray casting + warm shading with the acceleration structure kept "
-               "(as GL keeps its vertex buffers); setup = eye-space transform + its build. Highlight: pixels where "
-               "the exact specular term is ≥ 25 % of its maximum. Silhouette pixels are counted apart.")
+COST_COLUMNS = (
+    Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"), Column("triangles", "triangles"),
+    Column("covering", "triangles_covering"), Column("vertices lit", "vertices_lit"),
+    Column("fragments lit", "fragments_lit"), Column("light evaluations", "light_evaluations"),
+    Column("interpolated / fragment", "interpolated_per_fragment"),
+    Column("flops / evaluation", "flops_per_evaluation"), Column("flops / frame", "flops_per_frame"),
+    _time("kernel ms", "kernel_ms"), _time("host ms", "host_ms"), _time("OpenGL ms", "opengl_ms"),
+    Column("first run s", "first_s"), Column("frame ms", "frame_ms"), Column("runs", "runs"),
+)
+
+SWEEP_COLUMNS = (
+    Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"), Column("triangles", "triangles"),
+    Column("light evaluations", "light_evaluations"), Column("flops / frame", "flops_per_frame"),
+    _time("kernel ms", "kernel_ms"), _time("host ms", "host_ms"), _time("OpenGL ms", "opengl_ms"),
+    _metric("rmse", "RMSE"), _metric("de2000_mean"), _metric("de2000_p95", "p95 ΔE00"),
+    Column("silhouette px", "silhouette_pixels"),
+)
+
+ERROR_NOTE = ("Highlight: pixels where the exact specular term is ≥ 25 % of its maximum. Silhouette pixels are "
+              "counted apart.")
+WORK_NOTE = ("Work (machine-independent): triangles submitted and covering a sample, vertices and fragments lit, "
+             "light evaluations (lit points × lights: vertices for flat and Gouraud, fragments for Phong), floats "
+             "interpolated per fragment, and the lighting kernel's IR floating-point operations per evaluation and "
+             "per frame (light evaluations × flops per evaluation).")
+
+
+def _regions(rows) -> list[str]:
+    return sorted({k[:-len("_de2000_mean")] for r in rows for k in r
+                   if k.endswith("_de2000_mean") and k != "de2000_mean"})
+
+
+def _present(columns, rows) -> list[Column]:
+    """The columns some row has a value for (no OpenGL column without GL times)."""
+    return [c for c in columns if any(c.cell(r) is not None for r in rows)]
 
 
 def _mode_table(rows: Sequence[dict], title: str, note: str | None = None, mark_best: bool = True) -> dict:
-    regions = sorted({k[:-len("_de2000_mean")] for r in rows for k in r
-                      if k.endswith("_de2000_mean") and k != "de2000_mean"})
-    columns = [*MODE_COLUMNS, *(_metric(f"{g}_de2000_mean", f"{g} ΔE00") for g in regions)]
-    return table(title, columns, rows, note, mark_best)
+    columns = [*ERROR_COLUMNS, *(_metric(f"{g}_de2000_mean", f"{g} ΔE00") for g in _regions(rows))]
+    return table(title, _present(columns, rows), rows, note, mark_best)
+
+
+def _cost_table(rows: Sequence[dict], title: str, note: str | None = None) -> dict:
+    return table(title, _present(COST_COLUMNS, rows), rows, note, mark_best=False)
+
+
+def _sweep_table(rows: Sequence[dict], title: str) -> dict:
+    columns = [*SWEEP_COLUMNS, *(_metric(f"{g}_de2000_mean", f"{g} ΔE00") for g in _regions(rows))]
+    return table(title, _present(columns, rows), rows, mark_best=False)
 
 
 def _equal_quality_table(eq: Sequence[dict], title: str, error: str = "de2000_mean") -> dict:
-    cost = eq[0]["cost"] if eq else "shade_ms"
+    cost = eq[0]["cost"] if eq else "kernel_ms"
     return table(title, [Column("mode", lambda e: mode_label(e["mode"])),
                          Column(f"{metric_label(error)} at most", "threshold"),
                          Column("level", lambda e: e["level"] if e["level"] is not None else "not reached"),
-                         Column("triangles", "triangles"), Column("shade ms", cost, "min"),
-                         Column(metric_label(error), "value")], eq)
+                         Column("triangles", "triangles"), Column("flops / frame", "flops_per_frame"),
+                         _time(cost.replace("_ms", " ms").replace("kernel", "kernel"), cost),
+                         Column("tied in time with levels", lambda e: ", ".join(map(str, e["tied_with"])) or "—"),
+                         Column(metric_label(error), "value")], eq, mark_best=False,
+                 note="Cheapest: of the levels whose time interval overlaps the fastest one's, the one with the least "
+                      "work (flops per frame, then triangles).")
+
+
+def _pareto_table(front: Sequence[dict], title: str, cost: str = "kernel_ms", error: str = "de2000_mean") -> dict:
+    return table(title, [Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"),
+                         Column("triangles", "triangles"), Column("flops / frame", "flops_per_frame"),
+                         _time(cost.replace("_", " "), cost),
+                         Column("tied in time with", lambda r: ", ".join(r.get("tied_with", [])) or "—"),
+                         Column(metric_label(error), error)], front, mark_best=False,
+                 note="A row is on the front when no other row is at most as costly and at most as wrong, better in "
+                      "one: times whose intervals overlap are no difference, and their tie is broken by work.")
 
 
 # ---- Sentences -------------------------------------------------------------------------------
@@ -144,24 +215,64 @@ def _highlight_sentences(c: SceneComparison) -> list[str]:
     return out
 
 
+def _ms(row: dict, key: str = "kernel_ms") -> str:
+    ci = row.get(f"{key}_ci")
+    return f"{_fmt(row[key])} ms" + (f" {_interval_text(ci)}" if ci else "")
+
+
+def _ties(rows: Sequence[dict], key: str = "kernel_ms") -> list[str]:
+    """Groups of rows whose intervals overlap, as "A and B" texts."""
+    out = []
+    for i, a in enumerate(rows):
+        for b in rows[i + 1:]:
+            if tied(a.get(f"{key}_ci"), b.get(f"{key}_ci")):
+                out.append(f"{_what(a)} and {_what(b)}")
+    return out
+
+
+def _what(r: dict) -> str:
+    return f"{mode_label(r['mode'])}" + (f" {level_label(r['level'])}" if r.get("level") else "")
+
+
 def summary(c: SceneComparison) -> list[str]:
-    """The summary's sentences: most accurate mode, cheapest configuration per quality, the
-    highlight, the model error's share and the equal-time crossover."""
+    """The summary's sentences: most accurate mode, the costs (ties said as ties), the
+    cheapest configuration per quality, the highlight, the model error's share, the
+    equal-time crossover. No sentence claims a difference of time inside the intervals."""
+    from ..analysis import cost_order
+
     s = []
     ranked = sorted(c.modes, key=lambda r: r["de2000_mean"])
     at = f" at the scene's tessellation ({level_label(c.level)})" if c.level else ""
-    s.append(f"Shading error{at}: " + ", ".join(
-        f"{mode_label(r['mode'])} mean ΔE00 {_fmt(r['de2000_mean'])} in {_fmt(r['shade_ms'])} ms" for r in ranked)
-        + f"; {mode_label(ranked[0]['mode'])} is the most accurate.")
+    s.append(f"Shading error{at}: " + ", ".join(f"{mode_label(r['mode'])} mean ΔE00 {_fmt(r['de2000_mean'])}"
+                                                for r in ranked)
+             + f"; {mode_label(ranked[0]['mode'])} is the most accurate.")
+    if all(r.get("kernel_ms") is not None for r in c.modes):
+        text = "Kernel time per frame (median [95 % CI]): " + ", ".join(
+            f"{mode_label(r['mode'])} {_ms(r)}" for r in c.modes)
+        ties = _ties(c.modes)
+        text += ("; tied within their intervals: " + "; ".join(ties)) if ties else "; no two are tied"
+        s.append(text + ".")
     cheapest = {e["mode"]: e for e in c.equal_quality if e["threshold"] == 1.0 and e["level"] is not None}
     if cheapest:
-        win = min(cheapest.values(), key=lambda e: e[e["cost"]])
-        s.append(f"Per ms: the cheapest configuration reaching mean ΔE00 ≤ 1 is {mode_label(win['mode'])} at "
-                 f"{level_label(win['level'])} ({_fmt(win[win['cost']])} ms warm)"
-                 + "".join(f"; {mode_label(m)} needs {level_label(e['level'])} ({_fmt(e[e['cost']])} ms)"
-                           for m, e in cheapest.items() if m != win["mode"])
-                 + "".join(f"; {mode_label(r['mode'])} never does in the levels tried" for r in c.modes
-                           if r["mode"] not in cheapest) + ".")
+        order = sorted(cheapest.values(), key=lambda e: (e["kernel_ms"], e.get("flops_per_frame") or 0))
+        win = order[0]
+        for e in order[1:]:
+            if cost_order(e, win) < 0:
+                win = e
+        rest = [e for e in cheapest.values() if e is not win]
+        tied_modes = [e for e in rest if tied(e.get("kernel_ms_ci"), win.get("kernel_ms_ci"))]
+        text = (f"Equal quality: the cheapest configuration reaching mean ΔE00 ≤ 1 is {mode_label(win['mode'])} at "
+                f"{level_label(win['level'])} ({_ms(win)}")
+        text += ", less work than the configurations tied with it in time)" if tied_modes else ")"
+        text += "".join(f"; {mode_label(e['mode'])} needs {level_label(e['level'])} ({_ms(e)}"
+                        + (", tied in time" if e in tied_modes else "") + ")" for e in rest)
+        text += "".join(f"; {mode_label(r['mode'])} never does in the levels tried" for r in c.modes
+                        if r["mode"] not in cheapest)
+        s.append(text + ".")
+    if any(r.get("opengl_ms") is not None for r in c.modes):
+        s.append("In real OpenGL the same frames take " + ", ".join(
+            f"{mode_label(r['mode'])} {_ms(r, 'opengl_ms')}" for r in c.modes if r.get("opengl_ms") is not None)
+            + f" ({c.environment.get('opengl', 'OpenGL')}; {c.modes[0].get('opengl_clock', 'wall time')}).")
     s += _highlight_sentences(c)
     if c.model_error is not None and c.totals:
         model = c.model_error["rmse"]
@@ -259,10 +370,27 @@ def _figures(c: SceneComparison) -> list[dict]:
                          "plot": "error_vs_tessellation",
                          "args": {"rows": c.sweep, "metric": "highlight_de2000_mean",
                                   "title": "mean ΔE00 at the highlight"}})
-        figs.append({"file": "time.png", "title": "Shading error against time, with the Pareto front",
-                     "caption": None, "plot": "error_vs_time",
-                     "args": {"rows": c.sweep, "metric": "de2000_mean", "front": c.pareto,
-                              "title": "labels: tessellation level"}})
+        figs.append({"file": "time.png", "title": "Shading error against kernel time, with the Pareto front",
+                     "caption": "Bars: the 95 % confidence interval of each time; a front of tied times is ordered "
+                                "by work.", "plot": "error_vs_time",
+                     "args": {"rows": c.sweep, "metric": "de2000_mean", "front": c.pareto, "cost": "kernel_ms",
+                              "title": "labels: tessellation level", "xlabel": "kernel time per frame (ms)"}})
+        from ..analysis import pareto_front
+
+        figs.append({"file": "work.png", "title": "Shading error against work, with the Pareto front",
+                     "caption": "Work: light evaluations × the lighting kernel's IR flops per evaluation; "
+                                "machine-independent.", "plot": "error_vs_time",
+                     "args": {"rows": c.sweep, "metric": "de2000_mean", "cost": "flops_per_frame",
+                              "front": pareto_front(c.sweep, cost="flops_per_frame"),
+                              "title": "labels: tessellation level", "xlabel": "lighting flops per frame"}})
+        if c.pareto_opengl:
+            figs.append({"file": "opengl.png", "title": "Shading error against OpenGL's frame time",
+                         "caption": f"{c.environment.get('opengl', 'OpenGL')}: the same configurations, timed in real "
+                                    "OpenGL (fixed function for flat and Gouraud, GLSL for Phong).",
+                         "plot": "error_vs_time",
+                         "args": {"rows": c.sweep, "metric": "de2000_mean", "cost": "opengl_ms",
+                                  "front": c.pareto_opengl, "title": "labels: tessellation level",
+                                  "xlabel": "OpenGL frame time (ms)"}})
     if c.totals and c.path_tracer:
         from ..analysis import debiased_rmse
 
@@ -339,11 +467,17 @@ def scene_page(c: SceneComparison) -> tuple[dict, list[dict], list[dict]]:
     """``(report, figures, maps)``: the page's data for :func:`compare.report.html.write_report`
     (figure and map files named, not yet drawn), the figures and the error maps to draw."""
     figures, maps = _figures(c), _maps(c)
-    tables = [_mode_table(c.modes, "Shading error against the exact tier, at the scene's tessellation", TIMING_NOTE)]
+    tables = [_mode_table(c.modes, "Shading error against the exact tier, at the scene's tessellation", ERROR_NOTE),
+              _cost_table(c.modes, "Cost of each mode at the scene's tessellation: work, and time with intervals",
+                          f"{WORK_NOTE} {TIMING_NOTE}")]
     if c.sweep:
         tables.append(_equal_quality_table(c.equal_quality,
                                            "Equal quality: the cheapest configuration reaching a mean ΔE00"))
-        tables.append(_mode_table(c.sweep, "Tessellation sweep against the exact tier", mark_best=False))
+        tables.append(_pareto_table(c.pareto, "Pareto front: error against kernel time (ties of time broken by work)"))
+        if c.pareto_opengl:
+            tables.append(_pareto_table(c.pareto_opengl, "Pareto front: error against OpenGL's frame time",
+                                        cost="opengl_ms"))
+        tables.append(_sweep_table(c.sweep, "Tessellation sweep against the exact tier: work, time and error"))
     if c.model_error is not None:
         tables += _physics_tables(c)
     for sweep in c.parameter_sweeps:
@@ -351,7 +485,7 @@ def scene_page(c: SceneComparison) -> tuple[dict, list[dict], list[dict]]:
         tables.append(table(f"Sweep of ${name} (against the exact tier at each value)",
                             [Column(name, "value"), Column("mode", lambda r: mode_label(r["mode"])),
                              Column("mean ΔE00", "de2000_mean"), Column("RMSE", "rmse"),
-                             Column("shade ms", "shade_ms")], sweep["rows"], mark_best=False))
+                             _time("kernel ms", "kernel_ms")], sweep["rows"], mark_best=False))
     if c.stability:
         tables += _stability_tables(c.stability)
     report = {"title": f"shadecmp: {c.name}", "subtitle": c.scene.get("description", ""), "summary": summary(c),
@@ -461,21 +595,32 @@ def study_page(s: StudyComparison) -> tuple[dict, list[dict]]:
         groups = sc["groups"]
         for gi, g in enumerate(groups):
             agg, timing = g["rows"], g["timing"]
-            caption = f"Error averaged over the grid against the median warm shading time, {ptier} reference. " \
-                      f"Timings: {timing}."
+            caption = f"Error averaged over the grid against the kernel time (median over the grid, the interval " \
+                      f"that holds every point's), {ptier} reference. Timings: {timing}."
             if len(groups) > 1:
                 caption += (f" This scene's results were timed on {len(groups)} machine/variant combinations; each "
                             "has its own plot, as their times are not comparable.")
             figure(f"time-{_slug(label)}-{gi}.png", f"{label}: error against time with the Pareto front"
                    + (f" ({timing})" if len(groups) > 1 else ""), "error_vs_time", caption, rows=agg, metric=primary,
-                   front=g["pareto"], title=f"{label}: timed with {timing}\nlabels: tessellation level")
+                   front=g["pareto"], cost="kernel_ms", xlabel="kernel time per frame (ms)",
+                   title=f"{label}: timed with {timing}\nlabels: tessellation level")
+            if gi == 0:
+                from ..analysis import pareto_front
+
+                figure(f"work-{_slug(label)}.png", f"{label}: error against work with the Pareto front",
+                       "error_vs_time", "Work: light evaluations × IR flops per evaluation (machine-independent).",
+                       rows=agg, metric=primary, front=pareto_front(agg, cost="flops_per_frame", error=primary),
+                       cost="flops_per_frame", xlabel="lighting flops per frame",
+                       title=f"{label}: labels: tessellation level")
             points = agg[0]["points"]
             report["tables"].append(table(
                 f"{label}: Pareto front ({metric_label(primary)} averaged over {points} grid point"
                 f"{'s' if points > 1 else ''}, {ptier} reference; timed with {timing})",
                 [Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"),
-                 Column("triangles", "triangles"), Column("shade ms (median)", "shade_ms", "min"),
-                 Column(primary, primary, "min")], g["pareto"]))
+                 Column("triangles", "triangles"), Column("flops / frame", "flops_per_frame"),
+                 _time("kernel ms (median over the grid)", "kernel_ms"),
+                 Column("tied in time with", lambda r: ", ".join(r.get("tied_with", [])) or "—"),
+                 Column(primary, primary)], g["pareto"], mark_best=False))
             if s.thresholds:
                 report["tables"].append(_equal_quality_table(
                     g["equal_quality"], f"{label}: equal quality, the cheapest level whose {primary} averaged over the "
@@ -485,7 +630,7 @@ def study_page(s: StudyComparison) -> tuple[dict, list[dict]]:
                 report["summary"].append(
                     f"{label}: the most accurate configuration, averaged over the grid, is {mode_label(best['mode'])}"
                     + (f" at level {best['level']}" if best["level"] is not None else "")
-                    + f" ({primary} {_fmt(best[primary])} against {ptier}, {_fmt(best['shade_ms'])} ms).")
+                    + f" ({primary} {_fmt(best[primary])} against {ptier}, kernel {_ms(best)}).")
         if sc["model_error"]:
             pnames = [n for n, _ in sc["grid"]]
             report["tables"].append(table(
@@ -500,7 +645,8 @@ def study_page(s: StudyComparison) -> tuple[dict, list[dict]]:
         report["tables"].append(table(
             "Every evaluation",
             [Column("scene", "scene"), *params, Column("tier", "tier"), Column("mode", "mode"), Column("level", "level"),
-             *(Column(m, m) for m in s.metrics), Column("shade ms", "shade_ms"),
+             *(Column(m, m) for m in s.metrics), Column("flops / frame", "flops_per_frame"),
+             _time("kernel ms", "kernel_ms"),
              Column("status", lambda r: r["status"] if r["status"] == "done" else f"failed: {r['error']}")],
             rows, note="Also in results.csv, with every column.", mark_best=False))
     if s.failures:

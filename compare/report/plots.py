@@ -118,13 +118,19 @@ def error_vs_tessellation(rows: Sequence[dict], path: str, metric: str = "de2000
 def error_vs_time(rows: Sequence[dict], path: str, metric: str = "de2000_mean", cost: str = "shade_ms",
                   front: Sequence[dict] | None = None, curve: Sequence[dict] | None = None,
                   title: str = "", xlabel: str | None = None) -> str:
-    """Log-log: the metric against run time per configuration (labelled with its level),
-    the Pareto front as a step line, and optionally the path tracer's own curve."""
+    """Log-log: the metric against a cost per configuration (labelled with its level; a
+    time's 95 % interval, ``<cost>_ci``, as a horizontal bar), the Pareto front as a step
+    line, and optionally the path tracer's own curve."""
     fig, ax = _figure(6.4, 4.4)
     for mode in _modes(rows):
         pts = [r for r in _positive(rows, cost, metric) if r["mode"] == mode]
         ax.scatter([r[cost] for r in pts], [r[metric] for r in pts], marker=MARKERS.get(mode, "o"),
                    color=COLOURS.get(mode), label=mode, zorder=3)
+        bars = [r for r in pts if r.get(f"{cost}_ci")]
+        if bars:                                        # the interval of each time
+            ax.errorbar([r[cost] for r in bars], [r[metric] for r in bars], fmt="none", ecolor=COLOURS.get(mode),
+                        alpha=0.6, lw=0.8, zorder=2,
+                        xerr=[[r[cost] - r[f"{cost}_ci"][0] for r in bars], [r[f"{cost}_ci"][1] - r[cost] for r in bars]])
         for r in pts:
             if r.get("level") is not None:
                 ax.annotate(str(r["level"]), (r[cost], r[metric]), fontsize=6.5, color="#555",
@@ -142,7 +148,7 @@ def error_vs_time(rows: Sequence[dict], path: str, metric: str = "de2000_mean", 
                                 xytext=(3, -8), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel(xlabel or ("shading time per frame, warm (ms)" if cost == "shade_ms" else "frame time (ms)"))
+    ax.set_xlabel(xlabel or cost)
     ax.set_ylabel(metric_label(metric))
     ax.set_title(title, fontsize=10)
     ax.grid(True, which="both", alpha=0.25)

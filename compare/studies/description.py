@@ -13,7 +13,9 @@ The study file (TOML; every field but ``scenes`` optional)::
                                            # 2.3] for de2000_*, none otherwise)
     precision = "float32"                  # or "float64"
     samples = 1                            # k×k sample rays per pixel everywhere
-    runs = 5                               # warm timing runs per evaluation (median reported)
+    runs = 10                              # a fixed number of warm timing runs per evaluation (default:
+                                           # repeated until the 95 % interval is within 5 %, compare.timing)
+    opengl = true                          # also time each evaluation in real OpenGL, where a context exists
 
     [reference]                            # the physical tier's quality (the exact tier has none)
     spp = 64                               # exactly this many paths per sample ray, or
@@ -66,7 +68,7 @@ __all__ = ["MATERIAL_FIELDS", "Study", "StudyError", "StudyScene", "load_study",
 
 MATERIAL_FIELDS = ("shininess", "ambient", "diffuse", "specular", "emission")
 _TOP_KEYS = ["name", "description", "modes", "tiers", "tessellation", "metrics", "thresholds", "precision",
-             "samples", "runs", "reference", "grid", "scenes"]
+             "samples", "runs", "opengl", "reference", "grid", "scenes"]
 _SCENE_KEYS = ["scene", "label", "set", "edit", "grid", "modes", "tiers", "tessellation"]
 _REFERENCE_KEYS = ["spp", "stderr", "max_spp", "min_spp", "seed"]
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
@@ -130,8 +132,9 @@ class Study:
     thresholds: tuple
     precision: str
     samples: int
-    runs: int
+    runs: int | None
     quality: Mapping
+    opengl: bool = True
 
     @property
     def flip(self) -> bool:
@@ -142,7 +145,7 @@ class Study:
         """The study as plain data (the results sidecar records it)."""
         return {"name": self.name, "description": self.description, "source": self.source,
                 "metrics": list(self.metrics), "thresholds": list(self.thresholds), "precision": self.precision,
-                "samples": self.samples, "runs": self.runs, "reference": dict(self.quality),
+                "samples": self.samples, "runs": self.runs, "opengl": self.opengl, "reference": dict(self.quality),
                 "scenes": [{"label": s.label, "scene": s.source, "set": dict(s.set), "edit": dict(s.edit),
                             "grid": {n: list(v) for n, v in s.grid}, "targets": dict(s.targets),
                             "modes": list(s.modes), "tiers": list(s.tiers), "tessellation": list(s.levels)}
@@ -385,7 +388,10 @@ def load_study(source: str | os.PathLike | Mapping) -> Study:
     if precision not in ("float32", "float64"):
         raise StudyError(src, "precision", f"must be 'float32' or 'float64' (got {precision!r})")
     samples = _integer(src, "samples", doc.get("samples", 1), 1)
-    runs = _integer(src, "runs", doc.get("runs", 5), 1)
+    runs = _integer(src, "runs", doc["runs"], 1) if "runs" in doc else None
+    opengl = doc.get("opengl", True)
+    if not isinstance(opengl, bool):
+        raise StudyError(src, "opengl", f"must be true or false (got {opengl!r})")
 
     ref = doc.get("reference", {})
     if not isinstance(ref, Mapping):
@@ -504,7 +510,7 @@ def load_study(source: str | os.PathLike | Mapping) -> Study:
                                  grid=tuple(merged.items()), targets=targets, modes=s_modes, tiers=s_tiers,
                                  levels=s_levels))
     return Study(name=name.strip(), description=description, source=src, text=text, scenes=tuple(scenes),
-                 metrics=metrics, thresholds=thresholds, precision=precision, samples=samples, runs=runs,
+                 metrics=metrics, thresholds=thresholds, precision=precision, samples=samples, runs=runs, opengl=opengl,
                  quality=quality)
 
 

@@ -21,7 +21,7 @@ from .description import Study, StudyError, apply_point
 
 __all__ = ["FORMAT", "Plan", "Task", "plan_study", "show", "scene_content", "scene_recipe"]
 
-FORMAT = 1
+FORMAT = 2
 """Bumped whenever a task's stored result changes meaning (part of every key)."""
 
 
@@ -154,10 +154,11 @@ def plan_study(study: Study, variant: str = "llvm_ad_rgb") -> Plan:
                     for mode in sc.modes:
                         add("evaluate", {"scene": lv_content, "mode": mode, "level": level, "tier": tier,
                                          "reference": refs[tier], "precision": study.precision,
-                                         "samples": study.samples, "runs": study.runs, "flip": study.flip},
+                                         "samples": study.samples, "runs": study.runs, "flip": study.flip,
+                                         "opengl": study.opengl},
                             {"recipe": recipe, "level": level, "scene_hash": content_key(lv_content), "tier": tier,
                              "mode": mode, "precision": study.precision, "samples": study.samples,
-                             "runs": study.runs, "flip": study.flip},
+                             "runs": study.runs, "flip": study.flip, "opengl": study.opengl},
                             (refs[tier],), {**base, "tier": tier, "mode": mode, "level": level})
     # references first, then what uses them (the dict keeps that order within each kind)
     order = {"reference": 0, "model_error": 1, "evaluate": 2}

@@ -23,8 +23,9 @@ __all__ = ["RUN_FIELDS", "TIMING_FIELDS", "aggregate", "machines", "rows", "stud
 
 STUDY_METRICS = tuple(m.name for m in METRICS.values() if m.scalar)
 
-TIMING_FIELDS = ("first_s", "shade_ms", "shade_ms_min", "shade_ms_max", "visibility_s", "setup_s", "frame_ms",
-                 "seconds")
+TIMING_FIELDS = ("first_s", "kernel_ms", "kernel_ms_ci", "host_ms", "host_ms_ci", "shade_ms", "shade_ms_ci",
+                 "runs", "capped", "visibility_s", "setup_s", "frame_ms", "frame_ms_ci", "opengl_ms", "opengl_ms_ci",
+                 "opengl_runs", "opengl_capped", "seconds")
 """Result fields that are measured times: they differ between runs of the same task."""
 
 RUN_FIELDS = ("host", "hardware", "pid", "worker", "threads", "reused", "attempts", "finished")
@@ -161,22 +162,33 @@ def _mean(xs):
     return sum(xs) / len(xs) if xs else None
 
 
+WORK_FIELDS = ("triangles", "triangles_covering", "vertices_lit", "fragments", "fragments_lit", "lights",
+               "light_evaluations", "interpolated_per_fragment", "flops_per_evaluation", "flops_per_frame")
+
+
 def aggregate(rows: list[dict], metric: str) -> list[dict]:
-    """Per (mode, level): the metric's mean over the grid points, the median warm shading
-    and frame time; the configurations a Pareto front compares."""
+    """Per (mode, level): the metric's mean over the grid points, the work counts (their
+    mean), and each time's median over the points with the interval that holds every
+    point's interval (the conservative pool: more ties, never a false difference); the
+    configurations a Pareto front compares."""
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["mode"], r["level"]), []).append(r)
     out = []
     for (mode, level), rs in groups.items():
         m = _mean([r.get(metric) for r in rs])
-        times = [r["shade_ms"] for r in rs if r.get("shade_ms") is not None]
-        frames = [r["frame_ms"] for r in rs if r.get("frame_ms") is not None]
-        if m is None or not times:
+        if m is None or not any(r.get("kernel_ms") is not None for r in rs):
             continue
-        out.append({"mode": mode, "level": level, "triangles": rs[0].get("triangles"), metric: m,
-                    "shade_ms": statistics.median(times), "frame_ms": statistics.median(frames) if frames else None,
-                    "points": len(rs)})
+        row = {"mode": mode, "level": level, metric: m, "points": len(rs)}
+        for w in WORK_FIELDS:
+            row[w] = _mean([r.get(w) for r in rs])
+        for t in ("kernel_ms", "host_ms", "shade_ms", "frame_ms", "opengl_ms"):
+            values = [r[t] for r in rs if r.get(t) is not None]
+            if values:
+                row[t] = statistics.median(values)
+                cis = [r[f"{t}_ci"] for r in rs if r.get(f"{t}_ci")]
+                row[f"{t}_ci"] = [min(c[0] for c in cis), max(c[1] for c in cis)] if cis else None
+        out.append(row)
     return sorted(out, key=lambda r: (r["mode"], r["level"] or 0))
 
 
@@ -204,7 +216,7 @@ def study_comparison(plan: Plan, out, rows: list[dict], summary: dict, command: 
         for g in dict.fromkeys(_group(r) for r in prows):
             agg = aggregate([r for r in prows if _group(r) == g], primary)
             if agg:
-                groups.append({"timing": g, "rows": agg, "pareto": pareto_front(agg, cost="shade_ms", error=primary),
+                groups.append({"timing": g, "rows": agg, "pareto": pareto_front(agg, error=primary),
                                "equal_quality": equal_quality(agg, thresholds=study.thresholds, error=primary)
                                if study.thresholds else []})
         scenes.append({"label": sc.label, "tiers": list(sc.tiers), "grid": [(n, list(v)) for n, v in sc.grid],

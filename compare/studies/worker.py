@@ -84,6 +84,7 @@ def execute(payload: dict, *deps, cache_dir=None, trace: str | None = None) -> d
     from reference.cache import versions as _versions
 
     from ..analysis import evaluate_modes, model_error
+    from ..timing import opengl_status
     from .plan import FORMAT, scene_content
 
     out = {"kind": payload["kind"], "key": payload["key"], "versions": {**_versions(), "study_format": FORMAT},
@@ -109,7 +110,8 @@ def execute(payload: dict, *deps, cache_dir=None, trace: str | None = None) -> d
         else:
             ref = deps[0]["reference"]
             rows, _ = evaluate_modes(scene, ref, [payload["mode"]], precision=payload["precision"],
-                                     samples=payload["samples"], runs=payload["runs"], flip=payload["flip"])
+                                     samples=payload["samples"], runs=payload["runs"], flip=payload["flip"],
+                                     opengl=payload.get("opengl", False) and opengl_status()[0])
             out["result"] = plain(rows[0])
     _trace(trace, "end", payload)
     return out
