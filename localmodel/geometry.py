@@ -22,6 +22,7 @@ from typing import Literal
 
 import numpy as np
 
+from . import teapot as teapot_data
 from .errors import SceneError
 
 Weighting = Literal["average", "area", "angle"]
@@ -168,6 +169,50 @@ def cube(size: float = 1.0) -> Mesh:
     base = 4 * np.arange(6)[:, None]
     faces = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]], axis=1).reshape(-1, 3)
     return Mesh(pos, nrm, faces.astype(np.int64))
+
+
+@lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
+def teapot(size: float = 1.0, grid: int = teapot_data.GLUT_GRID) -> Mesh:
+    """``glutSolidTeapot(size)`` as freeglut 3 builds it (``fg_teapot.c``, ``fghTeaset``).
+
+    Each of the 32 Bézier patches of :mod:`localmodel.teapot` (freeglut's order, y up,
+    spout towards +x) is evaluated on a ``grid`` × ``grid`` lattice, vertex ``i·grid + j``
+    at u = i/(grid − 1), v = j/(grid − 1); each lattice square (i, j) becomes freeglut's two
+    triangles (a, b, b+1) and (a, b+1, a+1) with a = i·grid + j, b = a + grid, so that the
+    provoking (last) vertex is freeglut's. ``grid`` = 8 is freeglut's ``GLUT_SOLID_N_SUBDIV``
+    (``glutSolidTeapot`` has no grid argument; other values are the same construction,
+    finer or coarser). Patches are not welded: 32·grid² vertices, 64·(grid − 1)² triangles.
+
+    Normals are freeglut's: S_v × S_u normalised (outward), with row 0 of the lid's top
+    set to (0, 1, 0) and row 0 of the bottom to (0, −1, 0) (``normalFix``). The triangles
+    wind **clockwise seen from outside**, as freeglut's do (its documented bug): front
+    faces in GL's sense are the inside, which matters only to two-sided lighting.
+    Positions in scene units; 32-bit indices where freeglut's are 16-bit.
+    """
+    if grid < 2:
+        raise ValueError("teapot needs grid >= 2")
+    t = np.arange(grid, dtype=np.float64) / (grid - 1)
+    S, Su, Sv = (a.reshape(-1, 3) for a in teapot_data.evaluate_grid(teapot_data.patches(size), t))
+    patch, u, _ = teapot_data.grid_parameters(grid)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.cross(Sv, Su)                      # freeglut: tan1 (d/dv) x tan2 (d/du)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+    for p, fixed in teapot_data.FIXED_NORMALS.items():
+        rows = np.isin(patch, [k for k, q in enumerate(teapot_data.PATCH_INPUT) if q == p]) & (u == 0.0)
+        n[rows] = fixed
+    return Mesh(S, n, teapot_faces(grid))
+
+
+def teapot_faces(grid: int) -> np.ndarray:
+    """freeglut's teapot triangles for a ``grid`` × ``grid`` lattice per patch: (64·(grid − 1)², 3)
+    int64, square (i, j) of patch p giving (a, b, b+1), (a, b+1, a+1), a = p·grid² + i·grid + j,
+    b = a + grid (clockwise seen from outside)."""
+    i, j = np.meshgrid(np.arange(grid - 1), np.arange(grid - 1), indexing="ij")
+    a = (i * grid + j).ravel()
+    b = a + grid
+    quad = np.stack([np.stack([a, b, b + 1], 1), np.stack([a, b + 1, a + 1], 1)], 1).reshape(-1, 3)
+    faces = (np.arange(teapot_data.PATCH_COUNT)[:, None, None] * grid * grid + quad[None]).reshape(-1, 3)
+    return faces.astype(np.int64)
 
 
 # ---- Vertex normals --------------------------------------------------------------------

@@ -30,12 +30,12 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from . import geometry, transforms
+from . import geometry, lod, teapot as teapot_data, transforms
 from .errors import SceneError
 
 __all__ = [
     "Camera", "LightModel", "Options", "Light", "Material", "Object", "Scene",
-    "load_scene", "builtin_scenes", "GL_MAX_LIGHTS",
+    "load_scene", "builtin_scenes", "mesh_scene_document", "GL_MAX_LIGHTS",
 ]
 
 GL_MAX_LIGHTS = 8
@@ -164,8 +164,10 @@ class Material:
 class Object:
     """One drawn object: a GLUT solid or a mesh, its transform and its materials.
 
-    ``params`` holds the shape's arguments (``radius``, ``slices``, ...); ``mesh_data`` the
-    loaded mesh of a ``mesh`` object. ``color`` (linear RGBA) is used when ``lit`` is false.
+    ``params`` holds the shape's arguments (``radius``, ``slices``, ...; for a mesh drawn
+    simplified, ``triangles``); ``mesh_data`` the loaded mesh of a ``mesh`` object, as
+    given (the references refine that one). ``color`` (linear RGBA) is used when ``lit``
+    is false.
     """
 
     shape: str
@@ -196,6 +198,10 @@ class Object:
             return geometry.torus(p["inner"], p["outer"], p["sides"], p["rings"])
         if self.shape == "cube":
             return geometry.cube(p["size"])
+        if self.shape == "teapot":
+            return geometry.teapot(p["size"], int(p["grid"]))
+        if "triangles" in p:
+            return lod.simplify(self.mesh_data, int(p["triangles"]), self.vertex_normals)
         return self.mesh_data
 
 
@@ -268,8 +274,9 @@ def load_scene(source: "str | os.PathLike | Mapping[str, Any]", **parameters: fl
     Parameters
     ----------
     source
-        Path to a TOML file, a dict of the same structure, or a built-in name
-        (:func:`builtin_scenes`).
+        Path to a TOML file, a dict of the same structure, a built-in name
+        (:func:`builtin_scenes`), or a PLY or OBJ mesh file: a scene of that mesh alone
+        with a default camera, lights and material (:func:`mesh_scene_document`).
     **parameters
         Values for the scene's ``[parameters]`` (each must be declared there).
 
@@ -296,6 +303,9 @@ def load_scene(source: "str | os.PathLike | Mapping[str, Any]", **parameters: fl
         text = (resources.files("localmodel") / "scenes" / f"{path}.toml").read_text("utf-8")
         base = str(resources.files("localmodel") / "scenes")
         return _build(_parse_toml(text, f"builtin:{path}"), f"builtin:{path}", parameters, base)
+    if os.path.splitext(path)[1].lower() in (".ply", ".obj"):
+        doc = mesh_scene_document(path)
+        return _build(doc, path, parameters, os.path.dirname(os.path.abspath(path)))
     if not os.path.isfile(path):
         names = builtin_scenes()
         hint = difflib.get_close_matches(path, names, n=1)
@@ -310,6 +320,68 @@ def load_scene(source: "str | os.PathLike | Mapping[str, Any]", **parameters: fl
     except OSError as e:
         raise SceneError(path, "", f"cannot be read ({e.strerror})") from None
     return _build(_parse_toml(text, path), path, parameters, os.path.dirname(os.path.abspath(path)))
+
+
+MESH_SCENE_FOVY = 30.0
+"""Vertical field of view (degrees) of the default camera of a mesh file's scene."""
+MESH_SCENE_ELEVATION = 20.0
+"""Degrees above the mesh's +z axis from which the default camera looks at it."""
+MESH_SCENE_MARGIN = 1.1
+"""The bounding sphere's radius times this fills the default camera's field of view."""
+
+
+def mesh_scene_document(path: "str | os.PathLike") -> dict:
+    """The scene document :func:`load_scene` makes for a PLY or OBJ file given alone.
+
+    - **object**: the mesh (``path`` absolute, its normals as the file gives them or
+      ``"average"``), with ``triangles = "$triangles"``: the parameter ``triangles``
+      (default: the file's triangle count) simplifies it (``--set triangles=N``);
+    - **camera**: looks at the centre c of the mesh's bounding box from
+      c + D·(0, sin 20°, cos 20°) (20° above the +z axis, OpenGL's viewing direction
+      reversed), up +y, ``fovy`` 30°, D = 1.1·r / sin(15°) with r the largest distance of
+      a vertex from c, so that the bounding sphere fills the view with a 10 % margin;
+      near = D − 1.5·r, far = D + 1.5·r; 512×512;
+    - **lights**: two directional lights in the eye frame (they follow the camera): a key
+      light GL_LIGHT0 from the viewer's upper right (1, 1, 2), white, and a fill light from
+      the left (−1, 0.3, 0.5), diffuse and specular 0.3; global ambient OpenGL's 0.2;
+    - **material**: OpenGL's default ambient 0.2 and diffuse 0.8, with specular 0.5 and
+      shininess 40 instead of GL's 0 and 0 (with no specular there is no highlight, and
+      nothing for Gouraud shading to miss).
+
+    Raises :class:`SceneError` for a missing or malformed file.
+    """
+    path = os.path.abspath(os.fspath(path))
+    mesh = geometry.load_mesh(path, source=path, field="objects[0]")
+    lo, hi = mesh.positions.min(axis=0), mesh.positions.max(axis=0)
+    c = (lo + hi) / 2.0
+    r = float(np.linalg.norm(mesh.positions - c, axis=1).max())
+    if not r > 0.0:
+        raise SceneError(path, "objects[0].path", "the mesh has no extent (every vertex at one point)")
+    D = MESH_SCENE_MARGIN * r / math.sin(math.radians(MESH_SCENE_FOVY) / 2.0)
+    e = math.radians(MESH_SCENE_ELEVATION)
+    eye = c + D * np.array([0.0, math.sin(e), math.cos(e)])
+    name = os.path.splitext(os.path.basename(path))[0] or "mesh"
+    return {
+        "name": name,
+        "description": f"The mesh {os.path.basename(path)} ({len(mesh.faces)} triangles) with a default camera, "
+                       "lights and material.",
+        "notes": ("Made by localmodel.load_scene from a mesh file alone (localmodel.scene.mesh_scene_document): the "
+                  "camera frames the mesh's bounding sphere from 20 degrees above its +z axis (fovy 30, 10 % margin); "
+                  "a white key light from the viewer's upper right and a 0.3 fill light from the left, both "
+                  "directional in the eye frame; OpenGL's default ambient and diffuse with specular 0.5 and "
+                  "shininess 40. The parameter 'triangles' simplifies the mesh (localmodel.lod)."),
+        "parameters": {"triangles": float(len(mesh.faces))},
+        "camera": {"eye": [float(x) for x in eye], "center": [float(x) for x in c], "up": [0.0, 1.0, 0.0],
+                   "fovy": MESH_SCENE_FOVY, "near": D - 1.5 * r, "far": D + 1.5 * r, "width": 512, "height": 512},
+        "lights": [
+            {"position": [1.0, 1.0, 2.0, 0.0], "frame": "eye", "diffuse": [1.0, 1.0, 1.0], "specular": [1.0, 1.0, 1.0]},
+            {"position": [-1.0, 0.3, 0.5, 0.0], "frame": "eye", "diffuse": [0.3, 0.3, 0.3],
+             "specular": [0.3, 0.3, 0.3]},
+        ],
+        "objects": [{"shape": "mesh", "path": path, "triangles": "$triangles",
+                     "material": {"ambient": [0.2, 0.2, 0.2], "diffuse": [0.8, 0.8, 0.8],
+                                  "specular": [0.5, 0.5, 0.5], "shininess": 40.0}}],
+    }
 
 
 def _parse_toml(text: str, source: str) -> dict:
@@ -586,9 +658,10 @@ _SHAPES = {
     "sphere": {"radius": 1.0, "slices": 16, "stacks": 16},
     "torus": {"inner": 0.3, "outer": 0.6, "sides": 16, "rings": 16},
     "cube": {"size": 1.0},
+    "teapot": {"size": 1.0, "grid": teapot_data.GLUT_GRID},
     "mesh": {},
 }
-_MESH_KEYS = ["path", "positions", "normals", "faces"]
+_MESH_KEYS = ["path", "positions", "normals", "faces", "triangles"]
 _OBJECT_KEYS = ["shape", "transform", "lit", "color", "material", "back", "vertex_normals", "reference"]
 
 
@@ -615,6 +688,13 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
         params["rings"] = r.integer("rings", 16, 3)
     elif shape == "cube":
         params["size"] = r.number("size", 1.0, positive)
+    elif shape == "teapot":
+        params["size"] = r.number("size", 1.0, positive)
+        params["grid"] = r.integer("grid", teapot_data.GLUT_GRID, 2)
+        count = teapot_data.PATCH_COUNT * params["grid"] ** 2
+        if count > MAX_MESH_VERTICES:
+            r.fail("grid", f"grid = {params['grid']} gives {count} vertices; at most {MAX_MESH_VERTICES} "
+                           "(2^28, so that face indices fit 32 bits)")
     if shape in ("sphere", "torus"):
         a, b = ("slices", "stacks") if shape == "sphere" else ("sides", "rings")
         count = params[a] * (params[b] - 1) + 2 if shape == "sphere" else params[a] * params[b]
@@ -625,6 +705,13 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
     mesh_data = None
     if shape == "mesh":
         mesh_data = _mesh(r, vertex_normals, base_dir)
+        if r.has("triangles"):
+            full = len(mesh_data.faces)
+            n = r.integer("triangles", full, lod.MIN_TRIANGLES)
+            if n > full:
+                r.fail("triangles", f"must be at most the mesh's own {full} triangles (got {n})")
+            if n < full:
+                params["triangles"] = n
     reference = r.table.get("reference")
     if reference is not None:
         if not isinstance(reference, str):
@@ -661,6 +748,8 @@ def _check_extent(r: _Reader, shape: str, params: dict, mesh, transform: tuple, 
             size = params["inner"] + params["outer"]
         elif shape == "cube":
             size = params["size"] * math.sqrt(3.0) / 2.0
+        elif shape == "teapot":    # the control points' convex hull holds the surface
+            size = float(np.linalg.norm(teapot_data.patches(params["size"]), axis=-1).max())
         else:
             size = float(np.max(np.linalg.norm(mesh.positions, axis=1)))
         reach = float(np.linalg.norm(m[:3, 3] - np.asarray(camera.eye))) + sv[0] * size
