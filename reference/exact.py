@@ -9,7 +9,13 @@ in float64 on the true surface, in object space:
   root, the one nearest Mitsuba's hit);
 - torus: Newton steps on the signed distance ``sqrt((ρ − R)² + z²) − r`` along the ray,
   starting at the proxy hit; the normal is its gradient;
-- triangles (cube, reference meshes): the ray-plane intersection and barycentrics.
+- teapot: Newton steps in (t, u, v) on S(u, v) = o + t·d for the Bézier patch of the proxy
+  triangle hit, from the proxy hit's parameters; a solution that leaves the patch's domain
+  [0, 1]² is sought again on the other patches; the normal is the patch's analytic one
+  (:func:`localmodel.teapot.outward_normals`), and facing follows freeglut's clockwise
+  winding (GL's front faces are the teapot's inside);
+- triangles (cube, reference meshes, refined meshes): the ray-plane intersection and
+  barycentrics.
 
 The lighting is :func:`localmodel.shade_points` in float64 with the unit true normal.
 Hits that do not converge to the true surface (rays grazing a proxy that the true
@@ -22,17 +28,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from localmodel import Scene, shade_points
+from localmodel import Scene, shade_points, teapot
 from localmodel._platform import dr, jit, mi, to_jit
 from localmodel.lighting import precision_types
 from localmodel.visibility import pixel_rays
 
 from .surfaces import Surface, eye_mesh, mitsuba_shape, surfaces as scene_surfaces
 
-__all__ = ["Hits", "trace", "shade_exact", "NEWTON_STEPS"]
+__all__ = ["Hits", "trace", "shade_exact", "NEWTON_STEPS", "PATCH_NEWTON_STEPS", "PATCH_TOLERANCE"]
 
 NEWTON_STEPS = 8
 """Newton steps on the torus (quadratic convergence from a hit within 1e-3 of the tube)."""
+
+PATCH_NEWTON_STEPS = 12
+"""Newton steps in (t, u, v) on a teapot patch (quadratic convergence from the proxy hit)."""
+
+PATCH_TOLERANCE = 1e-12
+"""A teapot hit has converged when |S(u, v) − (o + t·d)| ≤ this × size (float64 Newton
+reaches ~1e-16) with (u, v) in the patch's domain [0, 1]² (to 1e-10)."""
+
+DOMAIN_SLACK = 1e-10
 
 
 @dataclass(eq=False)
@@ -43,7 +58,9 @@ class Hits:
     surface), ``t`` the distance from the eye along the unit ray direction, ``object`` the
     object index, ``front`` whether the outward normal faces the eye, ``valid`` coverage.
     ``residual`` maps object index → (largest |distance to the true surface| before and
-    after refinement, relative to the object's size: radius or tube radius).
+    after refinement, relative to the object's size: radius, tube radius or teapot size).
+    ``patch`` and ``uv``: for teapot hits, the Bézier patch (0–31, −1 elsewhere) and its
+    (u, v) parameters, clipped to [0, 1]².
     """
 
     width: int
@@ -59,6 +76,8 @@ class Hits:
     d: np.ndarray
     unconverged: int = 0
     residual: dict = field(default_factory=dict)
+    patch: np.ndarray | None = None
+    uv: np.ndarray | None = None
 
 
 def unit_rays(camera, samples: int):
@@ -142,6 +161,84 @@ def _torus(surface: Surface, o, d, t0):
     return t, p, grad, ok, before, after
 
 
+def _patch_newton(cp, oo, dd, t, u, v):
+    """Newton on G(t, u, v) = S(u, v) − (o + t·d) = 0 for per-ray patches ``cp`` (N, 4, 4, 3);
+    the 3×3 systems [S_u S_v −d]·δ = −G solved by Cramer's rule (singular: no step)."""
+    for _ in range(PATCH_NEWTON_STEPS):
+        S, Su, Sv = teapot.evaluate(cp, u, v)
+        G = S - (oo + t[:, None] * dd)
+        a, b, c = Su, Sv, -dd
+        bc = np.cross(b, c)
+        det = np.einsum("ij,ij->i", a, bc)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            du = -np.einsum("ij,ij->i", G, bc) / det
+            dv = -np.einsum("ij,ij->i", a, np.cross(G, c)) / det
+            dt = -np.einsum("ij,ij->i", a, np.cross(b, G)) / det
+        good = np.isfinite(du) & np.isfinite(dv) & np.isfinite(dt)
+        u, v, t = np.where(good, u + du, u), np.where(good, v + dv, v), np.where(good, t + dt, t)
+    S = teapot.evaluate(cp, u, v)[0]
+    return t, u, v, np.linalg.norm(S - (oo + t[:, None] * dd), axis=1)
+
+
+def _teapot(surface: Surface, o, d, t0, prim):
+    """Hits on the teapot's Bézier patches (object space), from the proxy hits."""
+    size = surface.params["size"]
+    cp = teapot.patches(size)
+    grid = surface.segments[0]
+    oo, dd = _to_object(surface, o, d)
+    # ---- Start: the proxy hit's patch and interpolated (u, v) ----
+    pv, uv_u, uv_v = teapot.grid_parameters(grid)
+    f = surface.proxy.faces[prim]
+    P = surface.proxy.positions
+    p0, p1, p2 = P[f[:, 0]], P[f[:, 1]], P[f[:, 2]]
+    e1, e2 = p1 - p0, p2 - p0
+    pvec = np.cross(dd, e2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_det = 1.0 / np.einsum("ij,ij->i", e1, pvec)
+        tvec = oo - p0
+        b1 = np.einsum("ij,ij->i", tvec, pvec) * inv_det
+        b2 = np.einsum("ij,ij->i", dd, np.cross(tvec, e1)) * inv_det
+    b0 = 1.0 - b1 - b2
+    patch = pv[f[:, 0]]
+    u = b0 * uv_u[f[:, 0]] + b1 * uv_u[f[:, 1]] + b2 * uv_u[f[:, 2]]
+    v = b0 * uv_v[f[:, 0]] + b1 * uv_v[f[:, 1]] + b2 * uv_v[f[:, 2]]
+    u, v = np.nan_to_num(u, nan=0.5), np.nan_to_num(v, nan=0.5)
+    x0 = oo + t0[:, None] * dd
+    before = np.linalg.norm(teapot.evaluate(cp[patch], u, v)[0] - x0, axis=1) / size
+    # ---- Newton on the proxy's patch ----
+    t, u, v, res = _patch_newton(cp[patch], oo, dd, t0.copy(), u, v)
+    reach = 0.05 * size * float(np.linalg.norm(surface.modelview[:3, :3], 2))
+
+    def accepted(t, u, v, res, start):
+        inside = (u >= -DOMAIN_SLACK) & (u <= 1 + DOMAIN_SLACK) & (v >= -DOMAIN_SLACK) & (v <= 1 + DOMAIN_SLACK)
+        return np.isfinite(t) & (res <= PATCH_TOLERANCE * size) & inside & (np.abs(t - start) <= reach)
+
+    ok = accepted(t, u, v, res, t0)
+    # ---- Hits that left their patch: try every patch, from its nearest lattice point ----
+    retry = np.flatnonzero(~ok)
+    if retry.size:
+        coarse = 17
+        lat, lat_u, lat_v = teapot.grid_parameters(coarse)
+        pts = teapot.evaluate(cp[lat], lat_u, lat_v)[0].reshape(teapot.PATCH_COUNT, coarse * coarse, 3)
+        lat_u, lat_v = lat_u[:coarse * coarse], lat_v[:coarse * coarse]
+        start = t0[retry]
+        best = np.full(retry.size, np.inf)               # |t - t0| of the best solution so far
+        for q in range(teapot.PATCH_COUNT):
+            near = np.argmin(np.linalg.norm(pts[q][None, :, :] - x0[retry][:, None, :], axis=2), axis=1)
+            cq = np.broadcast_to(cp[q], (retry.size, 4, 4, 3))
+            tq, uq, vq, rq = _patch_newton(cq, oo[retry], dd[retry], start.copy(), lat_u[near], lat_v[near])
+            good = accepted(tq, uq, vq, rq, start) & (np.abs(tq - start) < best)
+            sel = retry[good]
+            t[sel], u[sel], v[sel], res[sel], patch[sel] = tq[good], uq[good], vq[good], rq[good], q
+            best[good] = np.abs(tq - start)[good]
+        ok = accepted(t, u, v, res, t0)
+    u, v = np.clip(u, 0.0, 1.0), np.clip(v, 0.0, 1.0)
+    n = teapot.outward_normals(cp, patch, u, v)
+    ok &= np.isfinite(n).all(axis=1)
+    after = res / size
+    return t, patch, u, v, np.where(ok[:, None], n, 1.0), ok, before, after
+
+
 def _triangles(surface: Surface, o, d, prim):
     """Float64 ray-plane hit and barycentrics on the hit triangle (eye space)."""
     P, N, F = eye_mesh(surface)
@@ -189,6 +286,8 @@ def trace(scene: Scene, samples: int = 1, surfs: list[Surface] | None = None) ->
     ok_all = np.zeros(n_rays, bool)
     residual = {}
     unconverged = 0
+    patch = np.full(n_rays, -1, np.int64)
+    uv = np.zeros((n_rays, 2))
     for s, sid in zip(surfs, ids):
         sel = np.flatnonzero(valid & (shape_id == sid))
         if sel.size == 0:
@@ -206,13 +305,21 @@ def trace(scene: Scene, samples: int = 1, surfs: list[Surface] | None = None) ->
             x = oo + ts[:, None] * dd
             fr = np.einsum("ij,ij->i", n, x) <= 0.0
             residual[s.index] = (float(before.max()), float(after[ok].max()) if ok.any() else 0.0)
+        elif s.kind == "teapot":
+            ts, pq, uq, vq, n_obj, ok, before, after = _teapot(s, oo, dd, tt, prim[sel])
+            n = _normal_to_eye(s, n_obj)
+            x = oo + ts[:, None] * dd
+            # freeglut winds the teapot clockwise seen from outside: GL's front is the inside.
+            fr = np.einsum("ij,ij->i", n, x) > 0.0
+            residual[s.index] = (float(before.max()), float(after[ok].max()) if ok.any() else 0.0)
+            patch[sel], uv[sel] = np.where(ok, pq, -1), np.stack([uq, vq], axis=1)
         else:
             ts, x, n, fr, ok = _triangles(s, oo, dd, prim[sel])
         unconverged += int((~ok).sum())
         obj[sel], t[sel], P[sel], N[sel], front[sel], ok_all[sel] = s.index, ts, x, n, fr, ok
     return Hits(scene.camera.width, scene.camera.height, samples, ok_all, obj, t,
                 np.where(ok_all[:, None], P, 0.0), np.where(ok_all[:, None], N, 0.0),
-                front, o, d, unconverged, residual)
+                front, o, d, unconverged, residual, np.where(ok_all, patch, -1), uv)
 
 
 def shade_exact(scene: Scene, hits: Hits, surfs: list[Surface]):

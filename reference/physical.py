@@ -161,7 +161,7 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
         "unlit": [s.index for s in surfs if not scene.objects[s.index].lit],
         "tessellation": [{"object": s.index, "segments": list(s.segments), "sagitta": s.sagitta,
                           "sagitta_px": s.sagitta_px} for s in surfs if s.proxy is not None and s.kind in
-                         ("sphere", "torus")],
+                         ("sphere", "torus", "teapot")],
         "approximations": notes,
     }
 

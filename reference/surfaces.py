@@ -10,10 +10,21 @@ render the surface, not the triangles. Each object becomes a :class:`Surface`:
   ``tolerance_px`` of the true surface on screen (or the finest allowed, with the achieved
   distance reported); the exact tier refines every hit to the true torus by Newton steps
   on its signed distance along the ray.
+- ``teapot``: GLUT's teapot is 32 bicubic Bézier patches (:mod:`localmodel.teapot`); a
+  fine proxy mesh of the same patches (a uniform grid whose chords stay within
+  ``tolerance_px`` of the patches, by the bound on their second derivatives) finds each
+  hit, and the exact tier solves it again on the patch by Newton steps in (t, u, v).
 - ``planar`` (the cube): its triangles are the exact surface.
 - ``mesh``: a ``mesh`` object with a finer ``reference`` mesh, which stands for the
-  surface; without one the object is ``undefined``: it still occludes, but the shading
-  error on it is undefined and the references say so instead of inventing a surface.
+  surface.
+- ``subdivision``: a ``mesh`` object without one. Its *finest mesh* stands for the
+  surface: the mesh as given (``mesh_data``, not a simplified level) refined by Loop
+  subdivision to its limit surface (:mod:`reference.subdivision`), with enough levels that
+  the longest edge is about a pixel on screen (at most 2²¹ triangles). This is not a true
+  surface; the Surface records how far the refinement moved it from the mesh
+  (``displacement``, in scene units and pixels) and its note says so.
+- ``undefined``: kept for objects with no surface at all (none today): such an object
+  still occludes, but the shading error on it is undefined.
 
 Frames: object space (the shape's own), eye space (OpenGL's, camera at the origin
 looking down −z). Lengths in scene units unless named ``_px`` (pixels at the object's
@@ -24,19 +35,26 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-from localmodel import Scene, geometry
+from localmodel import Scene, geometry, teapot
 from localmodel._platform import jit, mi
 
-__all__ = ["Surface", "surfaces", "mitsuba_shape", "TOLERANCE_PX", "MAX_SEGMENTS"]
+from .subdivision import levels_for, loop_subdivide
+
+__all__ = ["Surface", "surfaces", "mitsuba_shape", "teapot_proxy", "TOLERANCE_PX", "MAX_SEGMENTS",
+           "MAX_TEAPOT_GRID"]
 
 TOLERANCE_PX = 0.01
 """Default largest distance, in pixels, between a proxy mesh and its true surface."""
 
 MAX_SEGMENTS = 1024
 """Most segments per direction of a proxy tessellation (2·1024² triangles for a torus)."""
+
+MAX_TEAPOT_GRID = 182
+"""Most vertices along a patch side of the teapot's proxy (64·181² ≈ 2.1 M triangles)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,13 +64,18 @@ class Surface:
     Attributes
     ----------
     index : int           the object's index in ``scene.objects``
-    kind : str            "sphere" | "torus" | "planar" | "mesh" | "undefined"
+    kind : str            "sphere" | "torus" | "teapot" | "planar" | "mesh" | "subdivision" | "undefined"
     modelview : ndarray   object → eye (float64 4×4)
     params : dict         the shape's parameters (radius; inner, outer; ...)
     proxy : Mesh or None  object-space triangles to intersect; None: Mitsuba's sphere
-    segments : tuple      the proxy's tessellation (slices, stacks) / (sides, rings), or ()
-    sagitta : float       largest distance of the proxy from the true surface, scene units
+    segments : tuple      the proxy's tessellation (slices, stacks) / (sides, rings) / (grid,)
+                          of a teapot / (Loop levels,) of a subdivision, or ()
+    sagitta : float       largest distance of the proxy from the true surface, object units
+                          (an upper bound for the teapot)
     sagitta_px : float    the same in pixels at the object's nearest depth
+    displacement : float  subdivision: largest distance its refinement moved the mesh, scene
+                          (eye-space) units; displacement_rms its RMS over the refined vertices
+    displacement_px : float  the largest in pixels at the object's nearest depth
     note : str            one line for the report
     """
 
@@ -64,6 +87,9 @@ class Surface:
     segments: tuple = ()
     sagitta: float = 0.0
     sagitta_px: float = 0.0
+    displacement: float = 0.0
+    displacement_rms: float = 0.0
+    displacement_px: float = 0.0
     note: str = ""
 
     @property
@@ -128,6 +154,13 @@ def surfaces(scene: Scene, tolerance_px: float = TOLERANCE_PX) -> list[Surface]:
             sag = sag_s + sag_r
             out.append(Surface(k, "torus", mv, p, geometry.torus(r, R, sides, rings), (sides, rings),
                                sag, sag * ppu, note=f"torus: proxy {sides}×{rings}, refined by Newton"))
+        elif obj.shape == "teapot":
+            cp = teapot.patches(p["size"])
+            ppu = _pixels_per_unit(scene, mv, float(np.linalg.norm(cp, axis=-1).max()))
+            grid, sag = _teapot_grid(cp, ppu, tolerance_px, int(p["grid"]))
+            out.append(Surface(k, "teapot", mv, p, teapot_proxy(p["size"], grid), (grid,), sag, sag * ppu,
+                               note=f"teapot: Bézier patches, proxy grid {grid} (within {sag * ppu:.2g} px), "
+                                    "hits solved on the patches by Newton"))
         elif obj.shape == "cube":
             out.append(Surface(k, "planar", mv, p, obj.mesh, note="cube: its faces are exact"))
         elif obj.reference is not None:
@@ -135,11 +168,52 @@ def surfaces(scene: Scene, tolerance_px: float = TOLERANCE_PX) -> list[Surface]:
             out.append(Surface(k, "mesh", mv, p, ref,
                                note=f"mesh: reference mesh {obj.reference} ({len(ref.faces)} triangles)"))
         else:
-            out.append(Surface(k, "undefined", mv, p, obj.mesh,
-                               note=f"object {k} (mesh, {len(obj.mesh.faces)} triangles) has no finer "
-                                    "reference mesh: shading error undefined for object "
-                                    f"{k}"))
+            out.append(_subdivision(scene, k, obj, mv, p))
     return out
+
+
+def _subdivision(scene: Scene, k: int, obj, mv: np.ndarray, p: dict) -> Surface:
+    """The finest mesh of mesh object ``k``: its own mesh refined by Loop subdivision."""
+    mesh = obj.mesh_data
+    ppu = _pixels_per_unit(scene, mv, float(np.linalg.norm(mesh.positions, axis=1).max()))
+    levels = levels_for(mesh, ppu)
+    refined = loop_subdivide(mesh, levels)
+    scale = float(np.linalg.norm(mv[:3, :3], 2))
+    d, d_rms, d_px = refined.displacement * scale, refined.displacement_rms * scale, refined.displacement * ppu
+    note = (f"object {k} (mesh, {len(mesh.faces)} triangles): the truth is the finest mesh, not a true surface: "
+            f"the mesh refined by {levels} level{'s' if levels != 1 else ''} of Loop subdivision to its limit "
+            f"surface ({len(refined.mesh.faces)} triangles, {refined.creases} crease edges kept sharp), "
+            f"which moved it by up to {d:.3g} scene units ({d_px:.3g} px; RMS {d_rms:.3g})")
+    return Surface(k, "subdivision", mv, p, refined.mesh, (levels,), displacement=d, displacement_rms=d_rms,
+                   displacement_px=d_px, note=note)
+
+
+def _teapot_grid(cp: np.ndarray, ppu: float, tolerance_px: float, at_least: int) -> tuple[int, float]:
+    """The uniform patch grid (vertices per side) whose triangles stay within
+    ``tolerance_px`` of every patch, and the bound on their distance (object units).
+
+    A triangle of the grid (legs h = 1/(grid − 1) in (u, v)) is within
+    (h²/4)·max_e |∂²S/∂e²| ≤ (h²/4)·(max(|S_uu|, |S_vv|) + |S_uv|) of its patch (linear
+    interpolation error on a right triangle, whose farthest point from its vertices is the
+    hypotenuse's midpoint at h/√2), bounded by the control points' second differences."""
+    bound = max(max(uu, vv) + uv for uu, uv, vv in (teapot.second_derivative_bounds(c) for c in cp))
+    sag_units = tolerance_px / ppu
+    grid = math.ceil(math.sqrt(bound / (4.0 * sag_units))) + 1
+    grid = int(min(max(grid, at_least, 2), MAX_TEAPOT_GRID))
+    h = 1.0 / (grid - 1)
+    return grid, bound * h * h / 4.0
+
+
+@lru_cache(maxsize=2)
+def teapot_proxy(size: float, grid: int) -> geometry.Mesh:
+    """The teapot's patches on a ``grid`` × ``grid`` lattice each (the vertices of
+    :func:`localmodel.geometry.teapot`, same order) with the analytic outward normals
+    (:func:`localmodel.teapot.outward_normals`) and the triangles wound counter-clockwise
+    seen from outside (the reverse of freeglut's), for the references' ray casting."""
+    S, n = teapot.grid_surface(size, grid)
+    n[~np.isfinite(n).all(axis=1)] = 0.0
+    faces = geometry.teapot_faces(grid)[:, ::-1].copy()
+    return geometry.Mesh(S, n, faces)
 
 
 def eye_mesh(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -103,9 +103,18 @@ def _resolve(per_sample: np.ndarray, width: int, height: int, samples: int) -> n
     return per_sample.reshape(height, width, k2, -1).mean(axis=2)
 
 
+def _surface_entry(s) -> dict:
+    entry = {"object": s.index, "kind": s.kind, "note": s.note, "segments": list(s.segments),
+             "sagitta_px": float(s.sagitta_px)}
+    if s.kind == "subdivision":
+        entry.update(truth="the finest mesh", levels=int(s.segments[0]), triangles=len(s.proxy.faces),
+                     displacement=float(s.displacement), displacement_rms=float(s.displacement_rms),
+                     displacement_px=float(s.displacement_px))
+    return entry
+
+
 def _exact_mapping(surfs, hits) -> dict:
-    return {"surfaces": [{"object": s.index, "kind": s.kind, "note": s.note, "segments": list(s.segments),
-                          "sagitta_px": s.sagitta_px} for s in surfs],
+    return {"surfaces": [_surface_entry(s) for s in surfs],
             "residual": {str(k): {"before": b, "after": a} for k, (b, a) in hits.residual.items()},
             "unconverged": hits.unconverged}
 
@@ -176,7 +185,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     W, H = scene.camera.width, scene.camera.height
     coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
     objects = pixel_objects(hits.valid, hits.object, W, H, samples)
-    notes = [s.note for s in surfs if not s.defined]
+    notes = [s.note for s in surfs if not s.defined or s.kind == "subdivision"]
     if hits.unconverged:
         notes.append(f"{hits.unconverged} sample rays met a proxy mesh but not the true surface "
                      "(grazing); counted as uncovered")
@@ -187,6 +196,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         mapping = _exact_mapping(surfs, hits)
     else:
         mapping = physical_mapping(scene, surfs)
+        mapping["surfaces"] = [_surface_entry(s) for s in surfs]
         res = render_physical(scene, surfs, hits, mapping, spp=spp, stderr=stderr, seed=seed,
                               max_spp=max_spp, min_spp=min_spp, quantile=quantile, progress=progress)
         image = _resolve(res.mean, W, H, samples)

@@ -152,26 +152,32 @@ def test_cube_is_exact_as_tessellated_and_agrees_with_phong():
     assert np.abs(img - ref.image)[same].max() < 1e-5
 
 
-def test_a_mesh_without_reference_is_undefined_not_faked(tmp_path):
+def test_a_mesh_without_reference_is_its_finest_mesh_not_undefined(tmp_path):
     tri = {"shape": "mesh", "positions": [[-1, -1, -3], [1, -1, -3], [0, 1, -3]], "faces": [[0, 1, 2]]}
     ball = {"shape": "sphere", "radius": 0.4, "transform": [{"translate": [0.0, 0.0, -2.0]}]}
     scene = lm.load_scene({"camera": {"width": 48, "height": 48},
                            "lights": [{"diffuse": [1, 1, 1]}], "objects": [tri, ball]})
     ref = reference.render(scene, "exact", cache=False)
-    assert any("undefined for object 0" in n for n in ref.notes)
-    covered = ref.coverage > 0
-    assert (covered & ~ref.defined).sum() > 50            # the triangle's pixels
-    assert np.isnan(ref.image[~ref.defined]).all()
-    assert np.isfinite(ref.image[ref.defined]).all()
-    # The sphere in front of the triangle is still defined.
-    assert ref.defined[24, 24] and ref.image[24, 24].sum() > 0
-    # With a finer reference mesh the object is defined.
+    # A lone triangle's Loop refinement is itself (its corners lie on one face each: kept),
+    # and the note says what the truth is.
+    assert any("object 0" in n and "the finest mesh, not a true surface" in n for n in ref.notes)
+    assert ref.mapping["surfaces"][0]["kind"] == "subdivision"
+    assert ref.mapping["surfaces"][0]["displacement"] < 1e-15
+    assert ref.defined.all() and np.isfinite(ref.image).all()
+    img = lm.render(scene, "phong", precision="float64")
+    vis = lm.visibility(scene)
+    same = (ref.coverage == 1) & (vis.coverage == 1) & (ref.objects == 0) & (vis.objects == 0)
+    assert same.sum() > 100 and np.abs(img - ref.image)[same].max() < 1e-5
+    # The sphere in front of the triangle is the analytic sphere.
+    assert ref.mapping["surfaces"][1]["kind"] == "sphere" and ref.image[24, 24].sum() > 0
+    # With a finer reference mesh that one is the truth.
     ply = tmp_path / "fine.obj"
     ply.write_text("v -1 -1 -3\nv 1 -1 -3\nv 0 1 -3\nv 0 -1 -3\nf 1 4 3\nf 4 2 3\n")
     doc = scene.document
     doc["objects"][0]["reference"] = str(ply)
     ref2 = reference.render(lm.load_scene(doc), "exact", cache=False)
-    assert ref2.defined.all() and not any("undefined" in n for n in ref2.notes)
+    assert ref2.defined.all() and not ref2.notes
+    assert ref2.mapping["surfaces"][0]["kind"] == "mesh"
 
 
 def test_supersampled_exact_uses_the_local_models_strata():

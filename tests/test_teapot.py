@@ -16,53 +16,9 @@ import pytest
 import localmodel as lm
 from localmodel import geometry, teapot
 
+from bezier_oracle import oracle_teapot
+
 GRIDS = (2, 8, 13)
-
-
-def casteljau(points: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Point and derivative of the cubic Bézier curve ``points`` (4, 3) at ``t``."""
-    p = np.array(points, dtype=np.float64)
-    while len(p) > 2:
-        p = (1 - t) * p[:-1] + t * p[1:]
-    return (1 - t) * p[0] + t * p[1], 3.0 * (p[1] - p[0])
-
-
-def oracle_patch(cp: np.ndarray, n: int):
-    """freeglut's evalBezierWithNorm for one 4×4 patch (rows i ↔ u): positions, tangents
-    d/du and d/dv on the n×n lattice, u-major."""
-    P, Tu, Tv = (np.zeros((n, n, 3)) for _ in range(3))
-    for a in range(n):
-        for b in range(n):
-            u, v = a / (n - 1), b / (n - 1)
-            rows = [casteljau(cp[i], v) for i in range(4)]          # along v, each row
-            P[a, b], Tu[a, b] = casteljau(np.array([r[0] for r in rows]), u)
-            Tv[a, b] = casteljau(np.array([r[1] for r in rows]), u)[0]
-    return P, Tu, Tv
-
-
-def oracle_teapot(size: float, n: int):
-    """Vertices and normals as fghTeaset + rotOrReflect produce them."""
-    verts, norms = [], []
-    for p in range(10):
-        d = teapot.CONTROL_POINTS[teapot.INPUT_PATCHES[p]].reshape(4, 4, 3)
-        cp = np.stack([d[..., 0] * size / 2, (d[..., 2] - 1.575) * size / 2, -d[..., 1] * size / 2], -1)
-        P, Tu, Tv = oracle_patch(cp, n)
-        N = np.cross(Tv, Tu)                                  # tan1 = d/dv, tan2 = d/du
-        with np.errstate(invalid="ignore", divide="ignore"):
-            N /= np.linalg.norm(N, axis=-1, keepdims=True)
-        if p == 3:
-            N[0] = (0, 1, 0)
-        if p == 5:
-            N[0] = (0, -1, 0)
-        if p < 6:
-            for arr, out in ((P, verts), (N, norms)):
-                x, y, z = arr[..., 0], arr[..., 1], arr[..., 2]
-                out += [arr, np.stack([z, y, -x], -1), np.stack([-x, y, -z], -1), np.stack([-z, y, x], -1)]
-        else:
-            for arr, out in ((P, verts), (N, norms)):
-                flipped = arr[::-1] * np.array([1.0, 1.0, -1.0])
-                out += [arr, flipped]
-    return np.concatenate([v.reshape(-1, 3) for v in verts]), np.concatenate([v.reshape(-1, 3) for v in norms])
 
 
 @pytest.mark.parametrize("grid", GRIDS)
