@@ -10,10 +10,10 @@ Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
 
 from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant first)
 
-from .exact import Hits, trace
+from .exact import Hits, part_masks, trace
 from .physical import physical_mapping
 from .surfaces import Surface, surfaces
 from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, TIERS, Reference, render
 
 __all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP",
-           "Surface", "surfaces", "Hits", "trace", "physical_mapping"]
+           "Surface", "surfaces", "Hits", "trace", "part_masks", "physical_mapping"]

@@ -35,7 +35,7 @@ from localmodel.visibility import pixel_rays
 
 from .surfaces import Surface, eye_mesh, mitsuba_shape, surfaces as scene_surfaces
 
-__all__ = ["Hits", "trace", "shade_exact", "NEWTON_STEPS", "PATCH_NEWTON_STEPS", "PATCH_TOLERANCE"]
+__all__ = ["Hits", "trace", "shade_exact", "part_masks", "NEWTON_STEPS", "PATCH_NEWTON_STEPS", "PATCH_TOLERANCE"]
 
 NEWTON_STEPS = 8
 """Newton steps on the torus (quadratic convergence from a hit within 1e-3 of the tube)."""
@@ -333,3 +333,20 @@ def shade_exact(scene: Scene, hits: Hits, surfs: list[Surface]):
     if undefined:
         colour[hits.valid & np.isin(hits.object, undefined)] = np.nan
     return colour
+
+
+def part_masks(scene: Scene, samples: int = 1, hits: Hits | None = None) -> dict[str, np.ndarray]:
+    """Which part of a teapot each pixel shows, on the true surface: ``{part: (H, W) bool}``
+    for the parts of :data:`localmodel.teapot.PATCH_PART` (rim, body, lid, bottom, handle,
+    spout), True where every sample of the pixel hits that part of a teapot object.
+
+    ``hits``: a :func:`trace` of ``scene`` with the same ``samples`` (traced here if not
+    given). Meant for the report's regions, e.g. ``highlight & masks["spout"]``.
+    """
+    hits = trace(scene, samples) if hits is None else hits
+    H, W, k2 = scene.camera.height, scene.camera.width, samples * samples
+    patch = np.where(hits.valid, hits.patch, -1).reshape(H, W, k2)
+    names = np.array(teapot.PATCH_PART + ("",))
+    part = names[np.where(patch >= 0, patch, len(names) - 1)]
+    same = (part == part[:, :, :1]).all(axis=2) & (patch >= 0).all(axis=2)
+    return {name: same & (part[:, :, 0] == name) for name in dict.fromkeys(teapot.PATCH_PART)}

@@ -137,3 +137,15 @@ def test_a_hit_that_leaves_its_patch_is_solved_on_the_neighbour():
     np.testing.assert_allclose(u, 1e-4, atol=1e-9)
     np.testing.assert_allclose(vv, v, atol=1e-9)
     np.testing.assert_allclose(o + t[:, None] * d, targets, atol=1e-9)
+
+
+def test_part_masks_name_the_spout_and_the_handle(hits):
+    scene, _surfs, h = hits
+    masks = reference.part_masks(scene, hits=h)
+    assert set(masks) == {"rim", "body", "lid", "bottom", "handle", "spout"}
+    W = scene.camera.width
+    cols = {k: np.nonzero(m)[1] for k, m in masks.items() if m.any()}
+    # the spout points to +x (right of the image), the handle to -x (left)
+    assert cols["spout"].mean() > 0.6 * W and cols["handle"].mean() < 0.4 * W
+    total = sum(m.astype(int) for m in masks.values())
+    assert total.max() == 1 and (total.astype(bool) <= (h.valid.reshape(total.shape))).all()
