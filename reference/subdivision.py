@@ -25,7 +25,9 @@ Rules, with the mesh taken as given (object space, float64):
 - **limit**: after the last level every vertex is moved to its limit position, v∞ =
   (1 − nχ)v + χΣvᵢ with χ = 1/(3/(8β) + n) (smooth), ⅔v + ⅙(a + b) (crease), v (corner);
   vertex normals are the refined triangles' angle-weighted average (within O(h²) of the
-  limit surface's normal for triangles of size h);
+  limit surface's normal for triangles of size h), turned to the side of the mesh's own
+  vertex normals (interpolated linearly like the positions), so that a mesh whose winding
+  disagrees with its normals (GLUT's teapot winds clockwise outside) keeps its outside;
 - **displacement**: the same levels of *linear* subdivision (midpoints) give each refined
   vertex its point on the original mesh; |limit − linear| is how far Loop moved the
   surface there (its largest value bounds the distance from the refined mesh's vertices
@@ -144,9 +146,10 @@ def loop_subdivide(mesh: geometry.Mesh, levels: int) -> Refined:
     """
     if levels < 0:
         raise ValueError(f"levels must be >= 0 (got {levels})")
-    P, F, _ = weld(mesh.positions, mesh.faces)
+    P, F, index = weld(mesh.positions, mesh.faces)
     n = len(P)
     creases = _crease_keys(mesh, F, n)
+    side = _sum_at(index, mesh.normals, n)             # the mesh's normals, summed per welded vertex
     F = F[(F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])]
     lin = P.copy()
     n_creases = 0
@@ -184,6 +187,7 @@ def loop_subdivide(mesh: geometry.Mesh, levels: int) -> Refined:
         F = np.concatenate([np.stack(t, axis=1) for t in
                             ((v0, m01, m20), (m01, v1, m12), (m20, m12, v2), (m01, m12, m20))])
         lin = np.concatenate([lin, 0.5 * (lin[a] + lin[b])])
+        side = np.concatenate([side, 0.5 * (side[a] + side[b])])
         # Declared creases split in two; boundaries and non-manifold edges are found again.
         declared = np.isin(keys, creases)
         m = n + np.flatnonzero(declared)
@@ -195,6 +199,7 @@ def loop_subdivide(mesh: geometry.Mesh, levels: int) -> Refined:
     F = F.astype(np.int64)
     with np.errstate(invalid="ignore", divide="ignore"):
         N = geometry.vertex_normals(P, F, "angle")
+    N[np.einsum("ij,ij->i", N, side) < 0.0] *= -1.0
     d = np.linalg.norm(P - lin, axis=1)
     return Refined(geometry.Mesh(P, N, F), levels, float(d.max()) if len(d) else 0.0,
                    float(np.sqrt(np.mean(d * d))) if len(d) else 0.0, n_creases)

@@ -130,3 +130,18 @@ def test_physical_tier_uses_the_same_refined_mesh():
     assert ref.integrator == "path"                      # a mesh is not known to be convex
     exact = reference.render(scene, "exact", cache=False)
     np.testing.assert_array_equal(ref.coverage, exact.coverage)
+
+
+def test_the_finest_mesh_keeps_the_side_of_the_meshs_normals():
+    # freeglut's teapot winds clockwise outside while its normals point out: the refined
+    # normals follow the normals, not the winding (and winding is kept for GL's facing).
+    tp = geometry.teapot(1.0, 6)
+    r = loop_subdivide(tp, 2)
+    P = r.mesh.positions
+    rho = np.hypot(P[:, 0], P[:, 2])
+    body = (np.abs(P[:, 1]) < 0.3) & (rho > 0.9) & (rho < 1.01)     # the belt: outward is away from the axis
+    radial = P[body] * [1.0, 0.0, 1.0]
+    assert body.sum() > 500
+    assert (np.einsum("ij,ij->i", r.mesh.normals[body], radial) > 0).mean() > 0.9   # handle, spout roots aside
+    fn = r.mesh.face_normals
+    assert (np.einsum("ij,ij->i", fn, r.mesh.normals[r.mesh.faces].mean(axis=1)) < 0).mean() > 0.98
