@@ -23,8 +23,9 @@ Why meshoptimizer (``python benchmarks/lod_simplifiers.py`` compares it with
 fast-simplification and pyfqmr, both wrappers of Fast-Quadric-Mesh-Simplification, on
 the same welded meshes): on the open GLUT teapot it reaches 1 % of the triangles (1,022 for
 1,024 asked) where the other two stop at 1,529 with a mean distance to the original 12×
-larger (5.4e-2 against 4.3e-3 of the bounding radius); on a closed bumpy sphere the three are
-within a factor 1.6 of each other; it is 2–3× faster; all three are deterministic.
+larger (5.4e-2 against 4.3e-3 of the bounding radius); on a closed bumpy sphere the other two
+are 1.6–1.7× closer in mean distance (they move vertices to the quadric optimum) and all
+three reach the count; it is 2–3× faster; all three are deterministic.
 
 References: M. Garland and P. S. Heckbert, "Surface Simplification Using Quadric Error
 Metrics", SIGGRAPH 1997; A. Kapoulkine, meshoptimizer, https://github.com/zeux/meshoptimizer.
