@@ -3,7 +3,7 @@
 Each built-in scene at 40x40 pixels (same fovy and aspect, so the same framing) and at
 reduced tessellation, rendered flat, Gouraud and Phong (``localmodel.render``, float32,
 pixel centres) and as the exact reference (``reference.render(scene, "exact")``, float64
-stored as float32): 16 float32 ``.npy`` files of 19 KB, about 310 KB in all. ``.npy``
+stored as float32): 20 float32 ``.npy`` files of 19 KB, about 390 KB in all. ``.npy``
 rather than EXR because the repository's ``.gitignore`` ignores ``*.exr``.
 
 Regenerate all of them::
@@ -35,6 +35,7 @@ TESSELLATION = {
     "seed-example-2": {"slices": 16.0, "stacks": 16.0},      # sphere, 400x400
     "seed-coefficients": {"slices": 12.0, "stacks": 12.0},   # nine spheres, 48x48
     "seed-light-frames": {},                                 # its sphere's 64x64 is no parameter: edited below
+    "teapot": {"grid": 8.0},                                 # glutSolidTeapot, freeglut's grid (3,136 triangles)
 }
 """``$parameter`` values of each built-in scene; scenes without a tessellation parameter
 have their literal ``slices``/``stacks`` above 16 set to 16 in the document."""
