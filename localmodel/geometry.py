@@ -241,8 +241,8 @@ def vertex_normals(positions: np.ndarray, faces: np.ndarray, weighting: Weightin
             w = unit[:, None, :] * np.arccos(np.clip(cosang, -1.0, 1.0))[..., None]
         else:
             raise ValueError(f"unknown weighting {weighting!r}")
-    acc = np.zeros_like(positions)
-    np.add.at(acc, faces.reshape(-1), w.reshape(-1, 3))
+    idx, w = faces.reshape(-1), w.reshape(-1, 3)
+    acc = np.stack([np.bincount(idx, weights=w[:, c], minlength=len(positions)) for c in range(3)], axis=1)
     return _normalize_rows(acc)
 
 
@@ -306,13 +306,19 @@ def load_mesh(path: str, weighting: Weighting = "average", source: str | None = 
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             pos, nrm, polys = _read_ply(path) if ext == ".ply" else _read_obj(path)
-        faces = []
-        for poly in polys:
-            if len(poly) < 3:
-                raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: a face has {len(poly)} vertices")
-            for k in range(1, len(poly) - 1):
-                faces.append((poly[0], poly[k], poly[k + 1]))
-        faces = np.array(faces, dtype=np.int64)
+        if isinstance(polys, np.ndarray):                  # (n, k): every polygon has k vertices
+            if polys.shape[1] < 3:
+                raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: a face has {polys.shape[1]} vertices")
+            fan = [polys[:, [0, k, k + 1]] for k in range(1, polys.shape[1] - 1)]
+            faces = np.stack(fan, axis=1).reshape(-1, 3)
+        else:
+            faces = []
+            for poly in polys:
+                if len(poly) < 3:
+                    raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: a face has {len(poly)} vertices")
+                for k in range(1, len(poly) - 1):
+                    faces.append((poly[0], poly[k], poly[k + 1]))
+            faces = np.array(faces, dtype=np.int64)
     except SceneError:
         raise
     except Exception as e:  # noqa: BLE001 - any parser failure is a malformed file
@@ -371,17 +377,22 @@ def _read_ply(path: str):
     import plyfile
 
     _check_ply_header(path)
-    ply = plyfile.PlyData.read(path)
+    try:    # triangles only (the common case): plyfile maps the faces as one array
+        ply = plyfile.PlyData.read(path, known_list_len={"face": {"vertex_indices": 3, "vertex_index": 3}})
+    except plyfile.PlyParseError:
+        ply = plyfile.PlyData.read(path)
     v = ply["vertex"].data
-    pos = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
+    pos = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)   # copies out of a memory map
     names = v.dtype.names
     nrm = None
     if all(k in names for k in ("nx", "ny", "nz")):
         nrm = np.stack([v["nx"], v["ny"], v["nz"]], axis=1).astype(np.float64)
     f = ply["face"].data
     key = "vertex_indices" if "vertex_indices" in f.dtype.names else "vertex_index"
-    polys = [list(map(int, row)) for row in f[key]]
-    return pos, nrm, polys
+    rows = f[key]
+    if rows.dtype != object and rows.ndim == 2:                # mapped with a known length
+        return pos, nrm, np.array(rows, dtype=np.int64)
+    return pos, nrm, [list(map(int, row)) for row in rows]
 
 
 def _read_obj(path: str):

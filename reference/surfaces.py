@@ -39,7 +39,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from localmodel import Scene, geometry, teapot
+from localmodel import Scene, geometry, lod, teapot
 from localmodel._platform import jit, mi
 
 from .subdivision import levels_for, loop_subdivide
@@ -172,12 +172,21 @@ def surfaces(scene: Scene, tolerance_px: float = TOLERANCE_PX) -> list[Surface]:
     return out
 
 
+_REFINED: dict = {}
+"""The last two refined meshes, by mesh content and levels (the exact and the physical tier
+of one scene, and every level of detail of it, refine the same mesh)."""
+
+
 def _subdivision(scene: Scene, k: int, obj, mv: np.ndarray, p: dict) -> Surface:
     """The finest mesh of mesh object ``k``: its own mesh refined by Loop subdivision."""
     mesh = obj.mesh_data
     ppu = _pixels_per_unit(scene, mv, float(np.linalg.norm(mesh.positions, axis=1).max()))
     levels = levels_for(mesh, ppu)
-    refined = loop_subdivide(mesh, levels)
+    key = (lod.mesh_key(mesh), levels)
+    refined = _REFINED.pop(key, None) or loop_subdivide(mesh, levels)
+    _REFINED[key] = refined                              # most recent last
+    while len(_REFINED) > 2:
+        _REFINED.pop(next(iter(_REFINED)))
     scale = float(np.linalg.norm(mv[:3, :3], 2))
     d, d_rms, d_px = refined.displacement * scale, refined.displacement_rms * scale, refined.displacement * ppu
     note = (f"object {k} (mesh, {len(mesh.faces)} triangles): the truth is the finest mesh, not a true surface: "

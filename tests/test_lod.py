@@ -173,3 +173,21 @@ def test_teapot_written_to_ply_reads_back_as_a_user_mesh(tmp_path):
     counts = lod.default_counts(m)
     assert counts[0] == 31 and counts[-1] == 3136
     assert len(lod.with_detail(scene, 0, counts[3]).objects[0].mesh.faces) <= counts[3]
+
+
+@pytest.mark.parametrize("text", [False, True])
+def test_ply_polygons_other_than_triangles_still_split_into_fans(tmp_path, text):
+    # triangles take plyfile's mapped fast path; quads and mixed polygons the general one
+    import plyfile
+
+    P = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [-1, 0.5, 0]], float)
+    for polys, expected in (([[0, 1, 2, 3]], [[0, 1, 2], [0, 2, 3]]),
+                            ([[0, 1, 2, 3], [0, 3, 4]], [[0, 1, 2], [0, 2, 3], [0, 3, 4]]),
+                            ([[0, 1, 2], [0, 2, 3]], [[0, 1, 2], [0, 2, 3]])):
+        v = np.array([tuple(p) for p in P], dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+        f = np.empty(len(polys), dtype=[("vertex_indices", object)])
+        f["vertex_indices"] = [np.array(p, np.int32) for p in polys]
+        path = tmp_path / f"poly{len(polys)}{len(polys[0])}.ply"
+        plyfile.PlyData([plyfile.PlyElement.describe(v, "vertex"), plyfile.PlyElement.describe(f, "face")],
+                        text=text).write(str(path))
+        np.testing.assert_array_equal(geometry.load_mesh(str(path)).faces, expected)
