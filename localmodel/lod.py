@@ -40,7 +40,7 @@ import numpy as np
 
 from .geometry import Mesh, Weighting, vertex_normals
 
-__all__ = ["SIMPLIFIER", "MIN_TRIANGLES", "weld", "simplify", "default_counts", "detail_objects",
+__all__ = ["SIMPLIFIER", "MIN_TRIANGLES", "mesh_key", "weld", "simplify", "default_counts", "detail_objects",
            "detail", "with_detail"]
 
 SIMPLIFIER = "meshoptimizer"
