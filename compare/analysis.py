@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterable, Sequence
 import numpy as np
 
 import localmodel as lm
+from localmodel import lod
 from reference import Reference
 from reference import render as render_reference
 
@@ -39,14 +40,16 @@ from .work import work_counts
 
 __all__ = [
     "ComparisonSettings", "SceneComparison", "TESSELLATION", "ROW_ERRORS", "MIN_CONVERGED_SPP",
-    "tessellated_objects", "with_tessellation", "default_levels", "tessellation_level", "evaluate_modes",
+    "tessellated_objects", "level_kind", "level_name", "with_tessellation", "with_level", "default_levels", "scene_level",
+    "tessellation_level", "evaluate_modes",
     "tessellation_sweep", "parameter_sweep", "parse_range", "parse_sweep", "cost_order", "pareto_front",
     "equal_quality", "COST", "WORK", "coarse_level", "highlight_mask", "model_error", "path_tracer_curve", "crossover", "debiased_rmse",
     "compare_scene",
 ]
 
-TESSELLATION = {"sphere": ("slices", "stacks"), "torus": ("sides", "rings")}
-"""The fields a tessellation level sets, per shape (GLUT's parameterisation)."""
+TESSELLATION = {"sphere": ("slices", "stacks"), "torus": ("sides", "rings"), "teapot": ("grid",)}
+"""The fields a tessellation level sets, per shape (GLUT's parameterisation; the teapot's
+``grid`` is freeglut's grid per Bézier patch)."""
 
 ROW_ERRORS = (*(m.name for m in METRICS.values() if m.scalar), "max_error_pixel", "pixels", "noise_rmse",
               "significant", "significant_share")
@@ -60,13 +63,33 @@ MIN_CONVERGED_SPP = 256
 # ---- Tessellation ---------------------------------------------------------------------------
 
 def tessellated_objects(scene: lm.Scene) -> list[int]:
-    """Indices of the lit spheres and tori: the objects a tessellation sweep refines
-    (unlit markers keep their own tessellation)."""
+    """Indices of the lit spheres, tori and teapots: the objects a tessellation sweep
+    refines (unlit markers keep their own tessellation)."""
     return [k for k, o in enumerate(scene.objects) if o.lit and o.shape in TESSELLATION]
 
 
+def level_kind(scene: lm.Scene) -> str | None:
+    """What a sweep's level is for this scene: ``"tessellation"`` (slices = stacks, sides
+    = rings, the teapot's grid) when it has lit GLUT solids, else ``"detail"`` (the
+    triangle count of its lit meshes, simplified by :mod:`localmodel.lod`), else None."""
+    if tessellated_objects(scene):
+        return "tessellation"
+    return "detail" if lod.detail_objects(scene) else None
+
+
+def level_name(scene: lm.Scene) -> str | None:
+    """What the scene's levels count: ``"slices = stacks"``, ``"sides = rings"``,
+    ``"grid"`` (a teapot's, per Bézier patch), several of them joined by ", ", or
+    ``"triangles"`` (meshes); None when there is nothing to refine."""
+    names = {"sphere": "slices = stacks", "torus": "sides = rings", "teapot": "grid"}
+    kinds = [names[scene.objects[k].shape] for k in tessellated_objects(scene)]
+    if kinds:
+        return ", ".join(dict.fromkeys(kinds))
+    return "triangles" if lod.detail_objects(scene) else None
+
+
 def with_tessellation(scene: lm.Scene, level: int) -> lm.Scene:
-    """The scene with every lit sphere and torus tessellated level × level.
+    """The scene with every lit sphere, torus and teapot tessellated at ``level``.
 
     A field given as ``"$name"`` is changed through its parameter, so parameters shared by
     several objects stay shared.
@@ -84,25 +107,50 @@ def with_tessellation(scene: lm.Scene, level: int) -> lm.Scene:
     return scene.edited(doc, **params)
 
 
+def with_level(scene: lm.Scene, level: int) -> lm.Scene:
+    """The scene at a sweep's ``level`` (:func:`level_kind`): tessellated, or its lit
+    meshes simplified to ``level`` triangles in all, shared in proportion to their own
+    counts (:func:`localmodel.lod.with_detail`)."""
+    if level_kind(scene) != "detail":
+        return with_tessellation(scene, level)
+    ks = lod.detail_objects(scene)
+    full = {k: len(scene.objects[k].mesh_data.faces) for k in ks}
+    total = sum(full.values())
+    for k in ks:
+        scene = lod.with_detail(scene, k, max(lod.MIN_TRIANGLES, int(round(level * full[k] / total))))
+    return scene
+
+
 def default_levels(scene: lm.Scene, quick: bool = False) -> list[int]:
-    """Log-spaced levels, 4…400 for spheres, 4…800 for tori (fewer with ``quick``),
-    always including the scene's own level."""
-    shapes = {scene.objects[k].shape for k in tessellated_objects(scene)}
-    if not shapes:
+    """The sweep's levels, always including the scene's own: log-spaced 4…400 for spheres,
+    4…800 for tori, 3…64 for the teapot's grid; for meshes, log-spaced triangle counts
+    from about 1 % of the original up to all of it (:func:`localmodel.lod.default_counts`)."""
+    kind = level_kind(scene)
+    if kind is None:
         return []
-    top = 800 if "torus" in shapes else 400
-    levels = {int(round(x)) for x in np.geomspace(4, top, 6 if quick else 11)}
-    levels.add(tessellation_level(scene))
+    if kind == "detail":
+        total = sum(len(scene.objects[k].mesh_data.faces) for k in lod.detail_objects(scene))
+        counts = lod.default_counts(total, levels=5 if quick else 9)
+        return sorted(set(counts) | {scene_level(scene)})
+    shapes = {scene.objects[k].shape for k in tessellated_objects(scene)}
+    low, top = (3, 64) if shapes == {"teapot"} else (4, 800 if "torus" in shapes else 400)
+    levels = {int(round(x)) for x in np.geomspace(low, top, 6 if quick else 11)}
+    levels.add(scene_level(scene))
     return sorted(levels)
 
 
-def tessellation_level(scene: lm.Scene) -> int | None:
-    """The first lit sphere's slices (or torus' sides), None without one."""
+def scene_level(scene: lm.Scene) -> int | None:
+    """The scene's own level: the first lit GLUT solid's slices (sides, grid), or the
+    triangle count of its lit meshes; None without either."""
     ks = tessellated_objects(scene)
-    if not ks:
-        return None
-    p = dict(scene.objects[ks[0]].params)
-    return int(p[TESSELLATION[scene.objects[ks[0]].shape][0]])
+    if ks:
+        p = dict(scene.objects[ks[0]].params)
+        return int(p[TESSELLATION[scene.objects[ks[0]].shape][0]])
+    meshes = lod.detail_objects(scene)
+    return sum(lod.detail(scene, k) for k in meshes) if meshes else None
+
+
+tessellation_level = scene_level
 
 
 # ---- Evaluating modes ---------------------------------------------------------------------
@@ -138,7 +186,7 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
         timing, colour = time_mode(scene, vis, mode, precision, runs)
         img = lm.resolve(vis, colour)
         m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
-        row = {"scene": scene.name, "mode": mode, "level": tessellation_level(scene),
+        row = {"scene": scene.name, "mode": mode, "level": scene_level(scene),
                "reference": ref.tier, "precision": precision, "samples": samples,
                **work_counts(scene, vis, mode, precision), **timing, **_errors(m),
                "silhouette_pixels": sil["mismatch_pixels"], "silhouette_share": sil["mismatch_share"],
@@ -170,7 +218,7 @@ def tessellation_sweep(scene: lm.Scene, levels: Iterable[int] | None = None, mod
     reference = reference or render_reference(scene, "exact")
     rows = []
     for level in (levels if levels is not None else default_levels(scene)):
-        level_rows, _ = evaluate_modes(with_tessellation(scene, level), reference, modes, regions=regions,
+        level_rows, _ = evaluate_modes(with_level(scene, level), reference, modes, regions=regions,
                                        flip=False, **kw)
         rows += level_rows
         if progress:
@@ -336,6 +384,24 @@ def highlight_mask(scene: lm.Scene, exact: Reference, share: float = 0.25) -> np
     return spec >= share * top if top > 0 else np.zeros(spec.shape, bool)
 
 
+def _regions(scene: lm.Scene, exact: Reference) -> dict[str, np.ndarray]:
+    """The regions a comparison measures apart: the highlight and, on a teapot, the
+    highlight at its spout and at its handle (:func:`reference.part_masks`, one more trace
+    of the true surface)."""
+    hl = highlight_mask(scene, exact)
+    if not hl.any():
+        return {}
+    regions = {"highlight": hl}
+    if any(o.shape == "teapot" and o.lit for o in scene.objects):
+        from reference import part_masks
+
+        parts = part_masks(scene, exact.samples)
+        for part in ("spout", "handle"):
+            if (hl & parts[part]).any():
+                regions[f"{part}_highlight"] = hl & parts[part]
+    return regions
+
+
 def _compared(a: Reference, b: Reference) -> np.ndarray:
     return (compared_mask(a.coverage, b.coverage, a.image, a.objects, b.objects)
             & np.isfinite(b.image).all(axis=2))
@@ -451,8 +517,8 @@ def scene_text(scene: lm.Scene) -> str:
     path = None
     if src.startswith("builtin:"):
         path = resources.files("localmodel") / "scenes" / f"{src.split(':', 1)[1]}.toml"
-    elif os.path.isfile(src):
-        path = src
+    elif os.path.isfile(src) and src.lower().endswith(".toml"):
+        path = src                   # a mesh file (.ply, .obj) is shown as the scene made of it
     params = ", ".join(f"{k} = {v:g}" for k, v in scene.parameters.items())
     head = f"# {src}" + (f"; parameters: {params}" if params else "") + "\n"
     if path is not None:
@@ -501,14 +567,14 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
     try:
         # ---- Exact reference and the modes at the scene's own tessellation ----
         exact = render_reference(scene, "exact", samples=k, progress=False)
-        hl = highlight_mask(scene, exact)
-        regions = {"highlight": hl} if hl.any() else {}
+        regions = _regions(scene, exact)
         gl = settings.opengl and opengl_status()[0]
         own, extras = evaluate_modes(scene, exact, settings.modes, samples=k, regions=regions, keep_images=True,
                                      opengl=gl)
-        level = tessellation_level(scene)
+        level = scene_level(scene)
         comparison = SceneComparison(scene=_scene_summary(scene), settings=settings, level=level, modes=own,
-                                     references=[_reference_summary(exact)], regions=regions)
+                                     level_name=level_name(scene) or "", references=[_reference_summary(exact)],
+                                     regions=regions)
         comparison.add_image("exact", exact.image, kind="reference", tier="exact")
         _add_level_views(comparison, extras, exact, settings.modes, None, clamped, flip=True)
         bar.update(2)
@@ -523,7 +589,7 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
                 comparison.pareto_opengl = pareto_front(rows, cost="opengl_ms")
             comparison.coarse_level = coarse_level(rows, level)
             if comparison.coarse_level is not None:
-                _, cx = evaluate_modes(with_tessellation(scene, comparison.coarse_level), exact, settings.modes,
+                _, cx = evaluate_modes(with_level(scene, comparison.coarse_level), exact, settings.modes,
                                        samples=k, keep_images=True, flip=False, runs=1)
                 _add_level_views(comparison, cx, exact, settings.modes, comparison.coarse_level, clamped,
                                  flip=False)

@@ -115,7 +115,11 @@ class SceneComparison:
         written, to reproduce it).
     settings : ComparisonSettings
     level : int or None
-        The scene's own tessellation level (None: nothing to tessellate).
+        The scene's own level (None: nothing to refine): its tessellation, or for meshes
+        its triangle count.
+    level_name : str
+        What a level counts: "slices = stacks", "sides = rings", "grid" (the teapot's
+        per patch), "triangles" (meshes), as :func:`compare.analysis.level_name` says.
     modes : list[dict]
         Each mode at the scene's own level against the exact tier.
     sweep, pareto, pareto_opengl, equal_quality : list[dict]
@@ -154,6 +158,7 @@ class SceneComparison:
     settings: ComparisonSettings
     level: int | None
     modes: list
+    level_name: str = "slices = stacks"
     sweep: list = field(default_factory=list)
     pareto: list = field(default_factory=list)
     pareto_opengl: list = field(default_factory=list)

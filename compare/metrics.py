@@ -170,9 +170,9 @@ def metric_label(key: str) -> str:
     if key in METRICS:
         m = METRICS[key]
         return f"{m.label} ({m.unit})" if m.unit and m.unit != m.label.split()[-1] else m.label
-    region, _, rest = key.partition("_")
-    if rest in METRICS:
-        return f"{METRICS[rest].label} at the {region}"
+    for name in sorted(METRICS, key=len, reverse=True):     # a region's: "<region>_<metric>"
+        if key.endswith("_" + name) and len(key) > len(name) + 1:
+            return f"{METRICS[name].label} at the {key[:-len(name) - 1].replace('_', ' ')}"
     return key
 
 

@@ -141,11 +141,11 @@ def simplify(mesh: Mesh, triangles: int, weighting: Weighting = "average") -> Me
     return out
 
 
-def default_counts(mesh: Mesh, levels: int = 9, smallest: float = 0.01) -> list[int]:
-    """Log-spaced triangle counts from ``smallest`` (1 %) of the mesh's count up to all of
-    it: ``levels`` values, the last the mesh's own count, none below
+def default_counts(mesh: Mesh | int, levels: int = 9, smallest: float = 0.01) -> list[int]:
+    """Log-spaced triangle counts from ``smallest`` (1 %) of the mesh's count (or of the
+    count given) up to all of it: ``levels`` values, the last the full count, none below
     :data:`MIN_TRIANGLES` (duplicates after rounding removed)."""
-    total = len(mesh.faces)
+    total = mesh if isinstance(mesh, (int, np.integer)) else len(mesh.faces)
     low = max(MIN_TRIANGLES, int(round(smallest * total)))
     if low >= total:
         return [total]

@@ -52,7 +52,7 @@ def pytest_collection_modifyitems(config, items):
 # as failed with the skip's reason; a module skipped as a whole (no GL context at import) is
 # listed at the end and fails the session. Expected failures (xfail) are not skips.
 
-CI_MUST_RUN = ("test_conformance_gl.py", "test_opengl.py", "test_report_html.py")
+CI_MUST_RUN = ("test_conformance_gl.py", "test_conformance_teapot.py", "test_opengl.py", "test_report_html.py")
 """Test files whose skips fail a CI=1 run."""
 
 

@@ -1,5 +1,5 @@
 """Conformance: GLUT's teapot, a user's mesh and its simplified levels drawn by localmodel
-and by real fixed-function OpenGL (Mesa's llvmpipe through ``gl_oracle.render_gl``).
+and by real fixed-function OpenGL (Mesa's llvmpipe through ``compare.opengl.render_gl``).
 
 Both draw the same triangles (``scene.objects[k].mesh``: freeglut's teapot with its
 clockwise winding and provoking vertices, or the meshoptimizer output of a level of
@@ -25,10 +25,10 @@ import pytest
 import localmodel
 from localmodel import geometry, lod
 
-import gl_oracle
+from compare import opengl
 from meshes import bumpy, write_ply
 
-_OK, _WHY = gl_oracle.gl_available()
+_OK, _WHY = opengl.available()
 if not _OK:
     _MSG = (f"CONFORMANCE NOT CHECKED: no OpenGL context could be created ({_WHY}); "
             "the teapot was NOT compared with fixed-function OpenGL")
@@ -37,7 +37,7 @@ if not _OK:
     pytest.skip(_MSG, allow_module_level=True)
 
 TOL_PIXEL, TOL_SHARE, TOL_MAX = 1.0 / 255.0, 0.999, 2.0 / 255.0
-_bits = getattr(gl_oracle, "subpixel_bits", lambda: 8)()
+_bits = opengl.subpixel_bits() if _OK else 8
 EDGE_TOL = max(1e-4, 2.0 ** -_bits / math.sqrt(2.0))
 
 MATERIAL = {"ambient": [0.15, 0.07, 0.04], "diffuse": [0.6, 0.28, 0.16], "specular": [0.8, 0.8, 0.8],
@@ -137,7 +137,7 @@ def scenes(tmp_path_factory):
 @pytest.mark.parametrize("name", list(CASES))
 def test_teapot_and_meshes_match_opengl(scenes, name, mode):
     scene = scenes(name)
-    rgb_gl, cov_gl = gl_oracle.render_gl(scene, mode)
+    rgb_gl, cov_gl = opengl.render_gl(scene, mode)
     img = localmodel.render(scene, mode, samples=1)
     cov_lm = localmodel.visibility(scene, 1).coverage > 0
     edge = near_edges(scene, EDGE_TOL)
@@ -154,7 +154,7 @@ def test_teapot_and_meshes_match_opengl(scenes, name, mode):
     if share < TOL_SHARE or d.max() > TOL_MAX:
         problems.append(f"colour: {share:.5f} of {d.size} pixels within 1/255 (need {TOL_SHARE}), "
                         f"max {d.max() * 255:.2f}/255 (limit 2)")
-    assert not problems, f"{name} [{mode}] vs {gl_oracle.gl_info()}:\n  " + "\n  ".join(problems)
+    assert not problems, f"{name} [{mode}] vs {opengl.describe()}:\n  " + "\n  ".join(problems)
 
 
 def test_the_cases_draw_what_they_say(scenes):

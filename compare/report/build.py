@@ -38,9 +38,16 @@ def mode_label(mode: str) -> str:
     return MODE_LABELS.get(mode, mode)
 
 
-def level_label(level) -> str:
-    """``16`` → ``"16×16"`` (slices = stacks, or sides = rings); None → ``""``."""
-    return "" if level is None else f"{level}×{level}"
+def level_label(level, name: str = "slices = stacks") -> str:
+    """A level as the page writes it: ``16`` → ``"16×16"`` (slices = stacks, sides = rings),
+    ``"grid 8"`` (a teapot's), ``"5,000 triangles"`` (a mesh's level of detail); None → ``""``."""
+    if level is None:
+        return ""
+    if name == "triangles":
+        return f"{level:,} triangles"
+    if name == "grid":
+        return f"grid {level}"
+    return f"{level}×{level}"
 
 
 def _fmt(x) -> str:
@@ -196,21 +203,27 @@ def _highlight_sentences(c: SceneComparison) -> list[str]:
     levels = sorted({r["level"] for r in sweep if "highlight_de2000_mean" in r})
     hl = {(r["mode"], r["level"]): r["highlight_de2000_mean"] for r in sweep if "highlight_de2000_mean" in r}
     g, p = by["gouraud"]["highlight_de2000_mean"], by["phong"]["highlight_de2000_mean"]
-    at = f" at the scene's {level_label(c.level)}" if c.level else ""
+    at = f" at the scene's {level_label(c.level, c.level_name)}" if c.level else ""
     text = f"At the specular highlight{at} Gouraud's mean ΔE00 is {_fmt(g)} against Phong's {_fmt(p)}"
     if levels:
         worse = [n for n in levels if hl.get(("gouraud", n), 0) > hl.get(("phong", n), 0)]
         fails = [n for n in levels if hl.get(("gouraud", n), 0) > JND_CIEDE2000]
         p_fails = [n for n in levels if hl.get(("phong", n), 0) > JND_CIEDE2000]
         text += (f"; Gouraud's exceeds Phong's at {len(worse)} of the {len(levels)} levels tried"
-                 + (f" and is above one JND (2.3) up to {level_label(max(fails))}" if fails
+                 + (f" and is above one JND (2.3) up to {level_label(max(fails), c.level_name)}" if fails
                     else " and never exceeds one JND (2.3)")
-                 + (f", Phong's up to {level_label(max(p_fails))}" if p_fails else ", Phong's never"))
+                 + (f", Phong's up to {level_label(max(p_fails), c.level_name)}" if p_fails else ", Phong's never"))
     out = [text + "."]
+    parts = [(g_, f"{g_.replace('_highlight', '')}'s highlight") for g_ in _regions(c.modes)
+             if g_.endswith("_highlight") and f"{g_}_de2000_mean" in by["gouraud"] and f"{g_}_de2000_mean" in by["phong"]]
+    if parts:
+        out.append("On the teapot, " + "; ".join(
+            f"at the {what} Gouraud's mean ΔE00 is {_fmt(by['gouraud'][f'{g_}_de2000_mean'])} against Phong's "
+            f"{_fmt(by['phong'][f'{g_}_de2000_mean'])}" for g_, what in parts) + ".")
     if len(levels) > 1:
         lo, hi = levels[0], levels[-1]
-        bits = [f"{mode_label(m)} from {_fmt(_at_level(sweep, m, lo))} ({level_label(lo)}) to "
-                f"{_fmt(_at_level(sweep, m, hi))} ({level_label(hi)})" for m in by if _at_level(sweep, m, lo) is not None]
+        bits = [f"{mode_label(m)} from {_fmt(_at_level(sweep, m, lo))} ({level_label(lo, c.level_name)}) to "
+                f"{_fmt(_at_level(sweep, m, hi))} ({level_label(hi, c.level_name)})" for m in by if _at_level(sweep, m, lo) is not None]
         out.append("Convergence with tessellation (mean ΔE00 vs exact): " + "; ".join(bits) + ".")
     return out
 
@@ -220,18 +233,18 @@ def _ms(row: dict, key: str = "kernel_ms") -> str:
     return f"{_fmt(row[key])} ms" + (f" {_interval_text(ci)}" if ci else "")
 
 
-def _ties(rows: Sequence[dict], key: str = "kernel_ms") -> list[str]:
-    """Groups of rows whose intervals overlap, as "A and B" texts."""
+def _ties(rows: Sequence[dict], name: str, key: str = "kernel_ms") -> list[str]:
+    """Pairs of rows whose intervals overlap, as "A and B" texts."""
     out = []
     for i, a in enumerate(rows):
         for b in rows[i + 1:]:
             if tied(a.get(f"{key}_ci"), b.get(f"{key}_ci")):
-                out.append(f"{_what(a)} and {_what(b)}")
+                out.append(f"{_what(a, name)} and {_what(b, name)}")
     return out
 
 
-def _what(r: dict) -> str:
-    return f"{mode_label(r['mode'])}" + (f" {level_label(r['level'])}" if r.get("level") else "")
+def _what(r: dict, name: str) -> str:
+    return f"{mode_label(r['mode'])}" + (f" {level_label(r['level'], name)}" if r.get("level") else "")
 
 
 def summary(c: SceneComparison) -> list[str]:
@@ -242,14 +255,14 @@ def summary(c: SceneComparison) -> list[str]:
 
     s = []
     ranked = sorted(c.modes, key=lambda r: r["de2000_mean"])
-    at = f" at the scene's tessellation ({level_label(c.level)})" if c.level else ""
+    at = f" at the scene's own level ({level_label(c.level, c.level_name)})" if c.level else ""
     s.append(f"Shading error{at}: " + ", ".join(f"{mode_label(r['mode'])} mean ΔE00 {_fmt(r['de2000_mean'])}"
                                                 for r in ranked)
              + f"; {mode_label(ranked[0]['mode'])} is the most accurate.")
     if all(r.get("kernel_ms") is not None for r in c.modes):
         text = "Kernel time per frame (median [95 % CI]): " + ", ".join(
             f"{mode_label(r['mode'])} {_ms(r)}" for r in c.modes)
-        ties = _ties(c.modes)
+        ties = _ties(c.modes, c.level_name)
         text += ("; tied within their intervals: " + "; ".join(ties)) if ties else "; no two are tied"
         s.append(text + ".")
     cheapest = {e["mode"]: e for e in c.equal_quality if e["threshold"] == 1.0 and e["level"] is not None}
@@ -262,9 +275,9 @@ def summary(c: SceneComparison) -> list[str]:
         rest = [e for e in cheapest.values() if e is not win]
         tied_modes = [e for e in rest if tied(e.get("kernel_ms_ci"), win.get("kernel_ms_ci"))]
         text = (f"Equal quality: the cheapest configuration reaching mean ΔE00 ≤ 1 is {mode_label(win['mode'])} at "
-                f"{level_label(win['level'])} ({_ms(win)}")
+                f"{level_label(win['level'], c.level_name)} ({_ms(win)}")
         text += ", less work than the configurations tied with it in time)" if tied_modes else ")"
-        text += "".join(f"; {mode_label(e['mode'])} needs {level_label(e['level'])} ({_ms(e)}"
+        text += "".join(f"; {mode_label(e['mode'])} needs {level_label(e['level'], c.level_name)} ({_ms(e)}"
                         + (", tied in time" if e in tied_modes else "") + ")" for e in rest)
         text += "".join(f"; {mode_label(r['mode'])} never does in the levels tried" for r in c.modes
                         if r["mode"] not in cheapest)
@@ -301,18 +314,18 @@ def summary(c: SceneComparison) -> list[str]:
 
 # ---- Images and error maps --------------------------------------------------------------------
 
-def image_label(entry: dict, own_level=None) -> str:
+def image_label(entry: dict, own_level=None, name: str = "slices = stacks") -> str:
     """The viewer's label of an image of the comparison's ``image_index``."""
     if entry["kind"] == "reference":
         return TIER_LABELS.get(entry["tier"], entry["tier"])
     level = own_level if entry.get("own") else entry.get("level")
-    return f"{mode_label(entry['mode'])} {level_label(level)}".strip()
+    return f"{mode_label(entry['mode'])} {level_label(level, name)}".strip()
 
 
 def _images(c: SceneComparison) -> list[dict]:
     """The viewer's images: references first, then the modes at the own level, then coarse."""
     order = sorted(c.image_index, key=lambda e: (e["kind"] != "reference", e["kind"] == "mode" and not e.get("own")))
-    return [{"key": e["key"], "label": image_label(e, c.level), "linear": c.images[e["key"]]}
+    return [{"key": e["key"], "label": image_label(e, c.level, c.level_name), "linear": c.images[e["key"]]}
             for e in order if e["key"] in c.images]
 
 
@@ -349,7 +362,7 @@ def _maps(c: SceneComparison) -> list[dict]:
             if group == "model":
                 label, title, against = f"Model error: exact vs physical, {what}", "exact vs physical", "phys"
             else:
-                name = image_label(images[m["image"]], c.level)
+                name = image_label(images[m["image"]], c.level, c.level_name)
                 label, title, against = f"{name}: {what} vs exact", f"{name} vs exact", "exact"
             out.append({"file": f"maps/{m['key'].replace(':', '-')}.png", "label": label, "map": m["key"],
                         "title": title, "bar": _bar(kind, against), "symmetric": kind == "relative",
@@ -362,14 +375,16 @@ def _maps(c: SceneComparison) -> list[dict]:
 def _figures(c: SceneComparison) -> list[dict]:
     figs = []
     if c.sweep:
-        figs.append({"file": "tessellation.png", "title": "Shading error against tessellation", "caption": None,
+        figs.append({"file": "tessellation.png", "title": f"Shading error against the level ({c.level_name})",
+                     "caption": None,
                      "plot": "error_vs_tessellation",
-                     "args": {"rows": c.sweep, "metric": "de2000_mean", "title": "mean ΔE00 vs exact"}})
+                     "args": {"rows": c.sweep, "metric": "de2000_mean", "title": "mean ΔE00 vs exact",
+                              "xlabel": c.level_name}})
         if c.regions or any("highlight_de2000_mean" in r for r in c.sweep):
             figs.append({"file": "highlight.png", "title": "At the highlight", "caption": None,
                          "plot": "error_vs_tessellation",
                          "args": {"rows": c.sweep, "metric": "highlight_de2000_mean",
-                                  "title": "mean ΔE00 at the highlight"}})
+                                  "title": "mean ΔE00 at the highlight", "xlabel": c.level_name}})
         figs.append({"file": "time.png", "title": "Shading error against kernel time, with the Pareto front",
                      "caption": "Bars: the 95 % confidence interval of each time; a front of tied times is ordered "
                                 "by work.", "plot": "error_vs_time",

@@ -95,8 +95,10 @@ def error_map(path: str, values, *, title: str, label: str, cmap: str | None = N
     return _save(fig, path)
 
 
-def error_vs_tessellation(rows: Sequence[dict], path: str, metric: str = "de2000_mean", title: str = "") -> str:
-    """Log-log: the metric against the tessellation level, one line per mode."""
+def error_vs_tessellation(rows: Sequence[dict], path: str, metric: str = "de2000_mean", title: str = "",
+                          xlabel: str = "slices = stacks, or sides = rings") -> str:
+    """Log-log: the metric against the level (a tessellation, or a mesh's triangle
+    count), one line per mode."""
     fig, ax = _figure(6.0, 4.2)
     for mode in _modes(rows):
         pts = sorted((r["level"], r[metric]) for r in _positive(rows, "level", metric) if r["mode"] == mode)
@@ -104,7 +106,7 @@ def error_vs_tessellation(rows: Sequence[dict], path: str, metric: str = "de2000
             ax.plot(*zip(*pts), marker=MARKERS.get(mode, "o"), color=COLOURS.get(mode), label=mode)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("tessellation (slices = stacks, or sides = rings)")
+    ax.set_xlabel(f"level ({xlabel})" if xlabel != "triangles" else "triangles")
     ax.set_ylabel(metric_label(metric))
     if metric.endswith("de2000_mean"):
         ax.axhline(JND_CIEDE2000, color="#999", lw=0.8, ls="--")

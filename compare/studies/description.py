@@ -6,7 +6,8 @@ The study file (TOML; every field but ``scenes`` optional)::
     description = "..."
     modes = ["flat", "gouraud", "phong"]   # default: all three
     tiers = ["exact"]                      # "exact" and/or "physical" (default ["exact"])
-    tessellation = [8, 16, 32]             # levels of every lit sphere/torus (default: the scene's own)
+    tessellation = [8, 16, 32]             # levels of every lit sphere/torus/teapot, or the triangle count
+                                           # of its lit meshes (default: the scene's own)
     metrics = ["de2000_mean", "rmse"]      # reported and plotted; the first (an error: lower is
                                            # better) ranks the Pareto front
     thresholds = [1.0, 2.3]                # equal-quality table on the first metric (default: [1.0,
@@ -60,7 +61,7 @@ from dataclasses import dataclass
 
 import tomllib
 
-from ..analysis import TESSELLATION, parse_range, tessellated_objects
+from ..analysis import TESSELLATION, level_kind, parse_range, tessellated_objects
 from ..comparison import MODES, TIERS
 from ..metrics import METRICS
 
@@ -488,9 +489,9 @@ def load_study(source: str | os.PathLike | Mapping) -> Study:
             else levels
         if s_levels != (None,):
             lit = tessellated_objects(scene)
-            if not lit:
+            if level_kind(scene) is None:
                 raise StudyError(src, f"{where}.tessellation" if "tessellation" in entry else "tessellation",
-                                 f"scene {scene.name} has no lit sphere or torus to tessellate")
+                                 f"scene {scene.name} has no lit sphere, torus, teapot or mesh to tessellate")
             doc = scene.document
             for k in lit:
                 for key in TESSELLATION[scene.objects[k].shape]:

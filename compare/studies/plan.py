@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 from localmodel._files import content_key
 
-from ..analysis import with_tessellation
+from ..analysis import with_level
 from .description import Study, StudyError, apply_point
 
 __all__ = ["FORMAT", "Plan", "Task", "plan_study", "show", "scene_content", "scene_recipe"]
@@ -146,7 +146,7 @@ def plan_study(study: Study, variant: str = "llvm_ad_rgb") -> Plan:
                     lv_scene = scene
                 else:
                     try:
-                        lv_scene = with_tessellation(scene, level)
+                        lv_scene = with_level(scene, level)
                     except ValueError as e:  # a SceneError: e.g. a level a $parameter cannot take
                         raise StudyError(study.source, f"{where}, tessellation {level}", str(e)) from None
                 lv_content = scene_content(lv_scene)

@@ -63,13 +63,13 @@ def _trace(path: str | None, event: str, payload: dict, **extra) -> None:
 def _build_scene(recipe: dict, level):
     import localmodel as lm
 
-    from ..analysis import with_tessellation
+    from ..analysis import with_level
 
     if recipe["builtin"]:
         scene = lm.load_scene(recipe["builtin"]).edited(recipe["document"], **recipe["parameters"])
     else:
         scene = lm.load_scene(recipe["document"], **recipe["parameters"])
-    return with_tessellation(scene, level) if level is not None else scene
+    return with_level(scene, level) if level is not None else scene
 
 
 def execute(payload: dict, *deps, cache_dir=None, trace: str | None = None) -> dict:
