@@ -4,7 +4,7 @@
 A research script builds its own table or plot from these; ``shadecmp report`` is one
 user of :func:`compare_scene`. Every row is a JSON-able dict: the scene's name, ``mode``,
 ``level`` (the tessellation) and ``triangles``, the timing of
-:func:`compare.timing.time_mode`, the metrics of :func:`compare.metrics.metrics` against
+:func:`compare.timing.time_modes`, the metrics of :func:`compare.metrics.metrics` against
 a reference (linear RGB unless named: ``de2000_*`` is CIEDE2000, ``flip_mean`` is FLIP),
 ``pixels`` compared, ``silhouette_pixels`` and ``object_edge_pixels`` counted apart, and
 ``<region>_rmse``, ``<region>_de2000_mean`` for named regions (the highlight).
@@ -35,7 +35,7 @@ from reference import render as render_reference
 
 from .comparison import ComparisonSettings, SceneComparison
 from .metrics import METRICS, compared_mask, error_maps, metrics, silhouette
-from .timing import environment, opengl_status, tied, time_mode, time_opengl
+from .timing import environment, first_shade, opengl_status, tied, time_modes, time_opengl
 from .work import work_counts
 
 __all__ = [
@@ -162,14 +162,16 @@ def _errors(m: dict, prefix: str = "") -> dict:
 def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] = lm.MODES,
                    precision: str = "float32", samples: int = 1, runs: int | None = None,
                    regions: dict | None = None, keep_images: bool = False, flip: bool = True,
-                   opengl: bool = False):
+                   opengl: bool = False, timed: bool = True):
     """Render, time and measure each mode against ``reference``.
 
-    Each row has the mode's work counts (:func:`compare.work.work_counts`), its time
-    (:func:`compare.timing.time_mode`: kernel, host and whole-call ms with their
-    intervals; ``runs`` fixes the number of warm calls instead of repeating to the
-    target) and, with ``opengl``, the same configuration's time in real OpenGL
-    (:func:`compare.timing.time_opengl`, where a context exists).
+    Each row has the mode's work counts (:func:`compare.work.work_counts`), its first run,
+    its time (:func:`compare.timing.time_modes`: kernel, host and whole-call ms with their
+    intervals, the modes measured interleaved; ``runs`` fixes the number of warm calls
+    instead of repeating to the target) and, with ``opengl``, the same configuration's time
+    in real OpenGL (:func:`compare.timing.time_opengl`, where a context exists).
+    ``timed=False`` leaves the time out and returns the configurations in ``extras`` so
+    that a sweep times all its levels together (:func:`time_rows`).
     ``regions``: optional named (H, W) masks (e.g. ``{"highlight": mask}``); each adds
     ``<name>_rmse``, ``<name>_de2000_mean`` and ``<name>_pixels`` over that region. Returns
     ``(rows, extras)``; with ``keep_images``, ``extras`` holds ``images`` (mode → (H, W, 3)
@@ -181,18 +183,16 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
     mask = compared_mask(vis.coverage, ref.coverage, ref.image, vis.objects, ref.objects)
     sil = silhouette(vis.coverage, ref.coverage, vis.objects, ref.objects)
     clamped = scene.options.clamp
-    rows, images = [], {}
+    rows, images, configs = [], {}, []
     for mode in modes:
-        timing, colour = time_mode(scene, vis, mode, precision, runs)
+        first, colour = first_shade(scene, vis, mode, precision)
         img = lm.resolve(vis, colour)
         m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
         row = {"scene": scene.name, "mode": mode, "level": scene_level(scene),
                "reference": ref.tier, "precision": precision, "samples": samples,
-               **work_counts(scene, vis, mode, precision), **timing, **_errors(m),
+               **work_counts(scene, vis, mode, precision), "first_s": first, **_errors(m),
                "silhouette_pixels": sil["mismatch_pixels"], "silhouette_share": sil["mismatch_share"],
                "object_edge_pixels": sil["object_mismatch_pixels"]}
-        if opengl:
-            row.update(time_opengl(scene, mode) or {})
         for name, region in (regions or {}).items():
             sub = mask & region
             if sub.any():
@@ -200,29 +200,51 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
                 row[f"{name}_rmse"], row[f"{name}_de2000_mean"] = rm["rmse"], rm["de2000_mean"]
                 row[f"{name}_pixels"] = rm["pixels"]
         rows.append(row)
+        configs.append((scene, vis, mode))
         if keep_images:
             images[mode] = img
-    return rows, ({"images": images, "mask": mask, "coverage": vis.coverage} if keep_images else {})
+    extras = {"images": images, "mask": mask, "coverage": vis.coverage} if keep_images else {}
+    if timed:
+        time_rows(rows, configs, precision, runs, opengl)
+    else:
+        extras["configs"] = configs
+    return rows, extras
+
+
+def time_rows(rows: Sequence[dict], configs: Sequence[tuple], precision: str = "float32", runs: int | None = None,
+              opengl: bool = False) -> None:
+    """Add to each row the time of its configuration ``(scene, vis, mode)``, all measured
+    together, interleaved (:func:`compare.timing.time_modes`), and with ``opengl`` its
+    time in real OpenGL."""
+    for row, timing, (scene, _, mode) in zip(rows, time_modes(configs, precision, runs), configs):
+        row.update(timing)
+        if opengl:
+            row.update(time_opengl(scene, mode) or {})
 
 
 def tessellation_sweep(scene: lm.Scene, levels: Iterable[int] | None = None, modes: Sequence[str] = lm.MODES,
                        reference: Reference | None = None, regions: dict | None = None,
-                       progress: Callable[[int], object] | None = None, **kw) -> list[dict]:
-    """Every mode at every tessellation level against one reference (default: exact),
-    without FLIP and SSIM (they would dominate the sweep's time).
+                       progress: Callable[[int], object] | None = None, precision: str = "float32",
+                       runs: int | None = None, opengl: bool = False, **kw) -> list[dict]:
+    """Every mode at every level (:func:`with_level`: a tessellation, or a mesh's triangle
+    count) against one reference (default: exact), without FLIP and SSIM (they would
+    dominate the sweep's time). All configurations are timed together at the end,
+    interleaved, so that they compare (:func:`time_rows`).
 
-    The references do not depend on the tessellation (the exact tier uses the true
-    surfaces), so one reference serves every level. ``progress``: an optional callable
-    taking the number of steps done (e.g. a tqdm's ``update``).
+    The references do not depend on the level (the exact tier uses the true surfaces, or
+    the finest mesh), so one reference serves every level. ``progress``: an optional
+    callable taking the number of steps done (e.g. a tqdm's ``update``).
     """
     reference = reference or render_reference(scene, "exact")
-    rows = []
+    rows, configs = [], []
     for level in (levels if levels is not None else default_levels(scene)):
-        level_rows, _ = evaluate_modes(with_level(scene, level), reference, modes, regions=regions,
-                                       flip=False, **kw)
+        level_rows, extras = evaluate_modes(with_level(scene, level), reference, modes, regions=regions,
+                                            flip=False, precision=precision, timed=False, **kw)
         rows += level_rows
+        configs += extras["configs"]
         if progress:
             progress(1)
+    time_rows(rows, configs, precision, runs, opengl)
     return rows
 
 
@@ -265,15 +287,19 @@ def parameter_sweep(scene: lm.Scene, name: str, values: Iterable[float], modes: 
     if name not in scene.parameters:
         known = ", ".join(scene.parameters) or "none"
         raise lm.SceneError(scene.source, f"parameters.{name}", f"is not a parameter of this scene (it has: {known})")
-    rows = []
+    rows, configs = [], []
+    precision, runs, opengl = kw.pop("precision", "float32"), kw.pop("runs", None), kw.pop("opengl", False)
     for v in values:
         s = scene.with_parameters(**{name: v})
-        value_rows, _ = evaluate_modes(s, render_reference(s, tier, progress=False), modes, flip=False, **kw)
+        value_rows, extras = evaluate_modes(s, render_reference(s, tier, progress=False), modes, flip=False,
+                                            precision=precision, timed=False, **kw)
         for r in value_rows:
             r["parameter"], r["value"] = name, v
         rows += value_rows
+        configs += extras["configs"]
         if progress:
             progress(1)
+    time_rows(rows, configs, precision, runs, opengl)
     return rows
 
 
@@ -569,9 +595,9 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
         exact = render_reference(scene, "exact", samples=k, progress=False)
         regions = _regions(scene, exact)
         gl = settings.opengl and opengl_status()[0]
-        own, extras = evaluate_modes(scene, exact, settings.modes, samples=k, regions=regions, keep_images=True,
-                                     opengl=gl)
         level = scene_level(scene)
+        own, extras = evaluate_modes(scene, exact, settings.modes, samples=k, regions=regions, keep_images=True,
+                                     opengl=gl, timed=level not in levels)
         comparison = SceneComparison(scene=_scene_summary(scene), settings=settings, level=level, modes=own,
                                      level_name=level_name(scene) or "", references=[_reference_summary(exact)],
                                      regions=regions)
@@ -583,6 +609,10 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
         if levels:
             rows = tessellation_sweep(scene, levels, settings.modes, reference=exact, regions=regions, samples=k,
                                       progress=bar.update, opengl=gl)
+            for r in own:     # the scene's own level is one of the sweep's: the same configuration, timed there
+                same = next((x for x in rows if x["mode"] == r["mode"] and x["level"] == r["level"]), None)
+                if same is not None:
+                    r.update({key: same[key] for key in same if key in _COST_KEYS and key != "first_s"})
             comparison.sweep, comparison.pareto = rows, pareto_front(rows)
             comparison.equal_quality = equal_quality(rows)
             if gl and all("opengl_ms" in r for r in rows):
@@ -590,7 +620,7 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
             comparison.coarse_level = coarse_level(rows, level)
             if comparison.coarse_level is not None:
                 _, cx = evaluate_modes(with_level(scene, comparison.coarse_level), exact, settings.modes,
-                                       samples=k, keep_images=True, flip=False, runs=1)
+                                       samples=k, keep_images=True, flip=False, timed=False)
                 _add_level_views(comparison, cx, exact, settings.modes, comparison.coarse_level, clamped,
                                  flip=False)
         bar.update(1)

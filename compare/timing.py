@@ -7,7 +7,7 @@ median (5 %), or until :data:`MAX_RUNS` runs or :data:`MAX_SECONDS` of measuring
 row records (``capped``). Two times whose intervals overlap are **tied**
 (:func:`tied`).
 
-A mode's shading, on a kept visibility buffer (:func:`time_mode`), is split in two:
+A mode's shading, on a kept visibility buffer (:func:`time_modes`), is split in two:
 
 - ``kernel_ms`` — the sum of the execution times of the call's launches (kernels,
   memsets, host functions) as Dr.Jit's kernel history records them: the time the
@@ -29,13 +29,14 @@ import os
 import platform
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import localmodel as lm
 from localmodel._platform import VARIANT, dr
 
 __all__ = ["CONFIDENCE", "MAX_RUNS", "MAX_SECONDS", "MIN_RUNS", "TARGET_HALF_WIDTH", "cpu_count", "cpu_name",
-           "budget", "environment", "median_ci", "measure", "tied", "time_mode", "time_opengl", "TIMING_NOTE"]
+           "budget", "environment", "first_shade", "median_ci", "tied", "time_mode", "time_modes",
+           "time_opengl", "TIMING_NOTE"]
 
 CONFIDENCE = 0.95
 TARGET_HALF_WIDTH = 0.05
@@ -51,7 +52,9 @@ or 1.5 s."""
 
 TIMING_NOTE = (f"Times: the median of warm runs with its {CONFIDENCE:.0%} confidence interval (order statistics), "
                f"repeated until the interval's half-width is ≤ {TARGET_HALF_WIDTH:.0%} of the median or "
-               f"{MAX_RUNS} runs / {MAX_SECONDS:g} s (then marked capped). kernel ms: the sum of the call's launches "
+               f"{MAX_RUNS} runs / {MAX_SECONDS:g} s (then marked capped); the configurations of a sweep are "
+               "measured interleaved, round after round, so that a change of the machine's load reaches them alike. "
+               "kernel ms: the sum of the call's launches "
                "as Dr.Jit's kernel history records them (the technique's work); host ms: the rest of the call "
                "(Python tracing, uploads, launching); shade ms: the whole warm call; first run: tracing and "
                "compiling (or Dr.Jit's kernel cache); frame = visibility + warm shading, setup (eye-space transform, "
@@ -108,21 +111,6 @@ def budget(default: float = MAX_SECONDS) -> float:
         return default
 
 
-def measure(run: Callable[[], dict], key: str, *, max_runs: int = MAX_RUNS, max_seconds: float | None = None,
-            min_runs: int = MIN_RUNS) -> tuple[list[dict], bool]:
-    """Call ``run()`` (it returns one measurement: a dict of times) until the median of
-    ``key`` over the calls has a tight interval, or the cap (``max_seconds``, default
-    :func:`budget`). Returns the measurements and whether the cap was reached first."""
-    max_seconds = budget() if max_seconds is None else max_seconds
-    out, t0 = [], time.perf_counter()
-    while True:
-        out.append(run())
-        if len(out) >= min_runs and _converged([m[key] for m in out]):
-            return out, False
-        if len(out) >= max_runs or time.perf_counter() - t0 > max_seconds:
-            return out, True
-
-
 def tied(a: Sequence[float] | None, b: Sequence[float] | None) -> bool:
     """Whether two intervals ``[low, high]`` overlap (a difference inside the noise)."""
     if a is None or b is None:
@@ -137,52 +125,80 @@ def _summary(prefix: str, values: Sequence[float]) -> dict:
 
 # ---- The local model's time ----------------------------------------------------------------------
 
-def time_mode(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: str = "float32",
-              runs: int | None = None) -> tuple[dict, object]:
-    """Time :func:`localmodel.shade` for one mode; returns ``(timing, colour)``.
-
-    ``timing``: ``first_s``; ``kernel_ms``, ``host_ms``, ``shade_ms`` with their
-    ``*_ci`` intervals (module docstring); ``runs`` and ``capped``; ``launches`` (per
-    call) and ``frame_flops`` (Σ IR flops × lanes over the call's kernels,
-    :func:`compare.work.frame_flops`); ``visibility_s``, ``setup_s``, ``frame_ms`` and
-    ``frame_ms_ci``. ``runs``: a fixed number of warm calls instead of repeating to the
-    target (e.g. 1 for images only). ``colour`` is the last call's result.
-    """
-    from .work import frame_flops
-
+def first_shade(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: str = "float32"):
+    """The first :func:`localmodel.shade` of a configuration: ``(seconds, colour)``
+    (tracing plus compiling, or Dr.Jit's kernel cache)."""
     t0 = time.perf_counter()
     colour = lm.shade(scene, vis, mode, precision)
     dr.eval(colour)
     dr.sync_thread()
-    first = time.perf_counter() - t0
-    facts = {}
+    return time.perf_counter() - t0, colour
 
-    def run() -> dict:
-        nonlocal colour
-        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
-            dr.kernel_history()                          # clear
-            t0 = time.perf_counter()
-            colour = lm.shade(scene, vis, mode, precision)
-            dr.eval(colour)
-            dr.sync_thread()
-            wall = time.perf_counter() - t0
-            history = dr.kernel_history()
-        kernel = sum(k.get("execution_time", 0.0) for k in history) * 1e-3      # ms → s
-        if not facts:
-            facts.update(launches=len(history), frame_flops=frame_flops(history))
-        return {"kernel": kernel * 1e3, "wall": wall * 1e3, "host": max(wall - kernel, 0.0) * 1e3}
 
-    if runs is None:
-        samples, capped = measure(run, "kernel")
-    else:
-        samples, capped = [run() for _ in range(max(1, runs))], False
-    out = {"first_s": first, **_summary("kernel_ms", [s["kernel"] for s in samples]),
-           **_summary("host_ms", [s["host"] for s in samples]), **_summary("shade_ms", [s["wall"] for s in samples]),
-           "runs": len(samples), "capped": capped, **facts,
-           "visibility_s": vis.seconds, "setup_s": vis.setup_seconds}
-    out["frame_ms"] = vis.seconds * 1e3 + out["shade_ms"]
-    out["frame_ms_ci"] = [vis.seconds * 1e3 + x for x in out["shade_ms_ci"]]
-    return out, colour
+def _warm_run(scene, vis, mode, precision, facts: dict) -> dict:
+    """One warm shade under Dr.Jit's kernel history: its wall, kernel and host ms."""
+    from .work import frame_flops
+
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+        dr.kernel_history()                          # clear
+        t0 = time.perf_counter()
+        colour = lm.shade(scene, vis, mode, precision)
+        dr.eval(colour)
+        dr.sync_thread()
+        wall = time.perf_counter() - t0
+        history = dr.kernel_history()
+    kernel = sum(k.get("execution_time", 0.0) for k in history) * 1e-3      # ms → s
+    if not facts:
+        facts.update(launches=len(history), frame_flops=frame_flops(history))
+    return {"kernel": kernel * 1e3, "wall": wall * 1e3, "host": max(wall - kernel, 0.0) * 1e3}
+
+
+def time_modes(configs: Sequence[tuple], precision: str = "float32", runs: int | None = None) -> list[dict]:
+    """Time several configurations ``(scene, vis, mode)`` together, **interleaved**: round
+    after round, each configuration whose interval is not yet tight runs once, so a change
+    of the machine's load reaches every configuration alike and their comparison holds.
+
+    Each warm run is a :func:`localmodel.shade` on the kept visibility buffer, ended by
+    ``dr.sync_thread()``, under Dr.Jit's kernel history. A configuration stops when its
+    kernel time's interval is within :data:`TARGET_HALF_WIDTH`, or at :data:`MAX_RUNS`;
+    all stop at :func:`budget` × the number of configurations (``capped`` says which did
+    not converge). ``runs``: exactly that many warm runs each instead.
+
+    Returns per configuration: ``kernel_ms``, ``host_ms``, ``shade_ms`` with their
+    ``*_ci`` intervals (module docstring), ``runs``, ``capped``, ``launches`` (per call),
+    ``frame_flops`` (Σ IR flops × lanes over a call's kernels,
+    :func:`compare.work.frame_flops`), ``visibility_s``, ``setup_s``, ``frame_ms`` and
+    ``frame_ms_ci``. The configurations must have been shaded once (:func:`first_shade`).
+    """
+    states = [{"samples": [], "facts": {}, "done": False} for _ in configs]
+    t0, limit = time.perf_counter(), budget() * max(1, len(configs))
+    rounds = runs if runs is not None else MAX_RUNS
+    for _ in range(rounds):
+        for (scene, vis, mode), st in zip(configs, states):
+            if not st["done"]:
+                st["samples"].append(_warm_run(scene, vis, mode, precision, st["facts"]))
+                st["done"] = runs is None and _converged([x["kernel"] for x in st["samples"]])
+        if all(st["done"] for st in states) or (runs is None and time.perf_counter() - t0 > limit):
+            break
+    out = []
+    for (scene, vis, mode), st in zip(configs, states):
+        samples = st["samples"]
+        row = {**_summary("kernel_ms", [x["kernel"] for x in samples]), **_summary("host_ms", [x["host"] for x in samples]),
+               **_summary("shade_ms", [x["wall"] for x in samples]), "runs": len(samples),
+               "capped": runs is None and not st["done"], **st["facts"],
+               "visibility_s": vis.seconds, "setup_s": vis.setup_seconds}
+        row["frame_ms"] = vis.seconds * 1e3 + row["shade_ms"]
+        row["frame_ms_ci"] = [vis.seconds * 1e3 + x for x in row["shade_ms_ci"]]
+        out.append(row)
+    return out
+
+
+def time_mode(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: str = "float32",
+              runs: int | None = None) -> tuple[dict, object]:
+    """Time :func:`localmodel.shade` for one configuration: ``(timing, colour)``, the
+    timing of :func:`time_modes` with ``first_s`` (the first call)."""
+    first, colour = first_shade(scene, vis, mode, precision)
+    return {"first_s": first, **time_modes([(scene, vis, mode)], precision, runs)[0]}, colour
 
 
 # ---- OpenGL's time --------------------------------------------------------------------------------
