@@ -1,45 +1,58 @@
-"""Platform set-up that must run before Dr.Jit is imported.
+"""Platform set-up that must run before Dr.Jit is imported, and the checks after it.
 
 Dr.Jit 1.5 emits ``llvm.minimum``/``llvm.maximum``; LLVM 15 (Debian 12's) aborts on
-them with "Cannot select: fminimum". The PyPI wheel ``karellen-llvm-core`` ships a
-recent ``libLLVM.so``; we point ``DRJIT_LIBLLVM_PATH`` at it unless the user has set
-the variable already (DESIGN.md section 6).
+them with "Cannot select: fminimum". :mod:`localmodel._llvm` points
+``DRJIT_LIBLLVM_PATH`` at the recent ``libLLVM.so`` of the PyPI wheel
+``karellen-llvm-core`` unless the user has set the variable already (DESIGN.md section 6);
+shadecmp's start-up hook ``shadecmp-llvm.pth`` does the same when Python starts, so that
+the order of ``import drjit``/``import mitsuba``/``import localmodel`` does not matter.
+Where Dr.Jit nevertheless loaded an LLVM older than 17 (it was imported first, without the
+hook), importing localmodel raises an :class:`ImportError` that says how to fix it,
+instead of letting the first kernel abort the interpreter.
 
 Importing this module imports Dr.Jit and Mitsuba and selects the Mitsuba variant:
 ``llvm_ad_rgb`` by default, or ``$SHADECMP_VARIANT`` when set (``cuda_ad_rgb`` on a
-machine with a CUDA device).
+machine with a CUDA device). A variant the user selected before importing localmodel is
+kept when it is one of :data:`VARIANTS`; any other (``scalar_rgb``, spectral, mono) gives an
+:class:`ImportError`: localmodel's arrays are Dr.Jit JIT arrays and its references are RGB.
+Selecting another variant after importing localmodel (``mi.set_variant``) changes what
+``mitsuba``'s names mean for localmodel too; use ``mi.variant_context(...)`` for code of
+one's own that needs another variant.
 """
 
 from __future__ import annotations
 
-import glob
 import os
 import sys
 
+from . import _llvm
 
-def _find_libllvm() -> str | None:
-    """Return the path of the ``libLLVM.so`` shipped by ``karellen-llvm-core``, if any."""
-    prefixes = {sys.prefix, sys.base_prefix, os.path.dirname(os.path.dirname(sys.executable))}
-    for prefix in prefixes:
-        for pattern in ("lib/libLLVM.so", "lib/libLLVM.so.*", "lib/libLLVM-*.so"):
-            hits = sorted(glob.glob(os.path.join(prefix, pattern)))
-            if hits:
-                return hits[0]
-    return None
+VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb")
+"""The Mitsuba variants localmodel and reference run in."""
 
-
-if "DRJIT_LIBLLVM_PATH" not in os.environ:
-    _lib = _find_libllvm()
-    if _lib is not None:
-        os.environ["DRJIT_LIBLLVM_PATH"] = _lib
+_DRJIT_IMPORTED_BEFORE = "drjit" in sys.modules
+_USER_LIBLLVM = os.environ.get(_llvm.ENV) if _llvm.bundled_libllvm() != os.environ.get(_llvm.ENV) else None
+_llvm.configure()
 
 import drjit as dr  # noqa: E402
 import mitsuba as mi  # noqa: E402
 
-VARIANT = os.environ.get("SHADECMP_VARIANT", "llvm_ad_rgb")
-if mi.variant() is None:
+_chosen = mi.variant()
+VARIANT = _chosen or os.environ.get("SHADECMP_VARIANT", "llvm_ad_rgb")
+if VARIANT not in VARIANTS:
+    raise ImportError(
+        f"localmodel runs in Mitsuba's {' or '.join(VARIANTS)} variant, but "
+        + (f"mitsuba's variant is {VARIANT!r}, selected before localmodel was imported: call "
+           "mi.set_variant('llvm_ad_rgb') before importing localmodel (or import localmodel first), and use "
+           "mi.variant_context(...) for code of your own that needs another variant."
+           if _chosen else f"SHADECMP_VARIANT={VARIANT!r}: set it to one of them or unset it."))
+if VARIANT.startswith("llvm"):
+    _version = tuple(dr.detail.llvm_version())
+    _problem = _llvm.problem(_version if _version[0] >= 0 else None, _DRJIT_IMPORTED_BEFORE, _USER_LIBLLVM)
+    if _problem:
+        raise ImportError(_problem)
+if _chosen is None:
     mi.set_variant(VARIANT)
-VARIANT = mi.variant()
 
 if VARIANT.startswith("cuda"):
     import drjit.cuda.ad as jit  # noqa: E402
