@@ -20,7 +20,7 @@ from ._files import atomic_write, os_error
 from ._platform import mi
 from .errors import FileError
 
-__all__ = ["IMAGE_EXTENSIONS", "read_image", "srgb8", "write_image"]
+__all__ = ["IMAGE_EXTENSIONS", "png_bytes", "read_image", "srgb8", "write_image"]
 
 IMAGE_EXTENSIONS = (".exr", ".png", ".npy")
 
@@ -72,6 +72,21 @@ def write_image(path: str | os.PathLike, image) -> str:
     else:
         bmp = mi.Bitmap(srgb8(a), mi.Bitmap.PixelFormat.RGB)
     return atomic_write(path, lambda tmp: bmp.write(tmp))
+
+
+def png_bytes(image) -> bytes:
+    """The PNG file of a linear RGB image (H, W, 3) or grey (H, W), as bytes:
+    sRGB-encoded 8-bit (:func:`srgb8`, exposure 0), what :func:`write_image` writes to a
+    ``.png`` (for notebooks' ``_repr_png_`` and data: URLs)."""
+    a = _as_image("<png>", image).astype(np.float32)
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    if a.shape[2] != 3:
+        raise FileError("<png>", "write", f"PNG holds RGB (3 channels) or grey (1), got {a.shape[2]}")
+    stream = mi.MemoryStream()
+    mi.Bitmap(srgb8(a), mi.Bitmap.PixelFormat.RGB).write(stream, mi.Bitmap.FileFormat.PNG)
+    stream.seek(0)
+    return stream.read(stream.size())
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:

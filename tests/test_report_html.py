@@ -129,13 +129,44 @@ def check_local(folder: Path, url: str, ids: set[str]) -> None:
 
 # ---- Static checks -----------------------------------------------------------------------
 
+def read_payload(path: Path) -> dict:
+    """The payload an images/<key>.js file sets (window.SHADECMP_IMAGES[key] = {...};)."""
+    text = path.read_text("ascii")
+    head = "(window.SHADECMP_IMAGES = window.SHADECMP_IMAGES || {})["
+    assert text.startswith(head) and text.endswith(";\n"), text[:120]
+    return json.loads(text[text.index("] = ") + 4:-2])
+
+
+def inflate_pixels(payload: dict) -> np.ndarray:
+    """The payload's pixels, decoded here with zlib and numpy (not with compare.report.html)."""
+    import base64
+    import zlib
+
+    assert payload["encoding"] == "deflate"
+    raw = zlib.decompress(base64.b64decode(payload["data"]))
+    dtype = {"float16": "<f2", "float32": "<f4"}[payload["type"]]
+    return np.frombuffer(raw, dtype).reshape(payload["height"], payload["width"], 3)
+
+
 def test_report_is_one_folder_with_page_assets_and_each_image_as_js_and_png(report_dir):
-    for rel in ("index.html", "assets/style.css", "assets/viewer.js"):
+    for rel in ("index.html", "assets/style.css", "assets/viewer.css", "assets/viewer.js"):
         assert (report_dir / rel).is_file(), rel
-    for key in ("phong", "gouraud", "reference"):
-        assert (report_dir / "images" / f"{key}.js").stat().st_size > W * H * 3 * 4
+    for key, img in zip(("phong", "gouraud", "reference"), synthetic_images()):
+        payload = read_payload(report_dir / "images" / f"{key}.js")
+        assert (payload["width"], payload["height"], payload["type"]) == (W, H, "float32")
+        np.testing.assert_array_equal(inflate_pixels(payload), img)          # NaN where NaN
         assert (report_dir / "images" / f"{key}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p.name for p in report_dir.rglob(".tmp-*")], "temporary files left behind"
+
+
+def test_the_default_payload_is_deflated_half_floats_of_the_linear_pixels(tmp_path):
+    phong = synthetic_images()[0]
+    write_report(tmp_path, {"title": "t", "images": [{"key": "phong", "label": "Phong", "linear": phong}]})
+    payload = read_payload(tmp_path / "images" / "phong.js")
+    assert payload["type"] == "float16"
+    np.testing.assert_array_equal(inflate_pixels(payload), phong.astype(np.float16))
+    raw = W * H * 3 * 4 * 4 / 3                      # float32 in base64, as before
+    assert (tmp_path / "images" / "phong.js").stat().st_size < raw / 2
 
 
 def test_every_src_and_href_is_a_local_file_or_data_url(report_dir):
@@ -164,7 +195,7 @@ def test_all_text_is_escaped(report_dir):
     assert "<script>alert" not in html and "<b>entirely" not in html and "<not a tag>" not in html
     assert "&lt;script&gt;alert(&#34;title&#34;)&lt;/script&gt; &amp; friends" in html
     assert "&lt;b&gt;entirely&lt;/b&gt;" in html and "&lt;not a tag&gt;" in html
-    assert parse(report_dir / "index.html").scripts == 3 + 1   # the three images and the viewer
+    assert parse(report_dir / "index.html").scripts == 1 + 1   # the first image (the rest load when shown), the viewer
 
 
 def png_pixels(data: bytes) -> np.ndarray:
@@ -291,7 +322,16 @@ def open_report(driver, folder: Path):
         lambda d: d.execute_script("var v = document.getElementById('viewer'); return v && v.dataset.ready"))
 
 
+def drawn(driver):
+    """Wait until the viewer has drawn the image it shows (images load when first shown)."""
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    WebDriverWait(driver, 15).until(lambda d: d.execute_script(
+        "var v = document.getElementById('viewer'); return v.dataset.drawn === String(shadecmpViewer.current)"))
+
+
 def pixel(driver, row, col):
+    drawn(driver)
     return driver.execute_script(
         "var d = document.getElementById('viewer-canvas').getContext('2d').getImageData(arguments[1], arguments[0], 1, 1).data;"
         "return [d[0], d[1], d[2], d[3]];", row, col)
@@ -313,15 +353,26 @@ def keys(driver, *ks):
     chain.perform()
 
 
+def requested(driver) -> list[str]:
+    return [m["params"]["request"]["url"] for m in
+            (json.loads(e["message"])["message"] for e in driver.get_log("performance"))
+            if m["method"] == "Network.requestWillBeSent"]
+
+
 def test_page_opens_offline_without_console_messages_or_network_requests(browser, report_dir):
     open_report(browser, report_dir)
+    drawn(browser)
     console = [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")]
     assert console == [], f"console errors/warnings from the page: {console}"
-    urls = [m["params"]["request"]["url"] for m in
-            (json.loads(e["message"])["message"] for e in browser.get_log("performance"))
-            if m["method"] == "Network.requestWillBeSent"]
-    assert any(u.endswith("/images/reference.js") for u in urls), f"the logs saw no image loads: {urls}"
-    assert [u for u in urls if not u.startswith(("file://", "data:"))] == []
+    urls = requested(browser)
+    assert any(u.endswith("/images/phong.js") for u in urls), f"the logs saw no image loads: {urls}"
+    assert not any(u.endswith(("/images/gouraud.js", "/images/reference.js")) for u in urls), \
+        f"images not shown yet were loaded: {urls}"
+    keys(browser, "3")                        # the third image loads when it is first shown
+    drawn(browser)
+    later = requested(browser)
+    assert any(u.endswith("/images/reference.js") for u in later), later
+    assert [u for u in urls + later if not u.startswith(("file://", "data:"))] == []
     # the console log is really being read: a warning of our own shows up
     browser.execute_script("console.warn('probe')")
     assert any("probe" in e["message"] for e in browser.get_log("browser"))
@@ -438,3 +489,56 @@ def test_float16_pixels_decode_to_the_same_display(browser, tmp_path):
     keys(browser, "3")
     assert pixel(browser, 0, 0) == list(NAN_A) + [255]
     assert [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")] == []
+
+
+def test_float16_readout_shows_the_linear_values_to_3_significant_digits(browser, tmp_path):
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    build_report(tmp_path, pixel_type="float16")
+    open_report(browser, tmp_path)
+    drawn(browser)
+    canvas = browser.find_element("id", "viewer-canvas")
+    browser.execute_script("document.getElementById('viewer').scrollIntoView()")
+    s = browser.execute_script("return shadecmpViewer.scale")
+    row, col = 5, 10
+    ActionChains(browser).move_to_element_with_offset(canvas, int((col + 0.5 - W / 2) * s),
+                                                      int((row + 0.5 - H / 2) * s)).perform()
+    text = browser.find_element("id", "viewer-readout").text
+    v = synthetic_images()[0][row, col].astype(np.float16).astype(np.float64)
+    assert f"row {row}, col {col}" in text
+    assert f"R {v[0]:#.3g}  G {v[1]:#.3g}  B {v[2]:#.3g}" in text, text
+
+
+def realistic_images(n=9, size=500):
+    """n images of a shaded sphere on black, size × size, with a little noise: the payload
+    of a real report (seed-example-2 covers about a fifth of its pixels)."""
+    rng = np.random.default_rng(1)
+    y, x = (np.mgrid[0:size, 0:size] + 0.5) / size * 2 - 1
+    r2 = x * x + y * y
+    inside = r2 < 0.22
+    z = np.sqrt(np.clip(0.22 - r2, 0, None)) / np.sqrt(0.22)
+    out = []
+    for k in range(n):
+        shade = (0.1 + 0.8 * z + 0.5 * z ** (20 + k)) * inside
+        img = np.stack([shade * 0.9, shade * 0.8, shade * 0.7], -1) + inside[..., None] * rng.normal(0, 0.003 * k, (size, size, 3))
+        out.append(img.astype(np.float32))
+    return out
+
+
+def test_the_first_image_of_a_500_pixel_report_is_drawn_soon_after_the_page_opens(browser, tmp_path):
+    """Records the time from navigation to the first drawn image (printed, never asserted:
+    this machine is shared), for nine 500×500 images."""
+    images = [{"key": f"im{k}", "label": f"image {k}", "linear": im} for k, im in enumerate(realistic_images())]
+    write_report(tmp_path, {"title": "timing", "images": images})
+    size = sum(p.stat().st_size for p in (tmp_path / "images").glob("*.js"))
+    times = []
+    for _ in range(3):
+        open_report(browser, tmp_path)
+        drawn(browser)
+        times.append(float(browser.execute_script("return document.getElementById('viewer').dataset.firstDrawMs")))
+    print(f"\nfirst image drawn {', '.join(f'{t:.0f}' for t in times)} ms after navigation (three loads; "
+          f"nine 500×500 payloads, {size / 1e6:.2f} MB of .js in all)")
+    assert all(t > 0 for t in times)
+    keys(browser, "9")
+    drawn(browser)
+    assert pixel(browser, 250, 250)[:3] != [0, 0, 0]

@@ -8,13 +8,17 @@ A report folder holds::
 
     index.html            the page (Jinja2, every text autoescaped)
     assets/style.css      the page's style (system fonts, no web fonts)
+    assets/viewer.css     the flip viewer's style (also inlined by notebook cells)
     assets/viewer.js      the flip viewer: keys 1-9, exposure in linear space, zoom, pixel readout
-    images/<key>.js       one viewer image: linear RGB as base64 little-endian float32 (or float16)
+    images/<key>.js       one viewer image: linear RGB, little-endian float16 (or float32),
+                          deflated (zlib) and base64-encoded (:func:`viewer_payload`)
     images/<key>.png      the same image sRGB-encoded, 8-bit, exposure 0 (thumbnails, people)
 
 Nothing is fetched: no CDN, no web fonts, no fetch()/XHR (Chromium refuses them on file://);
-the viewer's pixels come from ``<script src>`` files, which file:// allows. Every file appears
-whole or not at all (written beside its final name, then renamed).
+the viewer's pixels come from ``<script src>`` files, which file:// allows, inflated by the
+browser's own ``DecompressionStream``. The page loads the first image's file at once and
+every other one when it is first shown. Every file appears whole or not at all (written
+beside its final name, then renamed).
 
 The ``report`` dict (plain data; only ``title`` is required, empty sections are left out)::
 
@@ -46,6 +50,7 @@ import math
 import numbers
 import os
 import re
+import zlib
 from pathlib import Path
 from urllib.parse import quote
 
@@ -54,7 +59,8 @@ import numpy as np
 from localmodel._files import atomic_write, write_owned
 from localmodel.imageio import write_image
 
-__all__ = ["INDEX_FILES", "SECTIONS", "format_cell", "write_index", "write_report"]
+__all__ = ["INDEX_FILES", "SECTIONS", "PIXEL_TYPES", "format_cell", "viewer_payload", "decode_payload",
+           "inline_images", "viewer_fragment", "notebook_fragment", "write_index", "write_report"]
 
 SECTIONS = ("summary", "images", "error_maps", "tables", "plots", "references", "reproduce", "environment")
 SECTION_TITLES = {
@@ -63,7 +69,7 @@ SECTION_TITLES = {
     "environment": "Environment",
 }
 TEMPLATES = Path(__file__).with_name("templates")
-ASSETS = ("style.css", "viewer.js")
+ASSETS = ("style.css", "viewer.css", "viewer.js")
 _KEY = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -188,12 +194,34 @@ def _slug(text: str) -> str:
     return s or "image"
 
 
-def _viewer_images(folder: str, images: list[dict], pixel_type: str) -> list[dict]:
-    """Write ``images/<key>.js`` and ``images/<key>.png`` for each viewer image; return what
-    the template needs."""
-    if pixel_type not in ("float32", "float16"):
-        raise ValueError(f"pixel_type: expected 'float32' or 'float16', got {pixel_type!r}")
-    os.makedirs(os.path.join(folder, "images"), exist_ok=True)
+PIXEL_TYPES = {"float16": "<f2", "float32": "<f4"}
+
+
+def viewer_payload(linear: np.ndarray, pixel_type: str = "float16") -> dict:
+    """One viewer image as plain JSON data: ``{width, height, type, encoding: "deflate",
+    data}``, ``data`` the base64 of the zlib stream (RFC 1950, what the browser's
+    ``DecompressionStream("deflate")`` reads) of the little-endian ``type`` pixels, linear
+    RGB, row 0 at the top. float16 keeps about 3 significant digits (largest finite value
+    65504; NaN stays NaN); float32 keeps every bit of a float32 image."""
+    if pixel_type not in PIXEL_TYPES:
+        raise ValueError(f"pixel_type: expected one of {', '.join(PIXEL_TYPES)}, got {pixel_type!r}")
+    lin = np.asarray(linear)
+    h, w, _ = lin.shape
+    data = np.ascontiguousarray(lin, dtype=PIXEL_TYPES[pixel_type])
+    return {"width": w, "height": h, "type": pixel_type, "encoding": "deflate",
+            "data": base64.b64encode(zlib.compress(data.tobytes(), 9)).decode("ascii")}
+
+
+def decode_payload(payload: dict) -> np.ndarray:
+    """The (H, W, 3) pixels of :func:`viewer_payload`'s data (what the viewer decodes)."""
+    raw = base64.b64decode(payload["data"])
+    if payload.get("encoding") == "deflate":
+        raw = zlib.decompress(raw)
+    return np.frombuffer(raw, PIXEL_TYPES[payload["type"]]).reshape(payload["height"], payload["width"], 3)
+
+
+def _check_images(images: list[dict]) -> list[tuple[str, str, np.ndarray]]:
+    """``(key, label, linear)`` of each viewer image, checked: keys, shapes, one size."""
     out, seen, shape = [], set(), None
     for i, im in enumerate(images):
         label = str(im.get("label", f"image {i + 1}"))
@@ -212,23 +240,48 @@ def _viewer_images(folder: str, images: list[dict], pixel_type: str) -> list[dic
             raise ValueError(f"images[{i}] ({label!r}): the flip viewer needs one size for all images; "
                              f"expected {shape}, got {lin.shape}")
         shape = lin.shape
-        h, w, _ = lin.shape
-        data = np.ascontiguousarray(lin, dtype="<f4" if pixel_type == "float32" else "<f2")
-        nan_pixels = int(np.isnan(data).any(axis=2).sum())
-        payload = {"width": w, "height": h, "type": pixel_type,
-                   "data": base64.b64encode(data.tobytes()).decode("ascii")}
+        out.append((key, label, lin))
+    return out
+
+
+def _image_entry(i: int, key: str, label: str, stored: np.ndarray, note) -> dict:
+    finite = stored[np.isfinite(stored)]
+    return {"index": i, "digit": str(i + 1) if i < 9 else "", "key": key, "label": label, "note": note,
+            "width": stored.shape[1], "height": stored.shape[0],
+            "nan_pixels": int(np.isnan(stored).any(axis=2).sum()),
+            "min": float(finite.min()) if finite.size else None, "max": float(finite.max()) if finite.size else None}
+
+
+def _viewer_images(folder: str, images: list[dict], pixel_type: str) -> list[dict]:
+    """Write ``images/<key>.js`` and ``images/<key>.png`` for each viewer image; return what
+    the template needs. The viewer loads a ``.js`` file only when its image is first shown."""
+    if pixel_type not in PIXEL_TYPES:
+        raise ValueError(f"pixel_type: expected one of {', '.join(PIXEL_TYPES)}, got {pixel_type!r}")
+    checked = _check_images(images)
+    os.makedirs(os.path.join(folder, "images"), exist_ok=True)
+    out = []
+    for i, (key, label, lin) in enumerate(checked):
+        payload = viewer_payload(lin, pixel_type)
         js = ("(window.SHADECMP_IMAGES = window.SHADECMP_IMAGES || {})[" + json.dumps(key) + "] = "
               + json.dumps(payload) + ";\n")
         atomic_write(os.path.join(folder, "images", key + ".js"), js)
-        write_image(os.path.join(folder, "images", key + ".png"), data)
-        finite = data[np.isfinite(data)]
-        out.append({
-            "index": i, "digit": str(i + 1) if i < 9 else "", "key": key, "label": label,
-            "note": im.get("note"), "width": w, "height": h, "nan_pixels": nan_pixels,
-            "min": float(finite.min()) if finite.size else None,
-            "max": float(finite.max()) if finite.size else None,
-            "js": "images/" + quote(key) + ".js", "png": "images/" + quote(key) + ".png",
-        })
+        write_image(os.path.join(folder, "images", key + ".png"), lin)
+        out.append(_image_entry(i, key, label, decode_payload(payload), images[i].get("note"))
+                   | {"js": "images/" + quote(key) + ".js", "png": "images/" + quote(key) + ".png", "payload": None})
+    return out
+
+
+def inline_images(images: list[dict], pixel_type: str = "float16") -> list[dict]:
+    """The viewer's images for a page that holds its own data (a notebook cell): each with
+    ``payload`` (JSON text, shown only when first needed) and ``png`` (a data: URL)."""
+    from localmodel.imageio import png_bytes
+
+    out = []
+    for i, (key, label, lin) in enumerate(_check_images(images)):
+        payload = viewer_payload(lin, pixel_type)
+        out.append(_image_entry(i, key, label, decode_payload(payload), images[i].get("note"))
+                   | {"js": None, "payload": json.dumps(payload),
+                      "png": "data:image/png;base64," + base64.b64encode(png_bytes(lin)).decode("ascii")})
     return out
 
 
@@ -267,7 +320,7 @@ def _generator() -> str:
         return "shadecmp"
 
 
-def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "float32") -> str:
+def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "float16") -> str:
     """Write the report page ``folder/index.html`` and its assets; return the page's path.
 
     Parameters:
@@ -276,9 +329,10 @@ def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "
             (over)written there.
         report: the plain dict described in this module's docstring. Only ``title`` is
             required; sections that are absent or empty are left out.
-        pixel_type: how the viewer's linear pixels are stored: ``"float32"`` (exact readout,
-            16 bytes per pixel in base64) or ``"float16"`` (half the size, about 3
-            significant digits, largest finite value 65504).
+        pixel_type: how the viewer's linear pixels are stored, deflated: ``"float16"``
+            (the default: about 3 significant digits, largest finite value 65504, what the
+            readout shows) or ``"float32"`` (every bit, about twice the size, a 5-digit
+            readout). The page's PNGs and ``images.exr`` keep full precision.
     Returns: the path of ``index.html``.
     Raises: ValueError naming the entry at fault (a missing file, images of different sizes,
         a bad key, a table row of the wrong length, an unknown section name).

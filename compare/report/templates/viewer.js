@@ -1,9 +1,13 @@
 /* shadecmp report: the flip viewer and the copy buttons.
  *
- * Images arrive as <script src="images/<key>.js"> files that set
- * window.SHADECMP_IMAGES[key] = {width, height, type: "float32" | "float16", data: base64},
- * the pixels linear RGB, row 0 at the top, little-endian. Nothing is requested at run time:
- * Chromium refuses requests and <img> pixel reads on file:// pages, but runs local scripts.
+ * An image is a payload {width, height, type: "float16" | "float32", encoding: "deflate",
+ * data: base64}: the pixels linear RGB, row 0 at the top, little-endian, zlib-deflated
+ * (inflated here by the browser's own DecompressionStream). On the report page each payload
+ * is a file images/<key>.js that sets window.SHADECMP_IMAGES[key]; the first is loaded with
+ * the page, every other one by a <script> element added when its image is first shown
+ * (Chromium refuses requests and <img> pixel reads on file:// pages, but runs local
+ * scripts). In a notebook cell (compare.show) the payloads sit in the viewer itself, as
+ * <script type="application/json" class="viewer-payload"> elements, read when first shown.
  *
  * Display: linear × 2^EV, clipped to [0, 1], sRGB-encoded (IEC 61966-2-1), rounded to 8 bits.
  * NaN in any channel: a magenta checker (4×4 image pixels per square).
@@ -25,26 +29,46 @@
     return Math.round(e * 255);
   }
 
-  function halfToFloat(h) {
-    var s = (h & 0x8000) ? -1 : 1, e = (h >> 10) & 0x1f, f = h & 0x3ff;
-    if (e === 0) return s * f * Math.pow(2, -24);
-    if (e === 31) return f ? NaN : s * Infinity;
-    return s * (1 + f / 1024) * Math.pow(2, e - 15);
+  var HALF = null;              // float16 bit pattern → value, built on first use
+  function halfTable() {
+    if (HALF) return HALF;
+    HALF = new Float32Array(65536);
+    for (var h = 0; h < 65536; h++) {
+      var s = (h & 0x8000) ? -1 : 1, e = (h >> 10) & 0x1f, f = h & 0x3ff;
+      HALF[h] = e === 0 ? s * f * Math.pow(2, -24) : e === 31 ? (f ? NaN : s * Infinity)
+        : s * (1 + f / 1024) * Math.pow(2, e - 15);
+    }
+    return HALF;
   }
 
-  /** base64 little-endian float32/float16 → Float32Array of width × height × 3 values. */
-  function decodePixels(img) {
-    var bin = atob(img.data), n = bin.length, bytes = new Uint8Array(n);
+  function base64Bytes(text) {
+    var bin = atob(text), n = bin.length, bytes = new Uint8Array(n);
     for (var i = 0; i < n; i++) bytes[i] = bin.charCodeAt(i);
-    var count = img.width * img.height * 3, view = new DataView(bytes.buffer), out = new Float32Array(count);
-    if (img.type === "float16") {
-      if (n !== count * 2) throw new Error("image data: expected " + count * 2 + " bytes, got " + n);
-      for (var j = 0; j < count; j++) out[j] = halfToFloat(view.getUint16(2 * j, true));
-    } else {
-      if (n !== count * 4) throw new Error("image data: expected " + count * 4 + " bytes, got " + n);
-      for (var k = 0; k < count; k++) out[k] = view.getFloat32(4 * k, true);
-    }
-    return out;
+    return bytes;
+  }
+
+  /** zlib-deflated bytes → Promise of their inflated ArrayBuffer (the browser's own inflate). */
+  function inflate(bytes) {
+    if (typeof DecompressionStream === "undefined")
+      return Promise.reject(new Error("this browser has no DecompressionStream (Chrome 80, Firefox 113, " +
+        "Safari 16.4 or newer): the images are also in the folder as PNG and in images.exr"));
+    var stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("deflate"));
+    return new Response(stream).arrayBuffer();
+  }
+
+  /** A payload → Promise of a Float32Array of width × height × 3 linear values. */
+  function decodePixels(img) {
+    var bytes = base64Bytes(img.data);
+    var raw = img.encoding === "deflate" ? inflate(bytes) : Promise.resolve(bytes.buffer);
+    return raw.then(function (buf) {
+      var count = img.width * img.height * 3, size = img.type === "float16" ? 2 : 4;
+      if (buf.byteLength !== count * size)
+        throw new Error("image data: expected " + count * size + " bytes, got " + buf.byteLength);
+      if (img.type !== "float16") return new Float32Array(buf.slice(0));     // little-endian, as every browser
+      var table = halfTable(), h = new Uint16Array(buf), out = new Float32Array(count);
+      for (var k = 0; k < count; k++) out[k] = table[h[k]];
+      return out;
+    });
   }
 
   function toImageData(ctx, px, w, h, ev) {
@@ -62,47 +86,81 @@
     return out;
   }
 
-  function fmt(v) {
+  /** A linear value with the significant digits its payload holds (float16: 3, float32: 5). */
+  function fmt(v, digits) {
     if (v !== v) return "NaN";
     if (!isFinite(v)) return v > 0 ? "+inf" : "-inf";
     if (v === 0) return "0";
     var a = Math.abs(v);
-    return (a >= 1e-4 && a < 1e5) ? v.toPrecision(5) : v.toExponential(4);
+    return (a >= 1e-4 && a < 1e5) ? v.toPrecision(digits) : v.toExponential(digits - 1);
   }
 
   // ---- Viewer --------------------------------------------------------------------------
 
   function setupViewer(root) {
+    function part(name) { return root.querySelector("." + name); }
     var buttons = Array.prototype.slice.call(root.querySelectorAll("button.flip"));
     var notes = Array.prototype.slice.call(root.querySelectorAll(".image-note"));
-    var canvas = root.querySelector("#viewer-canvas");
+    var canvas = part("viewer-canvas");
     // Pixels are made on the CPU and put whole; a CPU-backed canvas also reads back cheaply.
     var ctx = canvas.getContext("2d", { willReadFrequently: true });
-    var viewport = root.querySelector("#viewer-viewport");
-    var currentLabel = root.querySelector("#viewer-current");
-    var readout = root.querySelector("#viewer-readout");
-    var slider = root.querySelector("#viewer-exposure");
-    var evOut = root.querySelector("#viewer-exposure-value");
-    var zoomOut = root.querySelector("#viewer-zoom-value");
-    var store = window.SHADECMP_IMAGES || {};
+    var viewport = part("viewer-viewport");
+    var currentLabel = part("viewer-current");
+    var readout = part("viewer-readout");
+    var slider = part("viewer-exposure");
+    var evOut = part("viewer-exposure-value");
+    var zoomOut = part("viewer-zoom-value");
 
     var images = buttons.map(function (btn) {
-      var key = btn.getAttribute("data-key"), img = store[key];
-      if (!img) throw new Error("viewer: images/" + key + ".js did not load (is it beside index.html?)");
       return {
-        key: key, label: btn.querySelector(".flip-label").textContent,
+        key: btn.getAttribute("data-key"), src: btn.getAttribute("data-src"),
+        label: btn.querySelector(".flip-label").textContent,
         digit: (btn.querySelector("kbd") || {}).textContent || "",
-        width: img.width, height: img.height, px: decodePixels(img)
+        px: null, digits: 5, loading: null
       };
     });
-    var W = images[0].width, H = images[0].height;
+    var W = canvas.width, H = canvas.height;
     var state = { current: 0, ev: 0, scale: 1, panX: 0, panY: 0, fitted: true, mouse: null };
     var cache = {};          // image index → ImageData at state.ev
 
+    // ---- Loading: each image's payload when it is first shown ----
+    function payload(im) {
+      var inline = root.querySelector('script.viewer-payload[data-key="' + im.key + '"]');
+      if (inline) return Promise.resolve(JSON.parse(inline.textContent));
+      var store = window.SHADECMP_IMAGES = window.SHADECMP_IMAGES || {};
+      if (store[im.key]) return Promise.resolve(store[im.key]);
+      return new Promise(function (resolve, reject) {
+        var missing = new Error("viewer: " + im.src + " did not load (is it beside index.html?)");
+        if (!im.src) { reject(missing); return; }
+        var tag = document.createElement("script");
+        tag.src = im.src;
+        tag.onload = function () { store[im.key] ? resolve(store[im.key]) : reject(missing); };
+        tag.onerror = function () { reject(missing); };
+        document.head.appendChild(tag);
+      });
+    }
+
+    function load(i) {
+      var im = images[i];
+      if (!im.loading) {
+        im.loading = payload(im).then(function (p) {
+          if (p.width !== W || p.height !== H)
+            throw new Error("viewer: image " + im.key + " is " + p.width + "×" + p.height + ", expected " + W + "×" + H);
+          im.digits = p.type === "float16" ? 3 : 5;
+          return decodePixels(p);
+        }).then(function (px) { im.px = px; return im; });
+      }
+      return im.loading;
+    }
+
     function render() {
       var i = state.current;
+      if (!images[i].px) { updateReadout(); return; }
       if (!cache[i]) cache[i] = toImageData(ctx, images[i].px, W, H, state.ev);
       ctx.putImageData(cache[i], 0, 0);
+      if (!root.hasAttribute("data-first-draw-ms")) root.setAttribute("data-first-draw-ms", performance.now().toFixed(1));
+      root.setAttribute("data-drawn", String(i));
+      root.classList.remove("viewer-loading");
       updateReadout();
     }
 
@@ -112,7 +170,19 @@
       buttons.forEach(function (b, j) { b.setAttribute("aria-pressed", j === i ? "true" : "false"); });
       notes.forEach(function (p, j) { p.hidden = j !== i; });
       currentLabel.textContent = (images[i].digit ? images[i].digit + " " : "") + images[i].label;
-      render();
+      if (images[i].px) { render(); return; }
+      root.classList.add("viewer-loading");
+      currentLabel.textContent += " (loading…)";
+      load(i).then(function () {
+        if (state.current !== i) return;
+        currentLabel.textContent = (images[i].digit ? images[i].digit + " " : "") + images[i].label;
+        render();
+      }, function (err) {
+        currentLabel.textContent = (images[i].digit ? images[i].digit + " " : "") + images[i].label + ": not shown";
+        readout.textContent = String(err.message || err);
+        readout.classList.add("viewer-error");
+        throw err;              // reported on the console too
+      });
     }
 
     function setExposure(ev) {
@@ -152,6 +222,7 @@
 
     function fit() {
       var vw = viewport.clientWidth, vh = viewport.clientHeight;
+      if (!vw || !vh) return;         // not laid out yet: the ResizeObserver fits it later
       var s = Math.min(vw / W, vh / H);
       s = s >= 1 ? Math.floor(s) : s;
       state.scale = s; state.panX = (vw - W * s) / 2; state.panY = (vh - H * s) / 2;
@@ -168,10 +239,11 @@
     function updateReadout() {
       var p = state.mouse && pixelAt(state.mouse.x, state.mouse.y);
       if (!p) { readout.textContent = "Point at the image to read a pixel."; return; }
-      var px = images[state.current].px, o = 3 * (p.row * W + p.col), g = Math.pow(2, state.ev);
-      var r = px[o], gr = px[o + 1], b = px[o + 2], nan = r !== r || gr !== gr || b !== b;
-      readout.textContent = "row " + p.row + ", col " + p.col + " · " + images[state.current].label +
-        " · linear R " + fmt(r) + "  G " + fmt(gr) + "  B " + fmt(b) +
+      var im = images[state.current], px = im.px, o = 3 * (p.row * W + p.col), g = Math.pow(2, state.ev);
+      if (!px) { readout.textContent = "row " + p.row + ", col " + p.col + " · " + im.label + " · loading…"; return; }
+      var r = px[o], gr = px[o + 1], b = px[o + 2], nan = r !== r || gr !== gr || b !== b, n = im.digits;
+      readout.textContent = "row " + p.row + ", col " + p.col + " · " + im.label +
+        " · linear R " + fmt(r, n) + "  G " + fmt(gr, n) + "  B " + fmt(b, n) +
         (nan ? " · NaN" : " · shown sRGB " + srgb8(r * g) + " " + srgb8(gr * g) + " " + srgb8(b * g));
       readout.setAttribute("data-row", p.row);
       readout.setAttribute("data-col", p.col);
@@ -222,13 +294,20 @@
     // ---- Controls ----
     buttons.forEach(function (b, i) { b.addEventListener("click", function () { select(i); }); });
     slider.addEventListener("input", function () { setExposure(parseFloat(slider.value)); });
-    root.querySelector("#viewer-exposure-reset").addEventListener("click", function () { setExposure(0); });
-    root.querySelector("#viewer-zoom-in").addEventListener("click", function () { step(1); });
-    root.querySelector("#viewer-zoom-out").addEventListener("click", function () { step(-1); });
-    root.querySelector("#viewer-zoom-fit").addEventListener("click", fit);
-    root.querySelector("#viewer-zoom-one").addEventListener("click", function () { zoomTo(1); });
+    part("viewer-exposure-reset").addEventListener("click", function () { setExposure(0); });
+    part("viewer-zoom-in").addEventListener("click", function () { step(1); });
+    part("viewer-zoom-out").addEventListener("click", function () { step(-1); });
+    part("viewer-zoom-fit").addEventListener("click", fit);
+    part("viewer-zoom-one").addEventListener("click", function () { zoomTo(1); });
 
-    document.addEventListener("keydown", function (e) {
+    // Keys: anywhere on a report page; in a notebook only while the viewer has the focus
+    // (click it), so that Jupyter's own keys keep working.
+    var pageKeys = root.getAttribute("data-keys") !== "focus";
+    if (!pageKeys) {
+      root.tabIndex = 0;
+      viewport.addEventListener("pointerdown", function () { root.focus({ preventScroll: true }); });
+    }
+    (pageKeys ? document : root).addEventListener("keydown", function (e) {
       if (e.ctrlKey || e.metaKey || e.altKey) return;
       var t = e.target, tag = t && t.tagName;
       if (tag === "TEXTAREA" || tag === "SELECT" || (t && t.isContentEditable) ||
@@ -245,6 +324,8 @@
       e.preventDefault();
     });
 
+    // A viewer inserted before it is laid out (a notebook cell) has no size yet: fit when it gets one.
+    if (window.ResizeObserver) new ResizeObserver(function () { if (state.fitted) fit(); }).observe(viewport);
     fit();
     select(0);
     setExposure(0);
@@ -275,11 +356,21 @@
     });
   }
 
-  function start() {
-    Array.prototype.forEach.call(document.querySelectorAll("button.copy"), setupCopy);
-    var root = document.getElementById("viewer");
-    if (root) window.shadecmpViewer = setupViewer(root);
+  /** Set up every viewer in ``scope`` not set up yet; the report page's is window.shadecmpViewer. */
+  function start(scope) {
+    scope = scope || document;
+    Array.prototype.forEach.call(scope.querySelectorAll("button.copy:not([data-ready])"), function (b) {
+      b.setAttribute("data-ready", "true"); setupCopy(b);
+    });
+    Array.prototype.forEach.call(scope.querySelectorAll(".viewer:not([data-ready])"), function (root) {
+      var v = setupViewer(root);
+      if (root.id === "viewer") window.shadecmpViewer = v;
+    });
   }
-  if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", start);
-  else start();
+
+  var here = document.currentScript && document.currentScript.parentNode;
+  if (window.shadecmp && window.shadecmp.start) { window.shadecmp.start(here || document); return; }
+  window.shadecmp = { setupViewer: setupViewer, start: start };
+  if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", function () { start(); });
+  else start(here && here.querySelector && here.querySelector(".viewer") ? here : document);
 })();
