@@ -469,6 +469,7 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
                                     progress=progress)
             comparison.references.append(_reference_summary(phys, target=target, target_why=why))
             comparison.add_image("physical", phys.image, kind="reference", tier="physical")
+            comparison.variances["physical"] = phys.variance
             bar.update(1)
             comparison.model_error = model_error(exact, phys, clamped)
             comparison.totals, _ = evaluate_modes(scene, phys, settings.modes, samples=k, flip=False)

@@ -99,7 +99,7 @@ class ComparisonSettings:
 
 
 # Fields of SceneComparison that hold arrays: kept in memory, not in results.json.
-_ARRAYS = ("images", "maps", "regions")
+_ARRAYS = ("images", "maps", "regions", "variances")
 
 
 @dataclass
@@ -144,6 +144,12 @@ class SceneComparison:
         (``image`` against ``against``, ``kind``: "de2000", "flip" or "relative").
     regions : dict[str, ndarray]
         In memory only: name → (H, W) bool (e.g. ``"highlight"``).
+    variances : dict[str, ndarray]
+        In memory only: image key → (H, W, 3) variance of that image's per-pixel estimate
+        (``"physical"``: the physical reference's, linear RGB squared).
+
+    The arrays are also in a report folder's ``images.exr`` (float32):
+    :meth:`load` reads them back when it is there.
     """
 
     scene: dict
@@ -168,6 +174,7 @@ class SceneComparison:
     images: dict = field(default_factory=dict, repr=False)
     maps: dict = field(default_factory=dict, repr=False)
     regions: dict = field(default_factory=dict, repr=False)
+    variances: dict = field(default_factory=dict, repr=False)
 
     @property
     def name(self) -> str:
@@ -204,10 +211,27 @@ class SceneComparison:
                                                                            ensure_ascii=False))
 
     @classmethod
-    def load(cls, folder: str | os.PathLike) -> SceneComparison:
-        """Read ``folder/results.json`` (a report folder)."""
+    def load(cls, folder: str | os.PathLike, arrays: bool = True) -> SceneComparison:
+        """Read ``folder/results.json`` (a report folder) and, with ``arrays`` and where the
+        folder has one, its ``images.exr`` (:meth:`read_images`)."""
         with open(os.path.join(folder, "results.json"), encoding="utf-8") as f:
-            return cls.from_json(json.load(f))
+            comparison = cls.from_json(json.load(f))
+        if arrays and os.path.isfile(os.path.join(folder, "images.exr")):
+            comparison.read_images(os.path.join(folder, "images.exr"))
+        return comparison
+
+    def read_images(self, path: str | os.PathLike) -> None:
+        """Fill ``images``, ``maps``, ``variances`` and ``regions`` from a report's
+        ``images.exr`` (float32, as written; regions as bool), by the layer index its header
+        holds. Needs Mitsuba (the EXR reader, :func:`localmodel.imageio.read_exr_layers`)."""
+        from localmodel.imageio import read_exr_layers
+
+        layers, metadata = read_exr_layers(path)
+        index = json.loads(metadata.get("shadecmp", "{}")).get("layers", {})
+        for name, where in index.items():
+            if name in layers and where["array"] in _ARRAYS:
+                value = layers[name]
+                getattr(self, where["array"])[where["key"]] = value > 0.5 if where["array"] == "regions" else value
 
     def add_image(self, key: str, image: np.ndarray, **index) -> None:
         self.images[key] = image

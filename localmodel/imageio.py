@@ -12,7 +12,10 @@ viewer's JavaScript applies the same formula). Writes are whole or nothing
 
 from __future__ import annotations
 
+import json
 import os
+import struct
+import zlib
 
 import numpy as np
 
@@ -20,7 +23,7 @@ from ._files import atomic_write, os_error
 from ._platform import mi
 from .errors import FileError
 
-__all__ = ["IMAGE_EXTENSIONS", "png_bytes", "read_image", "srgb8", "write_image"]
+__all__ = ["IMAGE_EXTENSIONS", "png_bytes", "read_exr_layers", "read_image", "srgb8", "write_exr_layers", "write_image"]
 
 IMAGE_EXTENSIONS = (".exr", ".png", ".npy")
 
@@ -125,3 +128,122 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise FileError(path, "read", f"not an image ({reason})") from None
     return np.array(linear, dtype=np.float64)
+
+
+# ---- Multi-layer OpenEXR ----------------------------------------------------------------------
+# OpenEXR 2 single-part scanline file (openexr.com, "OpenEXR File Layout"), float32 channels,
+# ZIP compression (zlib over blocks of 16 scanlines, bytes split into two halves and
+# delta-coded). Mitsuba's Bitmap writes only PIZ, so the few lines of the format are here.
+
+_EXR_ZIP_LINES = 16
+
+
+def _exr_attribute(name: str, kind: str, value: bytes) -> bytes:
+    return name.encode() + b"\0" + kind.encode() + b"\0" + struct.pack("<i", len(value)) + value
+
+
+def _exr_zip(raw: bytes) -> bytes:
+    """OpenEXR's ZIP encoding of one block: bytes reordered (even positions, then odd), each
+    byte replaced by its difference to the previous one + 128, then zlib."""
+    b = np.frombuffer(raw, np.uint8)
+    t = np.concatenate([b[0::2], b[1::2]])
+    d = t.astype(np.int16)
+    d[1:] = (t[1:].astype(np.int16) - t[:-1].astype(np.int16) + 128) & 0xFF
+    return zlib.compress(d.astype(np.uint8).tobytes(), 9)
+
+
+def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | None = None) -> str:
+    """Write one multi-layer OpenEXR file (float32, ZIP compression), whole or not at all;
+    return ``path``.
+
+    ``layers``: layer name → (H, W, 3) linear RGB, written as channels ``<name>.R``,
+    ``<name>.G``, ``<name>.B``, or (H, W) values, written as ``<name>.Y`` (the layer
+    convention tev, Blender and OpenImageIO read: the text before the last dot is the
+    layer). All layers share one H × W; row 0 is the top (increasing-y line order), NaN and
+    Inf are kept. ``metadata``: optional string attributes of the header (JSON-able values
+    are written as JSON text). Raises :class:`FileError` for a bad shape or name.
+    """
+    path = os.fspath(path)
+    channels, shape = {}, None
+    for name, values in layers.items():
+        a = np.asarray(values, np.float32)
+        if a.ndim == 3 and a.shape[2] == 1:
+            a = a[..., 0]
+        if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)) or min(a.shape) < 1:
+            raise FileError(path, "write", f"layer {name!r}: expected (H, W, 3) or (H, W), got shape {a.shape}")
+        if shape is not None and a.shape[:2] != shape:
+            raise FileError(path, "write", f"layer {name!r}: every layer must be {shape}, got {a.shape[:2]}")
+        if not name or "\0" in name or name.endswith("."):
+            raise FileError(path, "write", f"bad layer name {name!r}")
+        shape = a.shape[:2]
+        for c, ch in enumerate("RGB" if a.ndim == 3 else "Y"):
+            channels[f"{name}.{ch}"] = a[..., c] if a.ndim == 3 else a
+    if not channels:
+        raise FileError(path, "write", "no layer to write")
+    h, w = shape
+    names = sorted(channels, key=lambda n: n.encode())          # the file lists channels sorted
+    chlist = b"".join(n.encode() + b"\0" + struct.pack("<iB3xii", 2, 0, 1, 1) for n in names) + b"\0"
+    window = struct.pack("<iiii", 0, 0, w - 1, h - 1)
+    attrs = [("channels", "chlist", chlist), ("compression", "compression", b"\x03"),
+             ("dataWindow", "box2i", window), ("displayWindow", "box2i", window),
+             ("lineOrder", "lineOrder", b"\x00"), ("pixelAspectRatio", "float", struct.pack("<f", 1.0)),
+             ("screenWindowCenter", "v2f", struct.pack("<ff", 0.0, 0.0)),
+             ("screenWindowWidth", "float", struct.pack("<f", 1.0))]
+    for key, value in (metadata or {}).items():
+        text = value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+        attrs.append((key, "string", text.encode("utf-8")))
+    long_names = any(len(n.encode()) > 31 for n in names) or any(len(k.encode()) > 31 for k, _, _ in attrs)
+    header = b"\x76\x2f\x31\x01" + struct.pack("<I", 2 | (0x400 if long_names else 0))
+    header += b"".join(_exr_attribute(*a) for a in sorted(attrs)) + b"\0"
+    planes = np.stack([np.ascontiguousarray(channels[n], "<f4") for n in names], axis=1)    # (H, C, W)
+    chunks = []
+    for y in range(0, h, _EXR_ZIP_LINES):
+        raw = planes[y:y + _EXR_ZIP_LINES].tobytes()
+        packed = _exr_zip(raw)
+        data = packed if len(packed) < len(raw) else raw       # a reader takes raw when sizes match
+        chunks.append(struct.pack("<ii", y, len(data)) + data)
+    offsets, at = [], len(header) + 8 * len(chunks)
+    for c in chunks:
+        offsets.append(at)
+        at += len(c)
+    blob = header + struct.pack(f"<{len(offsets)}Q", *offsets) + b"".join(chunks)
+    return atomic_write(path, blob)
+
+
+def read_exr_layers(path: str | os.PathLike) -> tuple[dict, dict]:
+    """Read a multi-layer OpenEXR file through Mitsuba's ``Bitmap``: ``(layers, metadata)``,
+    layers as :func:`write_exr_layers` takes them ((H, W, 3) float32 for ``.R/.G/.B``,
+    (H, W) for one channel; other channel sets one array per channel), metadata the header's
+    string attributes. Raises :class:`FileError` when the file is missing or not an EXR."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileError(path, "read", "no such file")
+    try:
+        bmp = mi.Bitmap(path)
+    except OSError as e:
+        raise os_error(e, "read", path) from None
+    except (RuntimeError, ValueError) as e:
+        raise FileError(path, "read", f"not an OpenEXR file ({str(e).strip().splitlines()[0] if str(e).strip() else e})") from None
+    names = [f.name for f in bmp.struct_()]
+    values = np.array(bmp, copy=False).reshape(bmp.height(), bmp.width(), len(names))
+    groups: dict = {}
+    for i, n in enumerate(names):
+        layer, _, ch = n.rpartition(".")
+        groups.setdefault(layer if layer else n, {})[ch if layer else ""] = values[..., i]
+    layers = {}
+    for layer, chans in groups.items():
+        if set(chans) == {"R", "G", "B"}:
+            layers[layer] = np.stack([chans["R"], chans["G"], chans["B"]], -1).astype(np.float32)
+        elif len(chans) == 1:
+            layers[layer] = next(iter(chans.values())).astype(np.float32)
+        else:
+            for ch, v in chans.items():
+                layers[f"{layer}.{ch}"] = v.astype(np.float32)
+    meta = bmp.metadata()
+    metadata = {}
+    for k in meta.keys():
+        try:
+            metadata[k] = meta[k] if isinstance(meta[k], str) else str(meta[k])
+        except Exception:          # a type Mitsuba's Properties cannot hand to Python
+            continue
+    return layers, metadata

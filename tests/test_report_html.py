@@ -138,14 +138,22 @@ def read_payload(path: Path) -> dict:
 
 
 def inflate_pixels(payload: dict) -> np.ndarray:
-    """The payload's pixels, decoded here with zlib and numpy (not with compare.report.html)."""
+    """The payload's pixels, decoded here with zlib and numpy loops of its documented layout
+    (channel planes, byte planes, differences mod 256), not with compare.report.html."""
     import base64
     import zlib
 
-    assert payload["encoding"] == "deflate"
-    raw = zlib.decompress(base64.b64decode(payload["data"]))
-    dtype = {"float16": "<f2", "float32": "<f4"}[payload["type"]]
-    return np.frombuffer(raw, dtype).reshape(payload["height"], payload["width"], 3)
+    assert payload["encoding"] == "deflate-planes"
+    d = np.frombuffer(zlib.decompress(base64.b64decode(payload["data"])), np.uint8).astype(np.int64)
+    d = np.cumsum(d) % 256                                   # each byte was stored as a difference
+    dtype = np.dtype({"float16": "<f2", "float32": "<f4"}[payload["type"]])
+    n = payload["width"] * payload["height"] * 3
+    b = d.reshape(dtype.itemsize, n)                         # byte plane j holds byte j of every value
+    values = np.zeros(n, np.uint64)
+    for j in range(dtype.itemsize):
+        values |= b[j].astype(np.uint64) << np.uint64(8 * j)
+    raw = values.astype({2: np.uint16, 4: np.uint32}[dtype.itemsize]).view(dtype)
+    return np.moveaxis(raw.reshape(3, payload["height"], payload["width"]), 0, 2)   # R, G, B planes
 
 
 def test_report_is_one_folder_with_page_assets_and_each_image_as_js_and_png(report_dir):

@@ -4,8 +4,10 @@
     compare.report.write_scene(comparison, "reports/seed-example-2")   # present it
 
 :func:`write_scene` draws the figures and error maps :mod:`compare.report.build` asks for
-(:mod:`compare.report.plots`), writes the page (:mod:`compare.report.html`) and
-``results.json`` (:meth:`SceneComparison.save`) into a folder built beside its destination
+(:mod:`compare.report.plots`), writes the page (:mod:`compare.report.html`),
+``images.exr`` (every image, variance and error map as one multi-layer float32 OpenEXR,
+layers named by :func:`compare.report.build.exr_layers`) and ``results.json``
+(:meth:`SceneComparison.save`) into a folder built beside its destination
 and swapped in at the end (:func:`localmodel._files.build_folder`): an interrupted run
 leaves the previous report or none, never half of one, and a folder shadecmp did not make
 is never replaced. :func:`write_study` does the same for a study's page;
@@ -44,6 +46,11 @@ def write_scene(comparison: SceneComparison, folder: str | os.PathLike) -> str:
     with build_folder(folder, "report") as tmp:
         draw(tmp, figures, maps, comparison.maps)
         html.write_report(tmp, page)
+        layers, metadata = build.exr_layers(comparison)
+        if layers:
+            from localmodel.imageio import write_exr_layers
+
+            write_exr_layers(os.path.join(tmp, "images.exr"), layers, metadata)
         comparison.save(tmp)
     return os.path.join(folder, "index.html")
 

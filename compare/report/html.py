@@ -198,26 +198,37 @@ PIXEL_TYPES = {"float16": "<f2", "float32": "<f4"}
 
 
 def viewer_payload(linear: np.ndarray, pixel_type: str = "float16") -> dict:
-    """One viewer image as plain JSON data: ``{width, height, type, encoding: "deflate",
-    data}``, ``data`` the base64 of the zlib stream (RFC 1950, what the browser's
-    ``DecompressionStream("deflate")`` reads) of the little-endian ``type`` pixels, linear
-    RGB, row 0 at the top. float16 keeps about 3 significant digits (largest finite value
-    65504; NaN stays NaN); float32 keeps every bit of a float32 image."""
+    """One viewer image as plain JSON data: ``{width, height, type, encoding:
+    "deflate-planes", data}``.
+
+    The pixels, linear RGB, row 0 at the top, as little-endian ``type`` values, are laid out
+    as three channel planes (R, then G, then B); the bytes of the values are split into byte
+    planes (byte 0 of every value, then byte 1, ...), each byte is stored as its difference
+    to the one before it (mod 256), and the whole is deflated as a zlib stream (RFC 1950,
+    what the browser's ``DecompressionStream("deflate")`` reads) and base64-encoded. The
+    split and the differences make smooth images compress about a third better than the
+    plain values. float16 keeps about 3 significant digits (largest finite value 65504;
+    NaN stays NaN); float32 keeps every bit of a float32 image."""
     if pixel_type not in PIXEL_TYPES:
         raise ValueError(f"pixel_type: expected one of {', '.join(PIXEL_TYPES)}, got {pixel_type!r}")
     lin = np.asarray(linear)
     h, w, _ = lin.shape
-    data = np.ascontiguousarray(lin, dtype=PIXEL_TYPES[pixel_type])
-    return {"width": w, "height": h, "type": pixel_type, "encoding": "deflate",
-            "data": base64.b64encode(zlib.compress(data.tobytes(), 9)).decode("ascii")}
+    planes = np.ascontiguousarray(np.moveaxis(np.asarray(lin, dtype=PIXEL_TYPES[pixel_type]), 2, 0))
+    size = planes.dtype.itemsize
+    split = np.ascontiguousarray(planes.reshape(-1).view(np.uint8).reshape(-1, size).T).reshape(-1)
+    delta = np.diff(split, prepend=np.uint8(0))                 # uint8 arithmetic: mod 256
+    return {"width": w, "height": h, "type": pixel_type, "encoding": "deflate-planes",
+            "data": base64.b64encode(zlib.compress(delta.tobytes(), 9)).decode("ascii")}
 
 
 def decode_payload(payload: dict) -> np.ndarray:
     """The (H, W, 3) pixels of :func:`viewer_payload`'s data (what the viewer decodes)."""
-    raw = base64.b64decode(payload["data"])
-    if payload.get("encoding") == "deflate":
-        raw = zlib.decompress(raw)
-    return np.frombuffer(raw, PIXEL_TYPES[payload["type"]]).reshape(payload["height"], payload["width"], 3)
+    raw = np.frombuffer(zlib.decompress(base64.b64decode(payload["data"])), np.uint8)
+    dtype = np.dtype(PIXEL_TYPES[payload["type"]])
+    split = np.cumsum(raw, dtype=np.uint8)
+    values = np.ascontiguousarray(split.reshape(dtype.itemsize, -1).T).view(dtype).reshape(3, payload["height"],
+                                                                                       payload["width"])
+    return np.moveaxis(values, 0, 2)
 
 
 def _check_images(images: list[dict]) -> list[tuple[str, str, np.ndarray]]:

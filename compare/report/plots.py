@@ -36,7 +36,7 @@ def _figure(width: float, height: float) -> tuple[Figure, object]:
 
 
 def _save(fig: Figure, path: str) -> str:
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", pil_kwargs={"compress_level": 3}))
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", pil_kwargs={"compress_level": 9}))
 
 
 def _modes(rows):

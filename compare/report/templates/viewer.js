@@ -1,8 +1,10 @@
 /* shadecmp report: the flip viewer and the copy buttons.
  *
- * An image is a payload {width, height, type: "float16" | "float32", encoding: "deflate",
- * data: base64}: the pixels linear RGB, row 0 at the top, little-endian, zlib-deflated
- * (inflated here by the browser's own DecompressionStream). On the report page each payload
+ * An image is a payload {width, height, type: "float16" | "float32", encoding:
+ * "deflate-planes", data: base64}: the pixels linear RGB, row 0 at the top, as little-endian
+ * values in three channel planes, their bytes split into byte planes and stored as
+ * differences to the byte before (mod 256), zlib-deflated (compare.report.html.viewer_payload;
+ * inflated here by the browser's own DecompressionStream). On the report page each payload
  * is a file images/<key>.js that sets window.SHADECMP_IMAGES[key]; the first is loaded with
  * the page, every other one by a <script> element added when its image is first shown
  * (Chromium refuses requests and <img> pixel reads on file:// pages, but runs local
@@ -56,17 +58,22 @@
     return new Response(stream).arrayBuffer();
   }
 
-  /** A payload → Promise of a Float32Array of width × height × 3 linear values. */
+  /** A payload → Promise of a Float32Array of width × height × 3 linear values, interleaved RGB. */
   function decodePixels(img) {
-    var bytes = base64Bytes(img.data);
-    var raw = img.encoding === "deflate" ? inflate(bytes) : Promise.resolve(bytes.buffer);
-    return raw.then(function (buf) {
-      var count = img.width * img.height * 3, size = img.type === "float16" ? 2 : 4;
-      if (buf.byteLength !== count * size)
-        throw new Error("image data: expected " + count * size + " bytes, got " + buf.byteLength);
-      if (img.type !== "float16") return new Float32Array(buf.slice(0));     // little-endian, as every browser
-      var table = halfTable(), h = new Uint16Array(buf), out = new Float32Array(count);
-      for (var k = 0; k < count; k++) out[k] = table[h[k]];
+    if (img.encoding !== "deflate-planes") return Promise.reject(new Error("image data: unknown encoding " + img.encoding));
+    return inflate(base64Bytes(img.data)).then(function (buf) {
+      var n = img.width * img.height, count = 3 * n, size = img.type === "float16" ? 2 : 4;
+      var d = new Uint8Array(buf);
+      if (d.length !== count * size) throw new Error("image data: expected " + count * size + " bytes, got " + d.length);
+      for (var i = 1; i < d.length; i++) d[i] = (d[i] + d[i - 1]) & 255;        // undo the differences
+      var bytes = new Uint8Array(count * size);                                  // undo the byte planes
+      for (var j = 0; j < size; j++) for (var k = 0, o = j * count; k < count; k++) bytes[k * size + j] = d[o + k];
+      var planes = size === 2 ? new Uint16Array(bytes.buffer) : new Float32Array(bytes.buffer);   // little-endian
+      var table = size === 2 ? halfTable() : null, out = new Float32Array(count);
+      for (var c = 0; c < 3; c++) for (var p = 0, q = c * n; p < n; p++) {
+        var v = planes[q + p];
+        out[3 * p + c] = table ? table[v] : v;
+      }
       return out;
     });
   }
