@@ -6,5 +6,15 @@
 - :mod:`compare.report`: a comparison presented as an offline HTML folder.
 - :mod:`compare.regression`: ``shadecmp diff``, ``assert_image_close`` and the pytest plugin.
 - :mod:`compare.studies`: parameter studies on Dask; :mod:`compare.stability`: stiff cases.
+- :mod:`compare.notebook`: :func:`show`, the report's flip viewer in a notebook cell.
 - :mod:`compare.cli`: the ``shadecmp`` command (nothing else imports it).
 """
+
+__all__ = ["show"]
+
+
+def show(*images, **options):
+    """The report's flip viewer of ``images`` in a notebook cell (:func:`compare.notebook.show`)."""
+    from .notebook import show as _show
+
+    return _show(*images, **options)

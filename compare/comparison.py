@@ -233,6 +233,27 @@ class SceneComparison:
                 value = layers[name]
                 getattr(self, where["array"])[where["key"]] = value > 0.5 if where["array"] == "regions" else value
 
+    # ---- Notebooks ------------------------------------------------------------------------
+
+    def _repr_png_(self) -> bytes | None:
+        """The exact reference and each mode at the scene's tessellation side by side, sRGB,
+        exposure 0 (4 white pixels apart); None for a comparison without images."""
+        from localmodel.imageio import png_bytes
+
+        from .report.build import strip_images
+
+        images, _ = strip_images(self)
+        if not images:
+            return None
+        gap = np.ones((images[0].shape[0], 4, 3))
+        return png_bytes(np.concatenate([x for im in images for x in (im, gap)][:-1], axis=1))
+
+    def _repr_html_(self) -> str:
+        """Summary, picture and tables, as ``compare.report.build`` words them; offline."""
+        from .report import build, html
+
+        return html.notebook_fragment(build.notebook_view(self, self._repr_png_()))
+
     def add_image(self, key: str, image: np.ndarray, **index) -> None:
         self.images[key] = image
         self.image_index.append({"key": key, **index})

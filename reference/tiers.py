@@ -92,6 +92,12 @@ class Reference:
         """(H, W, 3) per-pixel standard error, or None."""
         return None if self.variance is None else np.sqrt(self.variance)
 
+    def _repr_png_(self) -> bytes:
+        """The image as a PNG (sRGB, exposure 0; NaN black), for notebooks."""
+        from localmodel.imageio import png_bytes
+
+        return png_bytes(self.image)
+
     def meta(self) -> dict:
         """Everything but the arrays, as plain data."""
         return {k: getattr(self, k) for k in ("tier", "integrator", "spp", "samples", "seed", "seconds",

@@ -550,3 +550,51 @@ def test_the_first_image_of_a_500_pixel_report_is_drawn_soon_after_the_page_open
     keys(browser, "9")
     drawn(browser)
     assert pixel(browser, 250, 250)[:3] != [0, 0, 0]
+
+
+# ---- In a notebook cell: compare.show --------------------------------------------------------
+
+def test_a_notebook_cell_holds_its_viewer_whole_and_its_keys_act_only_with_the_focus(browser, tmp_path):
+    """Two compare.show cells on one page (as in a notebook): each self-contained (inline
+    script, style and data; no file beside it), each with its own ids, keys 1–9 only while
+    a viewer has the focus, so that Jupyter's keys stay Jupyter's."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    import compare
+
+    phong, gouraud, reference = synthetic_images()
+    first = compare.show(phong, gouraud, reference, labels=["Phong", "Gouraud", "Reference"])
+    second = compare.show(gouraud, phong, labels=["G", "P"])
+    for cell in (first.html, second.html):
+        assert not re.search(r"https?:|\bsrc=\"(?!data:)", cell), "a cell must not load anything"
+    page = tmp_path / "notebook.html"
+    page.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'><title>cells</title></head><body>"
+                    "<p>cell 1</p>" + first.html + "<p>cell 2</p>" + second.html + "</body></html>", "utf-8")
+    browser.get_log("browser"), browser.get_log("performance")
+    browser.get(page.as_uri())
+    roots = browser.find_elements("css selector", ".viewer")
+    assert len(roots) == 2 and roots[0].get_attribute("id") != roots[1].get_attribute("id")
+    WebDriverWait(browser, 15).until(lambda d: all(r.get_attribute("data-drawn") == "0" for r in roots))
+
+    def shown(root):
+        return root.find_element("css selector", ".viewer-current").text
+
+    def px(root, row, col):
+        return browser.execute_script(
+            "var d = arguments[0].querySelector('.viewer-canvas').getContext('2d')"
+            ".getImageData(arguments[2], arguments[1], 1, 1).data; return [d[0], d[1], d[2]];", root, row, col)
+
+    assert px(roots[0], 5, 10) == expected_rgb8(phong.astype(np.float16)[5, 10])
+    keys(browser, "2")                                   # nothing has the focus: no flip
+    assert shown(roots[0]) == "1 Phong" and shown(roots[1]) == "1 G"
+    ActionChains(browser).move_to_element(roots[0].find_element("css selector", ".viewer-viewport")).click().perform()
+    keys(browser, "3")
+    WebDriverWait(browser, 15).until(lambda d: roots[0].get_attribute("data-drawn") == "2")
+    assert shown(roots[0]) == "3 Reference" and shown(roots[1]) == "1 G"
+    assert px(roots[0], 0, 0) == list(NAN_A)
+    keys(browser, "+", "+")                              # exposure, in this viewer only
+    assert roots[0].find_element("css selector", ".viewer-exposure-value").text == "+1.0 EV"
+    assert roots[1].find_element("css selector", ".viewer-exposure-value").text == "+0.0 EV"
+    assert [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")] == []
+    assert [u for u in requested(browser) if not u.startswith(("file://", "data:"))] == []

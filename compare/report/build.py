@@ -26,7 +26,8 @@ from ..metrics import JND_CIEDE2000, METRICS, metric_label
 from .html import format_cell
 
 __all__ = ["MODE_LABELS", "TIER_LABELS", "Column", "table", "mode_label", "level_label", "image_label",
-           "summary", "scene_page", "study_page", "index_entry", "EXR_MAP_NAMES", "exr_layer_name", "exr_layers"]
+           "summary", "scene_page", "study_page", "index_entry", "EXR_MAP_NAMES", "exr_layer_name", "exr_layers",
+           "strip_images", "notebook_view", "viewer_images"]
 
 MODE_LABELS = {"flat": "Flat", "gouraud": "Gouraud", "phong": "Phong", "exact": "Exact (model error)",
                "path tracer": "Path tracer"}
@@ -415,6 +416,40 @@ def index_entry(c: SceneComparison, folder: str) -> dict:
     first = summary(c)
     return {"title": c.name, "report": f"{folder}/index.html", "summary": first[0] if first else "",
             "thumbnail": f"{folder}/images/exact.png"}
+
+
+# ---- Notebooks ---------------------------------------------------------------------------------
+
+def strip_images(c: SceneComparison) -> tuple[list, str]:
+    """The images a comparison's notebook picture shows side by side (the exact reference,
+    then each mode at the scene's own tessellation) and its caption."""
+    keys = [e for e in c.image_index if e["key"] in c.images and (e["kind"] == "reference" and e["tier"] == "exact"
+                                                                   or e["kind"] == "mode" and e.get("own"))]
+    return ([c.images[e["key"]] for e in keys],
+            "Left to right: " + ", ".join(image_label(e, c.level) for e in keys) + " (sRGB, exposure 0).")
+
+
+def viewer_images(c: SceneComparison) -> list[dict]:
+    """The flip viewer's images of a comparison, as on its report page."""
+    return _images(c)
+
+
+def notebook_view(c: SceneComparison, strip_png: bytes | None = None) -> dict:
+    """A comparison's notebook cell (:func:`compare.report.html.notebook_fragment`): its
+    title, the report's summary sentences, the picture ``strip_png`` (if given) and the
+    report's tables at the scene's tessellation, of equal quality and against physics (the
+    whole sweep is ``c.sweep``)."""
+    tables = [_mode_table(c.modes, "Shading error against the exact tier, at the scene's tessellation", TIMING_NOTE)]
+    if c.sweep:
+        tables.append(_equal_quality_table(c.equal_quality,
+                                           "Equal quality: the cheapest configuration reaching a mean ΔE00"))
+    if c.model_error is not None:
+        tables += _physics_tables(c)
+    view = {"title": f"shadecmp: {c.name}", "subtitle": c.scene.get("description", ""), "summary": summary(c),
+            "tables": tables}
+    if strip_png:
+        view["strip"] = {"png": strip_png, "caption": strip_images(c)[1]}
+    return view
 
 
 # ---- A study's page -------------------------------------------------------------------------

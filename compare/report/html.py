@@ -394,6 +394,39 @@ def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "
     return atomic_write(os.path.join(folder, "index.html"), html)
 
 
+NOTEBOOK_CSS = ("viewer.css", "notebook.css")
+
+
+def notebook_fragment(view: dict, *, pixel_type: str = "float16") -> str:
+    """The HTML of a notebook cell, self-contained and offline (inline style, script and
+    data; nothing fetched), for ``_repr_html_``.
+
+    ``view`` (plain data; every key optional): ``title``, ``subtitle``, ``summary``
+    ([str]), ``strip`` ({png: bytes, caption}), ``images`` (the viewer, as in
+    :func:`write_report`'s ``images``: flip, exposure, zoom, readout; keys act while the
+    viewer has the focus) and ``tables`` (as in :func:`write_report`). Every id on it
+    carries a fresh prefix, so a notebook may show many.
+    """
+    import secrets
+
+    uid = "shadecmp-" + secrets.token_hex(6)
+    images = inline_images(view["images"], pixel_type) if view.get("images") else []
+    tables = [_table(t, f"tables[{i}] ({t.get('title')!r})") for i, t in enumerate(view.get("tables") or [])]
+    strip = None
+    if view.get("strip"):
+        strip = {"src": "data:image/png;base64," + base64.b64encode(view["strip"]["png"]).decode("ascii"),
+                 "caption": str(view["strip"].get("caption") or "")}
+    css = "\n".join((TEMPLATES / name).read_text("utf-8") for name in NOTEBOOK_CSS)
+    return _jinja().get_template("notebook.html.j2").render(
+        uid=uid, title=view.get("title"), subtitle=view.get("subtitle"), summary=[str(s) for s in view.get("summary") or []],
+        strip=strip, images=images, tables=tables, css=css, js=(TEMPLATES / "viewer.js").read_text("utf-8"))
+
+
+def viewer_fragment(images: list[dict], *, pixel_type: str = "float16") -> str:
+    """A notebook cell holding only the flip viewer of ``images`` ({key?, label, linear})."""
+    return notebook_fragment({"images": images}, pixel_type=pixel_type)
+
+
 def write_index(folder: str | os.PathLike, entries: list[dict], *, title: str = "shadecmp reports",
                 subtitle: str | None = None) -> str:
     """Write ``folder/index.html``: a page linking several scenes' reports; return its path.

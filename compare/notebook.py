@@ -1,0 +1,102 @@
+"""Notebooks: ``compare.show(images...)`` embeds the report's flip viewer in a cell.
+
+    import compare
+    compare.show(exact, gouraud, phong, labels=["exact", "Gouraud", "Phong"])
+    compare.show(comparison)          # a SceneComparison: its images, as on its report page
+
+The cell is self-contained and offline: the viewer's script and style and the images'
+data are inline (deflated half floats, read when an image is first shown); nothing is
+fetched. Flip with a click or, once the viewer has the focus (click the image), keys 1–9;
+exposure, zoom, pan and the pixel readout work as on the report page. A ``Reference``
+and a ``SceneComparison`` also show themselves (``_repr_png_``, and the comparison's
+``_repr_html_``: summary, picture and tables).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["Viewer", "show"]
+
+
+class Viewer:
+    """A flip viewer for a notebook cell; Jupyter shows it through :meth:`_repr_html_`.
+
+    ``images``: ``[{"key", "label", "linear"}]`` as :func:`compare.report.html.write_report`
+    takes them; ``html`` (the cell's HTML) is made on first use."""
+
+    def __init__(self, images: list[dict], pixel_type: str = "float16"):
+        self.images = images
+        self.pixel_type = pixel_type
+        self._html: str | None = None
+
+    def _repr_html_(self) -> str:
+        if self._html is None:
+            from .report.html import viewer_fragment
+
+            self._html = viewer_fragment(self.images, pixel_type=self.pixel_type)
+        return self._html
+
+    @property
+    def html(self) -> str:
+        return self._repr_html_()
+
+    def __repr__(self) -> str:
+        return f"<shadecmp viewer: {', '.join(im['label'] for im in self.images)}>"
+
+
+def _entries(item, label) -> list[dict]:
+    from .comparison import SceneComparison
+
+    if isinstance(item, SceneComparison):
+        from .report.build import viewer_images
+
+        if not item.images:
+            raise ValueError(f"{item.name}: this comparison has no images (read back without images.exr?)")
+        return viewer_images(item)
+    if hasattr(item, "image") and hasattr(item, "tier"):             # a reference.Reference
+        return [{"label": label or item.tier, "linear": np.asarray(item.image)}]
+    a = np.asarray(item)
+    if a.ndim == 2:
+        a = np.repeat(a[..., None], 3, axis=2)
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"show: expected linear RGB images of shape (H, W, 3) or (H, W), got shape {a.shape}")
+    return [{"label": label, "linear": a}]
+
+
+def show(*images, labels: Sequence[str] | None = None, pixel_type: str = "float16") -> Viewer:
+    """The report's flip viewer of ``images`` in a notebook cell.
+
+    Parameters
+    ----------
+    images : ndarray (H, W, 3) or (H, W), Reference, or SceneComparison
+        Linear RGB (sRGB primaries, D65), row 0 at the top, all of one size; grey images
+        are shown as grey; a comparison contributes all its images.
+    labels : sequence of str, optional
+        One per array (default: "image 1", "image 2", ...; a Reference's tier).
+    pixel_type : "float16" or "float32"
+        What the readout reads: float16 (3 significant digits, the default) or float32.
+
+    Returns
+    -------
+    Viewer
+        Shown by Jupyter (``_repr_html_``); its ``html`` is the cell's HTML.
+    """
+    if not images:
+        raise ValueError("show: give at least one image")
+    labels = list(labels) if labels is not None else []
+    entries = []
+    for i, item in enumerate(images):
+        label = labels[i] if i < len(labels) else None
+        for e in _entries(item, label):
+            e.setdefault("label", None)
+            if e["label"] is None:
+                e["label"] = f"image {len(entries) + 1}"
+            entries.append(e)
+    from localmodel._files import unique_names
+
+    for e, key in zip(entries, unique_names([e.get("key") or e["label"] for e in entries], "image")):
+        e["key"] = key
+    return Viewer(entries, pixel_type)
