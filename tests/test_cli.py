@@ -64,3 +64,25 @@ def test_scenes_lists_the_builtins_with_parameters():
     for name in ("seed-example-1", "seed-example-2", "seed-coefficients", "seed-light-frames"):
         assert name in r.stdout
     assert "spin_angle=0" in r.stdout
+
+
+def test_version_prints_the_installed_version_through_the_console_script_and_python_m_compare():
+    import os
+    from importlib.metadata import version
+
+    want = f"shadecmp {version('shadecmp')}"
+    script = os.path.join(os.path.dirname(sys.executable), "shadecmp")
+    assert os.path.isfile(script), f"the console script is not beside {sys.executable}"
+    for argv in ([script, "--version"], [sys.executable, "-m", "compare", "--version"]):
+        r = subprocess.run(argv, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == want, argv
+
+
+def test_python_m_compare_runs_the_same_command_line_with_its_exit_statuses():
+    r = subprocess.run([sys.executable, "-m", "compare", "scenes"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "seed-example-2" in r.stdout and "seed-light-frames" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "compare", "render", "no-such-scene", "-o", "x.png"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "no-such-scene" in r.stderr

@@ -11,16 +11,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import matplotlib
+# Figures are made as matplotlib.figure.Figure objects and saved directly: no pyplot, no
+# backend chosen here (choosing "Agg" at import would switch off a notebook's inline plots).
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib import colormaps  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from localmodel._files import atomic_write
 
-from localmodel._files import atomic_write  # noqa: E402
-
-from ..metrics import JND_CIEDE2000, metric_label  # noqa: E402
+from ..metrics import JND_CIEDE2000, metric_label
 
 __all__ = ["error_map", "error_vs_tessellation", "error_vs_time", "parameter_plot", "grid_plot", "COLOURS", "MARKERS"]
 
