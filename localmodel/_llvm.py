@@ -94,14 +94,26 @@ def configure(environ=os.environ) -> str | None:
     return environ.get(ENV)
 
 
-def loaded_libllvm() -> str | None:
-    """The libLLVM file mapped into this process (Linux: ``/proc/self/maps``), or None."""
+def loaded_libllvms() -> list[str]:
+    """Every libLLVM file mapped into this process (Linux: ``/proc/self/maps``): Dr.Jit's,
+    and others' (Mesa's llvmpipe loads its own)."""
     try:
         with open("/proc/self/maps", encoding="utf-8", errors="replace") as f:
-            hits = {m.group(0) for m in re.finditer(r"/\S*libLLVM[^/\s]*\.so[^/\s]*", f.read())}
+            return sorted({m.group(0) for m in re.finditer(r"/\S*libLLVM[^/\s]*\.so[^/\s]*", f.read())})
     except OSError:
-        return None
-    return sorted(hits)[0] if hits else None
+        return []
+
+
+def loaded_libllvm(version=None) -> str | None:
+    """The mapped libLLVM file of LLVM ``version``'s major number (Dr.Jit's, as
+    ``drjit.detail.llvm_version()`` says), else the only one mapped, else None."""
+    files = loaded_libllvms()
+    if version is not None:
+        major = re.compile(rf"libLLVM(?:-{version[0]}\b|\.so\.{version[0]}\b)")
+        matching = [f for f in files if major.search(os.path.basename(f))]
+        if matching:
+            return matching[0]
+    return files[0] if len(files) == 1 else None
 
 
 def problem(version, imported_before: bool, user_value: str | None) -> str | None:
@@ -112,7 +124,7 @@ def problem(version, imported_before: bool, user_value: str | None) -> str | Non
     if version is not None and version[0] >= MIN_VERSION:
         return None
     wanted = bundled_libllvm()
-    where = loaded_libllvm()
+    where = loaded_libllvm(version)
     if version is None:
         found = "Dr.Jit found no libLLVM"
     else:

@@ -99,8 +99,9 @@ def test_the_bundled_libllvm_is_recent_enough():
     assert lib is not None, "karellen-llvm-core's libLLVM not found"
     import drjit
 
-    assert drjit.detail.llvm_version()[0] >= _llvm.MIN_VERSION
-    assert os.path.realpath(_llvm.loaded_libllvm()) == os.path.realpath(lib)
+    version = drjit.detail.llvm_version()
+    assert version[0] >= _llvm.MIN_VERSION
+    assert os.path.realpath(_llvm.loaded_libllvm(version)) == os.path.realpath(lib)     # Mesa may map its own too
 
 
 # ---- Where it cannot work: one sentence, never an abort -------------------------------------
