@@ -12,6 +12,7 @@ viewer's JavaScript applies the same formula). Writes are whole or nothing
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -20,7 +21,7 @@ from ._files import atomic_write, os_error
 from ._platform import mi
 from .errors import FileError
 
-__all__ = ["IMAGE_EXTENSIONS", "read_image", "srgb8", "write_image"]
+__all__ = ["IMAGE_EXTENSIONS", "png_bytes", "read_exr_layers", "read_image", "srgb8", "write_exr_layers", "write_image"]
 
 IMAGE_EXTENSIONS = (".exr", ".png", ".npy")
 
@@ -74,6 +75,21 @@ def write_image(path: str | os.PathLike, image) -> str:
     return atomic_write(path, lambda tmp: bmp.write(tmp))
 
 
+def png_bytes(image) -> bytes:
+    """The PNG file of a linear RGB image (H, W, 3) or grey (H, W), as bytes:
+    sRGB-encoded 8-bit (:func:`srgb8`, exposure 0), what :func:`write_image` writes to a
+    ``.png`` (for notebooks' ``_repr_png_`` and data: URLs)."""
+    a = _as_image("<png>", image).astype(np.float32)
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    if a.shape[2] != 3:
+        raise FileError("<png>", "write", f"PNG holds RGB (3 channels) or grey (1), got {a.shape[2]}")
+    stream = mi.MemoryStream()
+    mi.Bitmap(srgb8(a), mi.Bitmap.PixelFormat.RGB).write(stream, mi.Bitmap.FileFormat.PNG)
+    stream.seek(0)
+    return stream.read(stream.size())
+
+
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image file as linear float64 (H, W, C), row 0 at the top; NaN and Inf kept.
 
@@ -110,3 +126,90 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise FileError(path, "read", f"not an image ({reason})") from None
     return np.array(linear, dtype=np.float64)
+
+
+# ---- Multi-layer OpenEXR ----------------------------------------------------------------------
+# Written by the OpenEXR library's Python binding (Mitsuba's Bitmap writes only PIZ and one
+# layer); read back through Mitsuba's Bitmap, an independent implementation of the format.
+
+
+def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | None = None) -> str:
+    """Write one multi-layer OpenEXR file (float32, ZIP compression), whole or not at all;
+    return ``path``.
+
+    ``layers``: layer name → (H, W, 3) linear RGB, written as channels ``<name>.R``,
+    ``<name>.G``, ``<name>.B``, or (H, W) values, written as ``<name>.Y`` (the layer
+    convention tev, Blender and OpenImageIO read: the text before the last dot is the
+    layer). All layers share one H × W; row 0 is the top (increasing-y line order), NaN and
+    Inf are kept. ``metadata``: optional string attributes of the header (JSON-able values
+    are written as JSON text). Written by the OpenEXR library (PyPI ``OpenEXR``). Raises
+    :class:`FileError` for a bad shape or name.
+    """
+    import OpenEXR
+
+    path = os.fspath(path)
+    channels, shape = {}, None
+    for name, values in layers.items():
+        a = np.asarray(values, np.float32)
+        if a.ndim == 3 and a.shape[2] == 1:
+            a = a[..., 0]
+        if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)) or min(a.shape) < 1:
+            raise FileError(path, "write", f"layer {name!r}: expected (H, W, 3) or (H, W), got shape {a.shape}")
+        if shape is not None and a.shape[:2] != shape:
+            raise FileError(path, "write", f"layer {name!r}: every layer must be {shape}, got {a.shape[:2]}")
+        if not name or "\0" in name or name.endswith("."):
+            raise FileError(path, "write", f"bad layer name {name!r}")
+        shape = a.shape[:2]
+        for c, ch in enumerate("RGB" if a.ndim == 3 else "Y"):
+            channels[f"{name}.{ch}"] = np.ascontiguousarray(a[..., c] if a.ndim == 3 else a)
+    if not channels:
+        raise FileError(path, "write", "no layer to write")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+              "lineOrder": OpenEXR.INCREASING_Y}
+    for key, value in (metadata or {}).items():
+        header[key] = value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+
+    def write(tmp: str) -> None:
+        with OpenEXR.File(header, channels) as f:
+            f.write(tmp)
+
+    return atomic_write(path, write)
+
+
+def read_exr_layers(path: str | os.PathLike) -> tuple[dict, dict]:
+    """Read a multi-layer OpenEXR file through Mitsuba's ``Bitmap``: ``(layers, metadata)``,
+    layers as :func:`write_exr_layers` takes them ((H, W, 3) float32 for ``.R/.G/.B``,
+    (H, W) for one channel; other channel sets one array per channel), metadata the header's
+    string attributes. Raises :class:`FileError` when the file is missing or not an EXR."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileError(path, "read", "no such file")
+    try:
+        bmp = mi.Bitmap(path)
+    except OSError as e:
+        raise os_error(e, "read", path) from None
+    except (RuntimeError, ValueError) as e:
+        raise FileError(path, "read", f"not an OpenEXR file ({str(e).strip().splitlines()[0] if str(e).strip() else e})") from None
+    names = [f.name for f in bmp.struct_()]
+    values = np.array(bmp, copy=False).reshape(bmp.height(), bmp.width(), len(names))
+    groups: dict = {}
+    for i, n in enumerate(names):
+        layer, _, ch = n.rpartition(".")
+        groups.setdefault(layer if layer else n, {})[ch if layer else ""] = values[..., i]
+    layers = {}
+    for layer, chans in groups.items():
+        if set(chans) == {"R", "G", "B"}:
+            layers[layer] = np.stack([chans["R"], chans["G"], chans["B"]], -1).astype(np.float32)
+        elif len(chans) == 1:
+            layers[layer] = next(iter(chans.values())).astype(np.float32)
+        else:
+            for ch, v in chans.items():
+                layers[f"{layer}.{ch}"] = v.astype(np.float32)
+    meta = bmp.metadata()
+    metadata = {}
+    for k in meta.keys():
+        try:
+            metadata[k] = meta[k] if isinstance(meta[k], str) else str(meta[k])
+        except Exception:          # a type Mitsuba's Properties cannot hand to Python
+            continue
+    return layers, metadata

@@ -27,7 +27,8 @@ from ..timing import TIMING_NOTE, tied
 from .html import format_cell
 
 __all__ = ["MODE_LABELS", "TIER_LABELS", "Column", "table", "mode_label", "level_label", "image_label",
-           "summary", "scene_page", "study_page", "index_entry"]
+           "summary", "scene_page", "study_page", "index_entry", "EXR_MAP_NAMES", "exr_layer_name", "exr_layers",
+           "strip_images", "notebook_view", "viewer_images"]
 
 MODE_LABELS = {"flat": "Flat", "gouraud": "Gouraud", "phong": "Phong", "exact": "Exact (model error)",
                "path tracer": "Path tracer"}
@@ -370,6 +371,52 @@ def _maps(c: SceneComparison) -> list[dict]:
     return out
 
 
+# ---- images.exr ------------------------------------------------------------------------------
+
+EXR_MAP_NAMES = {"de2000": "dE2000", "flip": "FLIP", "relative": "relative"}
+"""An error map's kind as it ends its layer's name in ``images.exr``."""
+
+
+def exr_layer_name(entry: dict, own_level=None) -> str:
+    """The ``images.exr`` layer of an ``image_index`` entry: the tier (``exact``,
+    ``physical``) or ``<mode> <N>x<N>`` (``gouraud 16x16``; the mode alone without a
+    tessellation), ASCII so that every EXR tool shows it."""
+    if entry["kind"] == "reference":
+        return entry["tier"]
+    level = own_level if entry.get("own") else entry.get("level")
+    return entry["mode"] if level is None else f"{entry['mode']} {level}x{level}"
+
+
+def exr_layers(c: SceneComparison) -> tuple[dict, dict]:
+    """``(layers, metadata)`` of a comparison's ``images.exr``
+    (:func:`localmodel.imageio.write_exr_layers`): every image (``exact``, ``physical``,
+    ``gouraud 16x16``: linear RGB), the physical variance (``physical variance``, per
+    channel), every error map (``<image> dE2000``, ``<image> FLIP``, ``<image> relative``:
+    the signed relative error of luminance; the model error's ``exact vs physical dE2000``,
+    ...: one channel Y) and every region (``highlight region``: 1 inside, 0 outside).
+    ``metadata["shadecmp"]``: layer → ``{"array", "key"}``, the comparison's dict and key
+    each layer holds (what :meth:`SceneComparison.read_images` reads back)."""
+    images = {e["key"]: e for e in c.image_index}
+    layers, index = {}, {}
+
+    def add(name, array, where, key):
+        layers[name] = array
+        index[name] = {"array": where, "key": key}
+
+    for e in c.image_index:
+        if e["key"] in c.images:
+            add(exr_layer_name(e, c.level), c.images[e["key"]], "images", e["key"])
+    for key, v in getattr(c, "variances", {}).items():
+        add(f"{key} variance", v, "variances", key)
+    for m in c.map_index:
+        if m["key"] in c.maps:
+            image = "exact vs physical" if m["against"] == "physical" else exr_layer_name(images[m["image"]], c.level)
+            add(f"{image} {EXR_MAP_NAMES.get(m['kind'], m['kind'])}", c.maps[m["key"]], "maps", m["key"])
+    for name, mask in c.regions.items():
+        add(f"{name} region", np.asarray(mask, np.float32), "regions", name)
+    return layers, {"shadecmp": {"scene": c.name, "layers": index}}
+
+
 # ---- Figures -----------------------------------------------------------------------------------
 
 def _figures(c: SceneComparison) -> list[dict]:
@@ -518,6 +565,40 @@ def index_entry(c: SceneComparison, folder: str) -> dict:
     first = summary(c)
     return {"title": c.name, "report": f"{folder}/index.html", "summary": first[0] if first else "",
             "thumbnail": f"{folder}/images/exact.png"}
+
+
+# ---- Notebooks ---------------------------------------------------------------------------------
+
+def strip_images(c: SceneComparison) -> tuple[list, str]:
+    """The images a comparison's notebook picture shows side by side (the exact reference,
+    then each mode at the scene's own tessellation) and its caption."""
+    keys = [e for e in c.image_index if e["key"] in c.images and (e["kind"] == "reference" and e["tier"] == "exact"
+                                                                   or e["kind"] == "mode" and e.get("own"))]
+    return ([c.images[e["key"]] for e in keys],
+            "Left to right: " + ", ".join(image_label(e, c.level) for e in keys) + " (sRGB, exposure 0).")
+
+
+def viewer_images(c: SceneComparison) -> list[dict]:
+    """The flip viewer's images of a comparison, as on its report page."""
+    return _images(c)
+
+
+def notebook_view(c: SceneComparison, strip_png: bytes | None = None) -> dict:
+    """A comparison's notebook cell (:func:`compare.report.html.notebook_fragment`): its
+    title, the report's summary sentences, the picture ``strip_png`` (if given) and the
+    report's tables at the scene's tessellation, of equal quality and against physics (the
+    whole sweep is ``c.sweep``)."""
+    tables = [_mode_table(c.modes, "Shading error against the exact tier, at the scene's tessellation", TIMING_NOTE)]
+    if c.sweep:
+        tables.append(_equal_quality_table(c.equal_quality,
+                                           "Equal quality: the cheapest configuration reaching a mean ΔE00"))
+    if c.model_error is not None:
+        tables += _physics_tables(c)
+    view = {"title": f"shadecmp: {c.name}", "subtitle": c.scene.get("description", ""), "summary": summary(c),
+            "tables": tables}
+    if strip_png:
+        view["strip"] = {"png": strip_png, "caption": strip_images(c)[1]}
+    return view
 
 
 # ---- A study's page -------------------------------------------------------------------------
