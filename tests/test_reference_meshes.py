@@ -4,7 +4,6 @@ used by both tiers when a mesh names no finer reference mesh (DESIGN.md section 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 import localmodel as lm
 import reference
