@@ -183,7 +183,7 @@ def test_grid_targets_set_parameters_materials_of_lit_objects_and_document_paths
     ('[[scenes]]\nscene = "seed-example-2"\nset = { spin_angel = 3 }', "scenes[0]", "did you mean 'spin_angle'"),
     ('scenes = ["seed-example-2", "seed-example-2"]', "scenes[1].label", "is used by another scene"),
     ('[[scenes]]\nscene = "cube.toml"\ntessellation = [8]', "scenes[0].tessellation",
-     "scene cube has no lit sphere or torus"),
+     "scene cube has no lit sphere, torus, teapot or mesh"),
     ('[[scenes]]\nscene = "cube.toml"\ngrid = { shininess = [5, 500] }', "cube at shininess=500",
      "objects[0].material.shininess: must be in [0, 128]"),
     ('tessellation = [8]\n[[scenes]]\nscene = "seed-example-2"\ngrid = { slices = [4, 8] }', "scenes[0].grid.slices",
