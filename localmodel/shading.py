@@ -100,7 +100,7 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
     g = vis.geometry.device(T)
     mats = _Materials(scene, setup)
     two_side = scene.light_model.two_side
-    front = dr.gather(jit.Bool, g["face_front"], vis.prim, vis.valid) if two_side else None
+    front = vis.front if two_side else None     # the visibility pass's facing, per sample
 
     if mode == "phong":
         # ---- Interpolate position and normal, renormalise, light per sample ----
@@ -109,10 +109,16 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
         primary, secondary = _light_points(V, n, vis.object, front, mats, setup, unit_normals=True)
     elif mode == "flat" and scene.options.flat == "centroid":
         # ---- Light each face at its centroid with its geometric normal, then look it up ----
-        per_face = _light_points(g["face_centroids"], g["face_normals"], g["face_object"],
-                                 g["face_front"] if two_side else None, mats, setup, unit_normals=True)
-        primary, secondary = (None if c is None else dr.gather(T.Array3, c, vis.prim, vis.valid)
-                              for c in per_face)
+        sides = [light(g["face_centroids"], g["face_normals"], mats.at(g["face_object"]), setup, True)]
+        if two_side:
+            sides.append(light(g["face_centroids"], -g["face_normals"], mats.at(g["face_object"], back=True),
+                               setup, True))
+        looked_up = [[None if c is None else dr.gather(T.Array3, c, vis.prim, vis.valid) for c in side]
+                     for side in sides]
+        primary, secondary = looked_up[0]
+        if two_side:
+            primary = dr.select(front, primary, looked_up[1][0])
+            secondary = None if secondary is None else dr.select(front, secondary, looked_up[1][1])
     else:
         # ---- Light at the vertices, then interpolate (gouraud) or take the provoking vertex ----
         P, N = g["positions"], g["normals"]

@@ -1,10 +1,15 @@
 """Visibility: which triangle each pixel sample sees (the rasterisation step).
 
 One pass per scene geometry and camera gives, per sample, the primitive id, the
-barycentrics, the eye-space depth and the object; every shading mode and every re-shade
-reads it (nvdiffrast's ``rasterize``). It is computed by casting rays with Mitsuba 3
-through the sample positions of GL's pixel grid, against the scene's triangles
-transformed to eye space:
+barycentrics, the eye-space depth, the object and the facing; every shading mode and every
+re-shade reads it (nvdiffrast's ``rasterize``). Two methods fill the same buffer:
+
+- ``method="raster"`` (the default): OpenGL 2.1's rasterization rules (chapter 3) in
+  Dr.Jit, with the implementation-defined steps done as Mesa's llvmpipe does them, so
+  coverage and triangle ownership are GL's sample for sample; see :mod:`localmodel.raster`;
+- ``method="raycast"``: rays cast with Mitsuba 3 through the same sample positions,
+  against the scene's triangles transformed to eye space (what the reference tiers build
+  on):
 
 - pixel (i, j), row 0 at the top, has its centre at (i + 0.5, j + 0.5); with ``samples
   = k`` each pixel holds a k×k stratified grid at ((a + 0.5)/k, (b + 0.5)/k);
@@ -12,6 +17,9 @@ transformed to eye space:
   y_ndc·tan(fovy/2), −1)``, started on the near plane (``o = near·d``) and ended on the
   far plane, so clipping is GL's: z_eye ∈ [−far, −near];
 - barycentrics of a ray hit are the perspective-correct ones GL interpolates with.
+
+Ray casting sees the exact edges; GL snaps window coordinates to 1/256 pixel and breaks
+ties on shared edges by a fill rule, so the two differ at a few edge samples per image.
 """
 
 from __future__ import annotations
@@ -25,11 +33,12 @@ from functools import cached_property
 
 import numpy as np
 
+from . import raster as _raster
 from ._platform import dr, jit, mi, to_jit
 from .scene import Scene
 
-__all__ = ["EyeGeometry", "VisibilityBuffer", "CoveredSamples", "eye_geometry", "geometry_key", "visibility",
-           "pixel_rays", "pixel_objects"]
+__all__ = ["EyeGeometry", "VisibilityBuffer", "CoveredSamples", "METHODS", "eye_geometry", "geometry_key",
+           "visibility", "pixel_rays", "pixel_objects"]
 
 
 def geometry_key(scene: Scene) -> str:
@@ -66,6 +75,11 @@ class EyeGeometry:
         Counter-clockwise in window coordinates (GL's front face).
     face_normals : (M, 3)
         Unit geometric normals from the winding, eye space.
+    object_positions : (N, 3) float32
+        Vertex positions in object space, as GL is given them (``glVertexPointer``).
+    mvp : (objects, 4, 4) float32
+        Each object's projection × modelview as Mesa forms it
+        (:func:`localmodel.raster.mvp_float32`): object space to clip space.
     """
 
     positions: np.ndarray
@@ -76,6 +90,8 @@ class EyeGeometry:
     face_front: np.ndarray
     face_normals: np.ndarray
     key: str = ""
+    object_positions: np.ndarray | None = None
+    mvp: np.ndarray | None = None
     _device: dict = field(default_factory=dict, repr=False)
 
     def indices(self) -> dict:
@@ -91,6 +107,22 @@ class EyeGeometry:
             dr.eval(arrays)
             self._device["indices"] = arrays
         return self._device["indices"]
+
+    def raster_inputs(self) -> dict:
+        """What the rasterizer reads each frame, uploaded once and kept (as a GL program keeps
+        its vertex buffers and uniforms): object-space ``positions`` (three Float), per
+        object the 16 entries of ``mvp`` as opaque Float scalars (row-major), the vertex
+        object (UInt32) and :meth:`indices`."""
+        if "raster" not in self._device:
+            P = self.object_positions
+            arrays = dict(
+                positions=[to_jit(jit.Float, P[:, k]) for k in range(3)],
+                mvp_objects=[[dr.opaque(jit.Float, float(v)) for v in m.ravel()] for m in self.mvp],
+                mvp_tables=[to_jit(jit.Float, self.mvp.reshape(-1, 16)[:, e]) for e in range(16)],
+            )
+            dr.eval(arrays)
+            self._device["raster"] = arrays
+        return {**self._device["raster"], **self.indices()}
 
     def device(self, T):
         """All arrays on the device, floating-point ones of precision ``T`` (uploaded once
@@ -132,11 +164,13 @@ def eye_geometry(scene: Scene, reuse: bool = True) -> EyeGeometry:
 
 def _eye_geometry(scene: Scene, key: str) -> EyeGeometry:
     view = scene.camera.view
-    P, N, F, fo, vo = [], [], [], [], []
+    P, N, F, fo, vo, Po, mvp = [], [], [], [], [], [], []
     base = 0
     for k, obj in enumerate(scene.objects):
         mesh = obj.mesh
         mv = obj.modelview(view)
+        Po.append(mesh.positions.astype(np.float32))
+        mvp.append(_raster.mvp_float32(scene.camera.projection, mv))
         P.append(mesh.positions @ mv[:3, :3].T + mv[:3, 3])
         N.append(mesh.normals @ np.linalg.inv(mv[:3, :3]))  # (M^-T n) as row vectors
         F.append(mesh.faces + base)
@@ -150,7 +184,8 @@ def _eye_geometry(scene: Scene, key: str) -> EyeGeometry:
     front = np.einsum("ij,ij->i", cross, p[:, 0]) <= 0.0
     length = np.linalg.norm(cross, axis=1, keepdims=True)
     fn = np.divide(cross, length, out=np.zeros_like(cross), where=length > 0)
-    return EyeGeometry(P, N, F, np.concatenate(fo), np.concatenate(vo), front, fn, key=key)
+    return EyeGeometry(P, N, F, np.concatenate(fo), np.concatenate(vo), front, fn, key=key,
+                       object_positions=np.concatenate(Po), mvp=np.stack(mvp))
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,8 +202,15 @@ class VisibilityBuffer:
     b1, b2 : Float       barycentrics of vertices 1 and 2 (vertex 0 has 1 − b1 − b2)
     depth : Float        distance along −z in eye space (−z_eye), scene units
     object : UInt32      object index
-    seconds : float      wall time of the ray-casting pass (synchronised)
+    front : Bool         the triangle faces the viewer: counter-clockwise in window
+                         coordinates (GL 2.1 eq. 2.6; for ray casting, ``geometry.face_front``)
+    seconds : float      wall time of the visibility pass (synchronised)
     setup_seconds : float  eye-space transform + acceleration structure build (0: kept)
+    method : str         ``"raster"`` or ``"raycast"``
+    stats : RasterStats or None
+        Work of a rasterization pass (:class:`localmodel.raster.RasterStats`: triangles
+        submitted, clipped, rasterized and covering a sample, candidate samples, fragments
+        per triangle); None for ray casting.
     """
 
     width: int
@@ -183,6 +225,9 @@ class VisibilityBuffer:
     object: object
     seconds: float
     setup_seconds: float = 0.0
+    front: object = None
+    method: str = "raycast"
+    stats: object = None
 
     @cached_property
     def covered(self) -> "CoveredSamples":
@@ -191,7 +236,8 @@ class VisibilityBuffer:
         index = dr.compress(self.valid)
         count = dr.width(index)
         fields_ = dict(prim=dr.gather(jit.UInt32, self.prim, index), b1=dr.gather(jit.Float, self.b1, index),
-                       b2=dr.gather(jit.Float, self.b2, index), object=dr.gather(jit.UInt32, self.object, index))
+                       b2=dr.gather(jit.Float, self.b2, index), object=dr.gather(jit.UInt32, self.object, index),
+                       front=dr.gather(jit.Bool, self.front, index))
         dr.eval(index, fields_)
         return CoveredSamples(geometry=self.geometry, index=index, count=count, total=dr.width(self.valid),
                               **fields_)
@@ -223,6 +269,7 @@ class CoveredSamples:
     object: object
     count: int
     total: int
+    front: object = None
     valid: bool = True
 
 
@@ -275,8 +322,12 @@ def _build_mitsuba_scene(geo: EyeGeometry):
     return mi.load_dict({"type": "scene", "mesh": mesh})
 
 
-def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = None) -> VisibilityBuffer:
-    """Cast one ray per sample and record what it hits first.
+METHODS = ("raster", "raycast")
+
+
+def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = None, method: str = "raster",
+               subpixel_bits: int = _raster.SUBPIXEL_BITS) -> VisibilityBuffer:
+    """Which triangle every sample sees: by GL's rasterization rules, or by ray casting.
 
     Parameters
     ----------
@@ -286,14 +337,34 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     geometry : EyeGeometry, optional
         Reuse an already transformed geometry (``eye_geometry(scene)``); by default the
         last geometries are kept and reused while camera and objects stay the same.
+    method : "raster" | "raycast"
+        ``"raster"``: OpenGL 2.1 chapter 3 as llvmpipe implements it
+        (:func:`localmodel.raster.rasterize`: clipping, window coordinates snapped to
+        ``2^-subpixel_bits`` pixel, integer edge functions with the fill rule, depth LESS
+        with the first drawn winning ties). ``"raycast"``: Mitsuba rays through the same
+        sample positions against the exact triangles.
+    subpixel_bits : int
+        ``GL_SUBPIXEL_BITS`` of the rasterizer (llvmpipe: 8).
 
-    ``seconds`` of the result is the ray-casting pass; ``setup_seconds`` the transform to
-    eye space and the acceleration structure's build (0 when they were kept).
+    ``seconds`` of the result is the visibility pass (vertex processing and rasterization,
+    or ray casting); ``setup_seconds`` the transform to eye space and, for ray casting, the
+    acceleration structure's build (0 when they were kept).
     """
     if samples < 1:
         raise ValueError(f"samples must be >= 1 (got {samples})")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)} (got {method!r})")
     t_setup = time.perf_counter()
     geo = geometry if geometry is not None else eye_geometry(scene)
+    if method == "raster":
+        geo.raster_inputs()
+        dr.sync_thread()
+        t0 = time.perf_counter()
+        out = _raster.rasterize(geo, scene.camera, samples, subpixel_bits)
+        dr.sync_thread()
+        return VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
+                                geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=t0 - t_setup,
+                                method=method, **out)
     mscene = _mitsuba_scene(geo)
     dr.sync_thread()
     t0 = time.perf_counter()
@@ -307,8 +378,10 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
         b1=dr.select(valid, pi.prim_uv.x, 0.0), b2=dr.select(valid, pi.prim_uv.y, 0.0),
         depth=dr.select(valid, pi.t + scene.camera.near, 0.0),
         object=dr.gather(jit.UInt32, geo.indices()["face_object"], prim, valid),
+        front=dr.gather(jit.Bool, geo.indices()["face_front"], prim, valid),
     )
     dr.eval(fields_)
     dr.sync_thread()
     return VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
-                            geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=setup, **fields_)
+                            geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=setup, method=method,
+                            **fields_)

@@ -1,16 +1,14 @@
 """Conformance: localmodel's flat and Gouraud images against real fixed-function OpenGL.
 
 The oracle (``gl_oracle.py``) draws each scene through Mesa's llvmpipe, headless. For
-every scene and mode (``"gouraud"``, ``"flat"``), at pixel centres (``samples=1``):
+every scene and mode (``"gouraud"``, ``"flat"``), at pixel centres (``samples=1``), with
+localmodel's visibility rasterized at the context's ``GL_SUBPIXEL_BITS``:
 
-- colour: over pixels covered in both images where both rasterised the *same* triangle,
-  at least 99.9% have max-channel |difference| <= 1/255 and none has more than 2/255;
-- coverage: a pixel covered in exactly one image must have its centre within
-  ``EDGE_TOL`` pixel of a projected triangle edge (see ``EDGE_TOL`` for its value);
-- triangle ownership: a pixel both cover but with a different triangle in each (GL's
-  tie-break on a shared edge is implementation-defined, OpenGL 2.1 section 3.5.1) is held
-  to the same edge rule, and is left out of the colour comparison (it compares two
-  different triangles' flat colours).
+- coverage: the pixels covered in exactly one image are at most ``TOL_COVERAGE`` of the
+  pixels GL covers, and so are the pixels both cover with a different triangle (GL's
+  triangle ownership, from a second pass that draws each face's index);
+- colour: over every pixel covered in both images, at least 99.9% have max-channel
+  |difference| <= 1/255 and none has more than 2/255.
 
 If no GL context can be created the module is skipped, loudly: conformance was NOT
 checked. That is the only allowed skip. Diagnosed discrepancies are strict xfails with
@@ -19,7 +17,6 @@ the diagnosis as the reason (``XFAIL``): the one left is Mesa's.
 
 from __future__ import annotations
 
-import math
 import sys
 import warnings
 
@@ -43,19 +40,8 @@ MODES = ("gouraud", "flat")
 TOL_PIXEL = 1.0 / 255.0     # per-pixel max-channel difference ...
 TOL_SHARE = 0.999           # ... met by this share of the compared pixels
 TOL_MAX = 2.0 / 255.0       # and never exceeded
-# Pixels: how close to a projected edge a pixel centre must be for the two renderers to
-# disagree on it (coverage or triangle). 1e-4 px covers a centre exactly on an edge.
-# But GL rasterises with window coordinates snapped to 2^-GL_SUBPIXEL_BITS pixel (the
-# precision is the implementation's; llvmpipe: 8 bits, round to nearest), which moves an
-# edge by up to 2^-bits/sqrt(2) px (each endpoint rounded by half a step in x and y),
-# while localmodel's ray casting sees the exact edge: a disagreement that close to an
-# edge is GL's snapping, not a shading difference. Measured on these scenes: 157 of the
-# 668 disagreeing pixels lie 1e-4 to 0.0018 px from an edge (21 of 23 scenes), and each of
-# them is on opposite sides of an exact edge and of that edge with its endpoints rounded
-# to the 1/256 grid (2 at the image border, where clipping makes new endpoints, aside):
-# 1e-4 px alone cannot be met by GL.
-EDGE_TOL_TIE = 1e-4
-EDGE_TOL = max(EDGE_TOL_TIE, 2.0 ** -gl_oracle.subpixel_bits() / math.sqrt(2.0))
+TOL_COVERAGE = 1e-4         # pixels covered by one renderer only, or by different triangles
+SUBPIXEL_BITS = gl_oracle.subpixel_bits()   # window coordinates snap to 2^-bits pixel in GL
 
 
 # ---- Geometry helpers -------------------------------------------------------------------
@@ -473,6 +459,51 @@ def eight_lights():
     }
 
 
+@scene
+def near_far_crossing():
+    # clipping in homogeneous space: a ground sheet from behind the eye through the near
+    # plane to beyond the far plane, a cube cut by the near plane; 160x120 (aspect 4:3)
+    return {
+        "camera": {"eye": [0.3, 0.6, 0.0], "center": [0.0, 0.2, -4.0], "width": 160, "height": 120,
+                   "fovy": 50.0, "near": 0.5, "far": 9.0},
+        "light_model": {"ambient": [0.1, 0.1, 0.1]},
+        "lights": [{"position": [1.0, 3.0, -2.0, 1.0], "diffuse": [0.9, 0.8, 0.7], "specular": [0.6, 0.6, 0.6],
+                    "attenuation": [0.5, 0.1, 0.02]},
+                   {"position": [-1.0, 1.0, 1.0, 0.0], "diffuse": [0.2, 0.3, 0.5]}],
+        "objects": [
+            {**sheet(24, 24.0), "transform": [{"translate": [0.0, -0.4, -6.0]}, {"rotate": [-90.0, 1.0, 0.0, 0.0]},
+                                              {"rotate": [11.0, 0.0, 0.0, 1.0]}],
+             "material": mat((0.7, 0.6, 0.5), specular=(0.3, 0.3, 0.3), shininess=8.0)},
+            {"shape": "cube", "size": 1.0,
+             "transform": [{"translate": [0.55, 0.4, -0.6]}, {"rotate": [35.0, 0.3, 1.0, 0.2]}],
+             "material": mat((0.3, 0.5, 0.8), specular=(0.5, 0.5, 0.5), shininess=20.0)},
+            {"shape": "sphere", "radius": 0.6, "slices": 16, "stacks": 12,
+             "transform": [{"translate": [-0.5, 0.1, -2.5]}],
+             "material": mat((0.8, 0.3, 0.3), specular=(0.6, 0.6, 0.6), shininess=30.0)},
+        ],
+    }
+
+
+@scene
+def screen_filling():
+    # one triangle far larger than the view (clipped to a polygon on the viewport's
+    # border), a torus in front of it; 144x112
+    big = {"shape": "mesh", "positions": [[-40.0, -30.0, 0.0], [45.0, -25.0, 0.0], [-5.0, 50.0, 0.0]],
+           "normals": [[0.1, 0.0, 1.0], [0.0, 0.1, 1.0], [-0.1, -0.1, 1.0]], "faces": [[0, 1, 2]]}
+    return {
+        "camera": {"eye": [0.0, 0.0, 4.0], "center": [0.0, 0.0, 0.0], "width": 144, "height": 112, "fovy": 45.0},
+        "lights": [{"position": [0.5, 1.0, 2.0, 1.0], "diffuse": [0.8, 0.8, 0.7], "specular": [0.5, 0.5, 0.5]},
+                   {"position": [-1.0, -0.5, 1.0, 0.0], "diffuse": [0.2, 0.2, 0.4], "specular": [0.3, 0.3, 0.4]}],
+        "objects": [
+            {**big, "transform": [{"translate": [0.0, 0.0, -1.5]}, {"rotate": [8.0, 1.0, 0.5, 0.0]}],
+             "material": mat((0.5, 0.6, 0.7), specular=(0.4, 0.4, 0.4), shininess=10.0)},
+            {"shape": "torus", "inner": 0.2, "outer": 0.6, "sides": 12, "rings": 20,
+             "transform": [{"rotate": [60.0, 1.0, 0.2, 0.0]}],
+             "material": mat((0.8, 0.6, 0.2), specular=(0.6, 0.6, 0.6), shininess=25.0)},
+        ],
+    }
+
+
 _MESA_SHININESS0 = (
     "ORACLE (Mesa 22.3) BUG, not localmodel: with material shininess 0 and a light that is "
     "attenuated (k != (1,0,0)) or a spotlight, Mesa's ffvertex_prog.c build_lighting writes "
@@ -520,36 +551,6 @@ def load(name: str) -> localmodel.Scene:
     return localmodel.load_scene({"name": name, **SCENES[name]()})
 
 
-# ---- Edge distances in window coordinates -------------------------------------------------
-
-def window_edges(scene) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end points (E, 2) of every projected triangle edge, window coordinates
-    (x right, y down, row 0 at the top, pixel centres at i + 0.5); only triangles wholly in
-    front of the near plane."""
-    geo = localmodel.eye_geometry(scene)
-    cam = scene.camera
-    clip = np.c_[geo.positions, np.ones(len(geo.positions))] @ cam.projection.T
-    w = clip[:, 3]
-    front = np.all(w[geo.faces] >= cam.near, axis=1)
-    ndc = clip[:, :2] / np.where(w > 0, w, 1.0)[:, None]
-    xy = np.stack([(ndc[:, 0] + 1.0) / 2.0 * cam.width, (1.0 - ndc[:, 1]) / 2.0 * cam.height], -1)
-    tri = xy[geo.faces[front]]
-    return tri.reshape(-1, 2), np.roll(tri, -1, axis=1).reshape(-1, 2)
-
-
-def edge_distance(edges, pixels: np.ndarray) -> np.ndarray:
-    """Distance (pixels) from each pixel centre (rows, cols as (K, 2)) to the nearest edge."""
-    a, b = edges
-    ab = b - a
-    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
-    out = np.empty(len(pixels))
-    for k, (r, c) in enumerate(pixels):
-        ap = np.array([c + 0.5, r + 0.5]) - a
-        t = np.clip(np.einsum("ij,ij->i", ap, ab) / ab2, 0.0, 1.0)
-        out[k] = np.sqrt(np.min(np.einsum("ij,ij->i", ap - t[:, None] * ab, ap - t[:, None] * ab)))
-    return out
-
-
 # ---- The test --------------------------------------------------------------------------
 
 _CASES = [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=XFAIL[n])) if n in XFAIL else n
@@ -558,62 +559,47 @@ _CACHE: dict = {}
 
 
 def _prepared(name: str):
-    """Scene, localmodel visibility/coverage, GL triangle ownership and edges (per scene)."""
+    """Scene, localmodel visibility/coverage/triangles, GL's triangles (per scene)."""
     if name not in _CACHE:
         s = load(name)
         # GL's alpha marks coverage only if every lit diffuse alpha and unlit alpha is 1.
         alphas = [o.material.diffuse[3] if o.lit else o.color[3] for o in s.objects]
         alphas += [o.back_material.diffuse[3] for o in s.objects if o.lit]
         assert all(a == 1.0 for a in alphas), f"{name}: a test scene needs alpha 1 everywhere"
-        vis = localmodel.visibility(s, 1)
+        vis = localmodel.visibility(s, 1, subpixel_bits=SUBPIXEL_BITS)
         H, W = s.camera.height, s.camera.width
         cov = vis.coverage > 0
         prim = np.where(cov, np.array(vis.prim).astype(np.int64).reshape(H, W), -1)
         _CACHE.clear()
-        _CACHE[name] = (s, cov, prim, gl_oracle.render_gl_prims(s), window_edges(s))
+        _CACHE[name] = (s, vis, cov, prim, gl_oracle.render_gl_prims(s))
     return _CACHE[name]
-
-
-def _where_tied(mask, edges, what: str) -> str | None:
-    """None if every pixel of ``mask`` lies within EDGE_TOL of an edge, else a message."""
-    px = np.argwhere(mask)
-    if len(px) == 0:
-        return None
-    d = edge_distance(edges, px)
-    bad = d > EDGE_TOL
-    if not bad.any():
-        return None
-    k = int(np.argmax(d))
-    return (f"{int(bad.sum())} of {len(px)} {what} pixels lie farther than {EDGE_TOL} px from any "
-            f"triangle edge (worst {d[k]:.3g} px at row {px[k][0]}, col {px[k][1]})")
 
 
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("name", _CASES)
 def test_matches_opengl(name, mode):
-    scene, cov_lm, prim_lm, prim_gl, edges = _prepared(name)
+    scene, vis, cov_lm, prim_lm, prim_gl = _prepared(name)
     rgb_gl, cov_gl = gl_oracle.render_gl(scene, mode)
-    img = localmodel.render(scene, mode, samples=1)
+    img = localmodel.resolve(vis, localmodel.shade(scene, vis, mode))
     problems = []
 
-    # ---- Coverage: disagreements only on edges ----
+    # ---- Coverage and triangle ownership: GL's, but for TOL_COVERAGE of the pixels ----
     assert np.array_equal(cov_gl, prim_gl >= 0), "GL's colour and primitive passes disagree on coverage"
-    if msg := _where_tied(cov_gl ^ cov_lm, edges, "coverage-mismatch"):
-        problems.append(msg)
-
-    # ---- Triangle ownership: ties on shared edges only, left out of the colour check ----
     both = cov_gl & cov_lm
-    other = both & (prim_gl != prim_lm)
-    if msg := _where_tied(other, edges, "different-triangle"):
-        problems.append(msg)
-    same = both & ~other
-    assert same.sum() > 0.5 * cov_gl.sum(), f"{name}: too few pixels to compare ({same.sum()})"
+    budget = TOL_COVERAGE * cov_gl.sum()
+    for what, mask in (("covered by one renderer only", cov_gl ^ cov_lm),
+                       ("covered by a different triangle", both & (prim_gl != prim_lm))):
+        if mask.sum() > budget:
+            r, c = np.argwhere(mask)[0]
+            problems.append(f"{int(mask.sum())} pixels {what} (limit {budget:.2f}, {TOL_COVERAGE:.2%} of "
+                            f"{int(cov_gl.sum())}); first at row {r}, col {c}")
+    assert both.sum() > 0.5 * cov_gl.sum(), f"{name}: too few pixels to compare ({both.sum()})"
 
-    # ---- Colour ----
+    # ---- Colour, on every pixel both cover ----
     diff = np.abs(img.astype(np.float64) - rgb_gl.astype(np.float64)).max(axis=-1)
-    d = diff[same]
+    d = diff[both]
     share = float(np.mean(d <= TOL_PIXEL))
-    r, c = np.unravel_index(int(np.argmax(np.where(same, diff, -1.0))), diff.shape)
+    r, c = np.unravel_index(int(np.argmax(np.where(both, diff, -1.0))), diff.shape)
     worst = (f"max {d.max():.3g} (= {d.max() * 255:.2f}/255) at row {r}, col {c}: "
              f"localmodel {img[r, c].tolist()} vs GL {rgb_gl[r, c].tolist()}")
     if share < TOL_SHARE or d.max() > TOL_MAX:

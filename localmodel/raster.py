@@ -1,0 +1,628 @@
+"""Visibility by OpenGL 2.1's own rasterization rules (chapter 3), in Dr.Jit.
+
+GL leaves the precision of some steps to the implementation; where it does, this module
+does what Mesa's llvmpipe (22.3, the conformance oracle) does, operation for operation in
+float32, so that coverage and triangle ownership agree with it sample for sample. The
+pipeline, per frame, with the rule each step implements:
+
+**Vertex processing** (GL 2.1 §2.11-2.12; Mesa ``ffvertex_prog.c`` and gallium ``draw``)
+
+- Clip coordinates: ``c = (P·M) p`` with ``P`` the projection and ``M`` the object's
+  modelview, both rounded to float32 as ``glLoadMatrixd`` stores them, their product formed
+  in float32 in Mesa's order (``m_matrix.c: matmul4``), and the object-space position
+  ``p`` (float32, w = 1) transformed as the fixed-function vertex program does it:
+  ``((x·c₀ + y·c₁) + z·c₂) + c₃``, column by column, every product and sum rounded.
+- Clip test (§2.12, eq. 2.13 with GL's −w ≤ x, y, z ≤ w): a per-vertex outcode of six
+  bits; a triangle with a vertex outside is clipped in homogeneous space against each
+  plane it crosses, in the order x ≤ w, x ≥ −w, y ≤ w, y ≥ −w, z ≥ −w (near), z ≤ w (far),
+  by Sutherland-Hodgman with gallium's interpolation (from the vertex nearer the plane)
+  and drawn as the fan (v[i−1], v[i], v[0]) of the clipped polygon; a triangle outside one
+  plane with all three vertices is dropped. As llvmpipe, there is no guard band: the
+  sides are clipped too, so a triangle through the near plane is cut, not dropped, and a
+  screen-filling one becomes a polygon on the viewport's border. (Done in numpy float32 for
+  the few triangles that need it: :func:`clip_triangles`.)
+- Perspective divide and viewport transform (§2.11.1, eq. 2.12, ``glViewport(0, 0, W, H)``,
+  depth range [0, 1]): ``x_w = (x_c·(1/w_c))·(W/2) + W/2`` with the last multiply-add
+  fused, as gallium's ``draw_llvm`` emits it (``1/w`` a correctly rounded division).
+
+**Rasterization** (GL 2.1 §3.5)
+
+- Window x/y snapped to ``2^-subpixel_bits`` pixel (``GL_SUBPIXEL_BITS``, 8 on llvmpipe),
+  round to nearest even, after moving the sample grid to integers: ``X = rint((x_w − ½)·2^b)``.
+- Facing (§2.14.1, eq. 2.6): the sign of the snapped signed area; counter-clockwise in
+  window coordinates (y up) is front. A zero snapped area draws nothing.
+- Coverage (§3.5.1): three integer edge functions (evaluated exactly, in float64) of the
+  triangle in clockwise order; a sample is inside when all three are positive, and on an
+  edge only for edges that llvmpipe's "top-left" convention takes in its y-down frame
+  (``bottom_edge_rule`` 0 on an FBO): edges with dy < 0, or horizontal edges with dx > 0.
+  A sample on an edge shared by two triangles belongs to exactly one of them.
+- Samples: pixel centres ``(i + ½, j + ½)``; with ``samples = k`` the k×k grid
+  ``(i + (a + ½)/k, j + (b + ½)/k)`` (the same positions as ray casting), the snapped
+  vertices scaled by 2k so that the edge functions stay exact integers.
+- Depth (§3.5.1, eq. 3.10): window z is linear in window coordinates, interpolated with
+  llvmpipe's plane (``a₀ + x·∂z/∂x + y·∂z/∂y``, float32, in its order) and quantised as a
+  ``GL_DEPTH_COMPONENT32`` buffer stores it (``trunc(z·2³¹)``); the depth test is LESS
+  against a buffer cleared to 1, so the nearest fragment wins and, at equal depth, the
+  first drawn (the lower triangle index: objects in order, faces in order). Resolved
+  without atomics: a 64-bit key (depth << 32 | triangle) per covered sample is scattered,
+  and every sample whose stored key is larger than one of its candidates' is scattered
+  again until none is (:func:`_depth_test`).
+- Barycentrics (§3.5.1, eq. 3.9, perspective-correct): from the triangle's clip-space
+  x, y, w (homogeneous 2D: b_i ∝ (v_j × v_k)·(x_ndc, y_ndc, 1)), valid inside clipped
+  pieces too; eye depth −z_eye = Σ b_i w_i.
+
+**Data parallel formulation.** One kernel per vertex; one per triangle (setup, bounding
+box of candidate samples, their count); an exclusive prefix sum of the counts; one thread
+per (triangle, candidate sample) pair, its triangle found by a prefix maximum over the
+segment heads; the depth test on packed keys; one resolve kernel per sample. Work is
+triangles + candidate samples, so 0.3-pixel triangles and screen-filling ones are both
+cheap (a triangle's candidates are its bounding box's samples).
+
+References: OpenGL 2.1 specification (Segal & Akeley, 2006), sections 2.11-2.12, 2.14.1 and
+3.5; Mesa 22.3 ``src/gallium/drivers/llvmpipe/lp_setup_tri.c`` (snapping, edge functions,
+fill convention, bounding box), ``lp_state_setup.c`` and ``lp_bld_interp.c`` (depth plane),
+``src/gallium/auxiliary/draw/draw_pipe_clip.c`` (clipping), ``draw_llvm.c`` (viewport).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Callable
+
+import numpy as np
+
+from ._platform import dr, jit, to_jit
+
+__all__ = ["SUBPIXEL_BITS", "RasterStats", "rasterize", "mvp_float32", "clip_triangles"]
+
+SUBPIXEL_BITS = 8
+"""llvmpipe's ``GL_SUBPIXEL_BITS`` (``FIXED_ORDER`` in ``lp_rast.h``)."""
+
+_EMPTY = np.uint64(0xFFFFFFFFFFFFFFFF)
+"""The depth key of a sample nothing covers (the cleared depth buffer)."""
+
+f32 = np.float32
+
+
+# ---- Vertex processing (state on the host, as Mesa computes it) ---------------------------
+
+def mvp_float32(projection: np.ndarray, modelview: np.ndarray) -> np.ndarray:
+    """``P·M`` as Mesa forms ``_ModelProjectMatrix``: both rounded to float32
+    (``glLoadMatrixd``), each entry a left-to-right float32 sum of four products
+    (``m_matrix.c: matmul4``). Returns (4, 4) float32 for column vectors."""
+    A = np.asarray(projection, np.float64).astype(f32)
+    B = np.asarray(modelview, np.float64).astype(f32)
+    out = np.empty((4, 4), f32)
+    for i in range(4):
+        for j in range(4):
+            acc = A[i, 0] * B[0, j]
+            acc = acc + A[i, 1] * B[1, j]
+            acc = acc + A[i, 2] * B[2, j]
+            out[i, j] = acc + A[i, 3] * B[3, j]
+    return out
+
+
+def _np_transform(p: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Clip coordinates (K, 4) float32 of object-space points (K, 3), the vertex program's
+    order (see the module docstring); the same arithmetic as :func:`_vertex_stage`."""
+    p = p.astype(f32)
+    out = np.empty((len(p), 4), f32)
+    for i in range(4):
+        t = p[:, 0] * M[i, 0]
+        t = p[:, 1] * M[i, 1] + t
+        t = p[:, 2] * M[i, 2] + t
+        out[:, i] = M[i, 3] + t
+    return out
+
+
+def _vertex_stage(inputs: dict, width: int, height: int):
+    """Per vertex (Dr.Jit): clip coordinates, the clip outcode, window coordinates.
+
+    Outcode bits (gallium ``draw_llvm.c: generate_clipmask``): 0 x > w, 1 x + w < 0,
+    2 y > w, 3 y + w < 0, 4 z + w < 0 (near), 5 z > w (far).
+    """
+    UInt32 = jit.UInt32
+    x, y, z = inputs["positions"]
+    objects = inputs["mvp_objects"]      # per object, 16 opaque Float scalars (row-major)
+    if len(objects) == 1:
+        m = objects[0]
+    elif len(objects) <= 4:              # a few objects: select, cheaper than 16 gathers
+        vo = inputs["vertex_object"]
+        m = list(objects[0])
+        for o in range(1, len(objects)):
+            is_o = vo == o
+            m = [dr.select(is_o, objects[o][e], m[e]) for e in range(16)]
+    else:
+        m = [dr.gather(jit.Float, t, inputs["vertex_object"]) for t in inputs["mvp_tables"]]
+    c = []
+    for i in range(4):
+        t = x * m[4 * i + 0]
+        t = y * m[4 * i + 1] + t
+        t = z * m[4 * i + 2] + t
+        c.append(m[4 * i + 3] + t)
+    cx, cy, cz, cw = c
+    one = UInt32(1)
+    mask = dr.select(cx > cw, one, 0)
+    mask |= dr.select(cx + cw < 0.0, UInt32(2), 0)
+    mask |= dr.select(cy > cw, UInt32(4), 0)
+    mask |= dr.select(cy + cw < 0.0, UInt32(8), 0)
+    mask |= dr.select(cz + cw < 0.0, UInt32(16), 0)
+    mask |= dr.select(cz > cw, UInt32(32), 0)
+    oow = 1.0 / cw
+    sx, sy = float(width) / 2.0, float(height) / 2.0
+    xw = dr.fma(cx * oow, sx, sx)
+    yw = dr.fma(cy * oow, sy, sy)
+    zw = dr.fma(cz * oow, 0.5, 0.5)
+    return dict(cx=cx, cy=cy, cz=cz, cw=cw, xw=xw, yw=yw, zw=zw, mask=mask)
+
+
+# ---- Clipping (numpy float32, gallium draw_pipe_clip.c) ------------------------------------
+
+_PLANES = np.array([[-1, 0, 0, 1], [1, 0, 0, 1], [0, -1, 0, 1], [0, 1, 0, 1], [0, 0, 1, 1], [0, 0, -1, 1]], f32)
+_MAX_POLY = 3 + 6 + 1
+
+
+def clip_triangles(clip: np.ndarray, window: np.ndarray, outcodes: np.ndarray, width: int, height: int):
+    """Clip triangles against the view volume as gallium's clipper does, in float32.
+
+    Parameters
+    ----------
+    clip : (K, 3, 4) float32 clip coordinates of the corners
+    window : (K, 3, 3) float32 window coordinates of the corners (used for the corners
+        the clipper keeps, as it keeps their vertex data)
+    outcodes : (K, 3) clip outcodes of the corners (see :func:`_vertex_stage`)
+
+    Returns
+    -------
+    (tri_window (F, 3, 3) float32, parent (F,) int64): the fan triangles
+    (v[i−1], v[i], v[0]) of each clipped polygon in window coordinates, and the index
+    (into K) of the triangle each came from, in order.
+    """
+    K = len(clip)
+    if K == 0:
+        return np.zeros((0, 3, 3), f32), np.zeros(0, np.int64)
+    # Polygons: clip coordinates, window coordinates (NaN: a new vertex), vertex count.
+    P = np.zeros((K, _MAX_POLY + 1, 4), f32)
+    Wn = np.full((K, _MAX_POLY + 1, 3), np.nan, f32)
+    P[:, :3] = clip
+    Wn[:, :3] = window
+    n = np.full(K, 3)
+    alive = np.ones(K, bool)
+    codes = np.bitwise_or.reduce(outcodes.astype(np.int64), axis=1)
+    rows = np.arange(K)
+    for p in range(6):
+        sel = rows[alive & ((codes >> p) & 1).astype(bool) & (n >= 3)]
+        if len(sel) == 0:
+            continue
+        plane = _PLANES[p]
+        Pi, Wi, ni = P[sel], Wn[sel], n[sel]
+        k = len(sel)
+        r = np.arange(k)
+        Pi[r, ni] = Pi[r, 0]             # close the ring
+        Wi[r, ni] = Wi[r, 0]
+        dp = (((Pi[..., 0] * plane[0] + Pi[..., 1] * plane[1]) + Pi[..., 2] * plane[2]) + Pi[..., 3] * plane[3])
+        bad = ~np.isfinite(dp[:, :_MAX_POLY + 1]) & (np.arange(_MAX_POLY + 1)[None, :] <= ni[:, None])
+        Po = np.zeros_like(Pi)
+        Wo = np.full_like(Wi, np.nan)
+        no = np.zeros(k, np.int64)
+        for i in range(1, _MAX_POLY + 1):
+            act = i <= ni
+            if not act.any():
+                break
+            prev, cur = Pi[:, i - 1], Pi[:, i]
+            dpp, dpc = dp[:, i - 1], dp[:, i]
+            keep = act & (dpp >= 0)
+            Po[r[keep], no[keep]] = prev[keep]
+            Wo[r[keep], no[keep]] = Wi[keep, i - 1]
+            no += keep
+            cross = act & np.where(dpp >= 0, dpc < 0, ~(dpc < 0))
+            if cross.any():
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    denom = (dpc - dpp).astype(f32)
+                    going_out = dpc < 0
+                    # gallium interpolates from the vertex nearer the plane
+                    from_cur = np.where(going_out, -dpc < dpp, ~(-dpp < dpc))
+                    t = np.where(from_cur, np.where(going_out, dpc / denom, dpc / denom),
+                                 np.where(going_out, -dpp / denom, -dpp / denom)).astype(f32)
+                out_v = np.where(from_cur[:, None], cur, prev)
+                in_v = np.where(from_cur[:, None], prev, cur)
+                new = (out_v + t[:, None] * (in_v - out_v)).astype(f32)   # LINTERP(t, out, in)
+                Po[r[cross], no[cross]] = new[cross]
+                no += cross
+        dead = bad.any(axis=1)
+        P[sel], Wn[sel], n[sel] = Po, Wo, no
+        alive[sel[dead]] = False
+    # Window coordinates of the new vertices (draw_pipe_clip.c interp(): plain C float).
+    new = np.isnan(Wn[..., 0])
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        oow = f32(1.0) / P[..., 3]
+        s = np.array([width / 2.0, height / 2.0, 0.5], f32)
+        for c in range(3):
+            Wn[..., c] = np.where(new, (P[..., c] * oow) * s[c] + s[c], Wn[..., c])
+    tris, parent = [], []
+    for i in range(2, _MAX_POLY):
+        has = alive & (n > i)
+        if not has.any():
+            continue
+        idx = rows[has]
+        tris.append(np.stack([Wn[idx, i - 1], Wn[idx, i], Wn[idx, 0]], axis=1))
+        parent.append(idx)
+    if not tris:
+        return np.zeros((0, 3, 3), f32), np.zeros(0, np.int64)
+    tris, parent = np.concatenate(tris), np.concatenate(parent)
+    order = np.argsort(parent, kind="stable")        # draw order: by triangle, then fan order
+    return tris[order].astype(f32), parent[order]
+
+
+# ---- Triangle setup (Dr.Jit, shared by the setup and the candidate kernels) ---------------
+
+@dataclass
+class _Grid:
+    """The sample grid in llvmpipe's fixed point: ``k`` samples per pixel and axis, vertex
+    coordinates scaled by ``s`` (1, or 2k when k > 1) so that every sample lies on the grid."""
+
+    width: int
+    height: int
+    k: int
+    bits: int
+
+    @property
+    def s(self) -> int:
+        return 1 if self.k == 1 else 2 * self.k
+
+    def sample_fixed(self, c):
+        """Fixed-point position (scaled units, Float64) of sample column (or row) ``c``."""
+        if self.k == 1:
+            return jit.Float64(c) * float(1 << self.bits)
+        return (jit.Float64(c) * 2.0 + float(1 - self.k)) * float(1 << self.bits)
+
+    def sample_pixel(self, c):
+        """Position of sample column ``c`` in pixels, minus the half-pixel offset (Float)."""
+        if self.k == 1:
+            return jit.Float(c)
+        return (jit.Float(c) + 0.5) * (1.0 / self.k) - 0.5
+
+
+def _snap(v, bits: int):
+    """llvmpipe's ``subpixel_snap(v − ½)``: round to nearest even in 2^-bits pixel."""
+    return jit.Int32(dr.round((v - 0.5) * float(1 << bits)))
+
+
+def _setup(x, y, z, grid: _Grid):
+    """Setup of triangles with window corners ``x, y, z`` (3 lists of Float each).
+
+    Returns a dict: ``front`` (Bool), ``ok`` (non-zero area), bounding box of candidate
+    samples ``x0, y0, nx, ny`` (Int32, sample units, clamped to the viewport; nx, ny ≤ 0:
+    none), the three edge functions ``(c, dcdx, dcdy)`` (Float64, exact integers) and the
+    depth plane ``(a0, dzdx, dzdy)`` (Float, llvmpipe's).
+    """
+    bits, s = grid.bits, grid.s
+    X = [_snap(v, bits) for v in x]
+    Y = [_snap(v, bits) for v in y]
+    Xd = [jit.Float64(v) * float(s) for v in X]
+    Yd = [jit.Float64(v) * float(s) for v in Y]
+    # lp_setup_tri.c calc_fixed_position: area > 0 is llvmpipe's "ccw" (y down): GL clockwise
+    area = (Xd[0] - Xd[1]) * (Yd[2] - Yd[0]) - (Xd[2] - Xd[0]) * (Yd[0] - Yd[1])
+    swap = area < 0.0
+    front = swap                      # GL counter-clockwise (eq. 2.6 a > 0) = llvmpipe area < 0
+    ok = area != 0.0
+
+    def sw(a):
+        return [dr.select(swap, a[1], a[0]), dr.select(swap, a[0], a[1]), a[2]]
+
+    Xd, Yd, x, y, z = sw(Xd), sw(Yd), sw(x), sw(y), sw(z)
+    planes = []
+    for i in range(3):
+        j = (i + 1) % 3
+        dcdx = Yd[i] - Yd[j]
+        dcdy = Xd[i] - Xd[j]
+        c = dcdx * Xd[i] - dcdy * Yd[i]
+        take = (dcdx < 0.0) | ((dcdx == 0.0) & (dcdy > 0.0))
+        planes.append((dr.select(take, c + 1.0, c), dcdx, dcdy))
+    # Bounding box of candidate samples
+    Xi = [dr.select(swap, X[1], X[0]), dr.select(swap, X[0], X[1]), X[2]]
+    Yi = [dr.select(swap, Y[1], Y[0]), dr.select(swap, Y[0], Y[1]), Y[2]]
+    if grid.k == 1:
+        # llvmpipe's box, tightened at the low end: a sample left of (below) every vertex
+        # is outside, so the first column is ceil(min), not floor(min); the high end
+        # excludes max itself as llvmpipe does (right and top edges are not drawn).
+        one = (1 << bits) - 1
+        x0 = (dr.minimum(dr.minimum(Xi[0], Xi[1]), Xi[2]) + one) >> bits
+        x1 = (dr.maximum(dr.maximum(Xi[0], Xi[1]), Xi[2]) - 1) >> bits
+        y0 = (dr.minimum(dr.minimum(Yi[0], Yi[1]), Yi[2]) + one) >> bits
+        y1 = (dr.maximum(dr.maximum(Yi[0], Yi[1]), Yi[2]) - 1) >> bits
+    else:
+        def lo(v):
+            return jit.Int32(dr.ceil((jit.Float64(v) * (float(s) / float(1 << bits)) + (grid.k - 1)) * 0.5))
+
+        def hi(v):
+            return jit.Int32(dr.floor((jit.Float64(v) * (float(s) / float(1 << bits)) + (grid.k - 1)) * 0.5))
+        x0 = lo(dr.minimum(dr.minimum(Xi[0], Xi[1]), Xi[2]))
+        x1 = hi(dr.maximum(dr.maximum(Xi[0], Xi[1]), Xi[2]))
+        y0 = lo(dr.minimum(dr.minimum(Yi[0], Yi[1]), Yi[2]))
+        y1 = hi(dr.maximum(dr.maximum(Yi[0], Yi[1]), Yi[2]))
+    x0 = dr.maximum(x0, 0)
+    y0 = dr.maximum(y0, 0)
+    x1 = dr.minimum(x1, grid.k * grid.width - 1)
+    y1 = dr.minimum(y1, grid.k * grid.height - 1)
+    # Depth plane (lp_state_setup.c init_args/calc_coef4), float32 in llvmpipe's order
+    x0c, y0c = x[0] - 0.5, y[0] - 0.5
+    dx01, dy01 = x[0] - x[1], y[0] - y[1]
+    dx20, dy20 = x[2] - x[0], y[2] - y[0]
+    ooa = 1.0 / (dx01 * dy20 - dy01 * dx20)
+    dx20o, dy20o, dx01o, dy01o = dx20 * ooa, dy20 * ooa, dx01 * ooa, dy01 * ooa
+    da01, da20 = z[0] - z[1], z[2] - z[0]
+    dzdx = da01 * dy20o - da20 * dy01o
+    dzdy = da20 * dx01o - da01 * dx20o
+    a0 = z[0] - (dzdx * x0c + dzdy * y0c)
+    return dict(front=front, ok=ok, x0=x0, y0=y0, nx=x1 - x0 + 1, ny=y1 - y0 + 1, planes=planes,
+                zplane=(a0, dzdx, dzdy))
+
+
+def _counts(st):
+    """Candidate samples of each triangle (UInt32): its bounding box, 0 for none."""
+    n = dr.select(st["ok"] & (st["nx"] > 0) & (st["ny"] > 0), st["nx"] * st["ny"], 0)
+    return jit.UInt32(n)
+
+
+# ---- Candidates and the depth test ---------------------------------------------------------
+
+def _candidates(source: Callable, count, grid: _Grid):
+    """Evaluate every (triangle, candidate sample) pair of a triangle source.
+
+    ``source(index)`` returns the corner window coordinates ``(x, y, z)`` and the triangle
+    index (``prim``, draw order) of raster triangles ``index``; ``count`` is their
+    candidate counts (UInt32, evaluated). Returns ``(key, sample, total)``: per candidate
+    the depth key (``_EMPTY`` where the sample is not covered) and the sample index
+    (:class:`~localmodel.visibility.VisibilityBuffer` order), ``total`` the number of
+    candidates.
+    """
+    R = dr.width(count)
+    offset = dr.prefix_sum(count)                       # exclusive
+    dr.eval(offset)
+    total = int(offset[R - 1]) + int(count[R - 1]) if R else 0
+    if total == 0:
+        return None, None, 0
+    # ---- Which triangle each candidate belongs to: prefix maximum over segment heads ----
+    heads = dr.zeros(jit.UInt32, total)
+    r = dr.arange(jit.UInt32, R)
+    dr.scatter(heads, r, offset, count > 0)
+    owner = dr.prefix_reduce(dr.ReduceOp.Max, heads, exclusive=False)
+    dr.eval(owner)
+    j = dr.arange(jit.UInt32, total)
+    local = j - dr.gather(jit.UInt32, offset, owner)
+    # ---- The candidate's triangle, set up again, and its sample ----
+    (x, y, z), prim = source(owner)
+    st = _setup(x, y, z, grid)
+    nx = jit.UInt32(st["nx"])
+    row = jit.UInt32(dr.floor(jit.Float64(local) / jit.Float64(nx)))
+    col = local - row * nx
+    c = jit.UInt32(st["x0"]) + col                      # sample column, GL window frame
+    g = jit.UInt32(st["y0"]) + row                      # sample row, y up
+    Sx, Sy = grid.sample_fixed(c), grid.sample_fixed(g)
+    inside = jit.Bool(True)
+    for cc, dcdx, dcdy in st["planes"]:
+        inside &= (cc + dcdy * Sy - dcdx * Sx) > 0.0
+    a0, dzdx, dzdy = st["zplane"]
+    zf = dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0))
+    zf = dr.clip(zf, 0.0, 1.0)                          # the depth buffer's range
+    inside &= zf < 1.0                                  # LESS against the cleared 1.0
+    zq = jit.UInt64(jit.UInt32(zf * float(2 ** 31)))    # Z32_UNORM, as llvmpipe converts
+    key = dr.select(inside, (zq << 32) | jit.UInt64(prim), jit.UInt64(_EMPTY))
+    sample = _sample_index(c, g, grid)
+    return key, sample, total
+
+
+def _sample_index(c, g, grid: _Grid):
+    """VisibilityBuffer sample index of GL sample column ``c`` and row ``g`` (y up)."""
+    k, W, H = grid.k, grid.width, grid.height
+    q = jit.UInt32(k * H - 1) - g                       # sample row from the top
+    if k == 1:
+        return q * W + c
+    r, b = q // k, q % k
+    i, a = c // k, c % k
+    return (r * W + i) * (k * k) + b * k + a
+
+
+def _depth_test(target, cands):
+    """GL's depth test (LESS, first drawn wins at equal depth) without atomics.
+
+    Every covered candidate's key is scattered into ``target`` (one writer per sample
+    survives, whichever); then each candidate whose key is smaller than the stored one is
+    scattered again, on a shrinking set, until none is. The stored key only decreases, so
+    this ends with the minimum: the nearest depth, then the lowest triangle index.
+    """
+    for key, sample in cands:
+        dr.scatter(target, key, sample, key != jit.UInt64(_EMPTY))
+    dr.eval(target)
+    passes = 1
+    for key, sample in cands:
+        while True:
+            cur = dr.gather(jit.UInt64, target, sample)
+            lower = key < cur
+            n = int(dr.count(lower)[0]) if dr.width(lower) else 0
+            if n == 0:
+                break
+            passes += 1
+            idx = _compress(lower, n)
+            key = dr.gather(jit.UInt64, key, idx)
+            sample = dr.gather(jit.UInt32, sample, idx)
+            dr.scatter(target, key, sample)
+            dr.eval(target, key, sample)
+    return passes
+
+
+def _compress(mask, n: int):
+    """Indices of the true entries of ``mask`` (``n`` of them) by a prefix sum."""
+    pos = dr.prefix_sum(jit.UInt32(mask))
+    out = dr.zeros(jit.UInt32, n)
+    dr.scatter(out, dr.arange(jit.UInt32, dr.width(mask)), pos, mask)
+    return out
+
+
+# ---- The whole pass ------------------------------------------------------------------------
+
+@dataclass(eq=False)
+class RasterStats:
+    """Work of one rasterization pass (for counting work per configuration).
+
+    Attributes
+    ----------
+    triangles_submitted : int
+        Triangles drawn (all objects).
+    triangles_clipped : int
+        Triangles that crossed a plane of the view volume and went through the clipper.
+    candidates : int
+        (Triangle, sample) pairs evaluated: the samples of the bounding boxes.
+    depth_passes : int
+        Scatter passes of the depth test (1 when no sample had two candidates, 2-3 usually).
+    """
+
+    triangles_submitted: int
+    triangles_clipped: int
+    candidates: int
+    depth_passes: int
+    _count: object = field(default=None, repr=False)
+    _prims: object = field(default=None, repr=False)
+    _cands: list = field(default_factory=list, repr=False)
+
+    @cached_property
+    def fragments_per_triangle(self) -> np.ndarray:
+        """(triangles_submitted,) int64: samples each triangle covers before the depth test
+        (GL's fragments, §3.5.1), summed over a clipped triangle's pieces."""
+        out = np.zeros(self.triangles_submitted, np.int64)
+        for (key, sample), prim in zip(self._cands, self._prims):
+            if key is None:
+                continue
+            covered = np.asarray(key != jit.UInt64(_EMPTY))
+            p = np.asarray(jit.UInt32(key & jit.UInt64(0xFFFFFFFF)))[covered]
+            np.add.at(out, p.astype(np.int64), 1)
+        return out
+
+    @property
+    def triangles_rasterized(self) -> int:
+        """Triangles that survived clipping and culling with a non-zero snapped area and a
+        bounding box that meets the viewport (at least one candidate sample)."""
+        return int(sum(int(dr.count(c > 0)[0]) for c in self._count if dr.width(c)))
+
+    @property
+    def triangles_covering(self) -> int:
+        """Triangles covering at least one sample (before the depth test)."""
+        return int(np.count_nonzero(self.fragments_per_triangle))
+
+    @property
+    def fragments(self) -> int:
+        """Samples covered, summed over triangles, before the depth test."""
+        return int(self.fragments_per_triangle.sum())
+
+
+def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS) -> dict:
+    """Rasterize an :class:`~localmodel.visibility.EyeGeometry` as GL does (module docstring).
+
+    Returns a dict of Dr.Jit arrays, one entry per sample (VisibilityBuffer order):
+    ``valid`` (Bool), ``prim`` (UInt32), ``b1``, ``b2`` (Float, perspective-correct
+    barycentrics of corners 1 and 2), ``depth`` (Float, −z_eye), ``object`` (UInt32),
+    ``front`` (Bool, GL's facing of the triangle), 0/False where nothing is covered; and
+    ``stats`` (:class:`RasterStats`).
+    """
+    W, H, k = camera.width, camera.height, samples
+    grid = _Grid(W, H, k, subpixel_bits)
+    if (max(W, H) * k * 2.0 * (1 << subpixel_bits) * grid.s) ** 2 * 4 >= 2.0 ** 53:
+        raise ValueError(f"image too large for exact edge functions ({W}x{H}, {k}x{k} samples, "
+                         f"{subpixel_bits} subpixel bits)")
+    inputs = geo.raster_inputs()
+    vt = _vertex_stage(inputs, W, H)
+    faces = inputs["faces"]
+    dr.eval(vt)
+    T = len(geo.faces)
+    S = W * H * k * k
+
+    # ---- Triangle setup: outcodes, clipping needs, candidate counts, facing ----
+    corners = [faces[0], faces[1], faces[2]]
+    m = [dr.gather(jit.UInt32, vt["mask"], f) for f in corners]
+    culled = (m[0] & m[1] & m[2]) != 0
+    clip = ((m[0] | m[1] | m[2]) != 0) & ~culled
+
+    def main_source(index):
+        f = [dr.gather(jit.UInt32, fk, index) for fk in corners]
+        xyz = tuple([dr.gather(jit.Float, vt[a], fi) for fi in f] for a in ("xw", "yw", "zw"))
+        return xyz, index
+
+    (x, y, z), _ = main_source(dr.arange(jit.UInt32, T))
+    st = _setup(x, y, z, grid)
+    count = dr.select(clip | culled, 0, _counts(st))
+    front = st["front"]
+    dr.eval(count, front, clip)
+    n_clip = int(dr.count(clip)[0]) if T else 0
+
+    cands, counts, prims = [], [count], [None]
+    key, sample, total = _candidates(main_source, count, grid)
+    cands.append((key, sample))
+    if key is not None:
+        dr.eval(key, sample)
+
+    # ---- Triangles through a plane of the view volume: the clipper's fan triangles ----
+    if n_clip:
+        idx = np.flatnonzero(np.asarray(clip))
+        fidx = np.asarray(geo.faces[idx])
+        cc = np.stack([np.asarray(vt[a]) for a in ("cx", "cy", "cz", "cw")], -1)[fidx]
+        ww = np.stack([np.asarray(vt[a]) for a in ("xw", "yw", "zw")], -1)[fidx]
+        oc = np.asarray(vt["mask"])[fidx]
+        tri, parent = clip_triangles(cc, ww, oc, W, H)
+        if len(tri):
+            fan = [[to_jit(jit.Float, tri[:, c, a]) for c in range(3)] for a in range(3)]
+            fan_prim = to_jit(jit.UInt32, idx[parent])
+
+            def fan_source(index):
+                xyz = tuple([dr.gather(jit.Float, fan[a][c], index) for c in range(3)] for a in range(3))
+                return xyz, dr.gather(jit.UInt32, fan_prim, index)
+
+            (fx, fy, fz), _ = fan_source(dr.arange(jit.UInt32, len(tri)))
+            fst = _setup(fx, fy, fz, grid)
+            fcount = _counts(fst)
+            # facing of a clipped triangle: that of its pieces (they share the plane)
+            dr.scatter(front, fst["front"], fan_prim, fst["ok"])
+            dr.eval(fcount, front)
+            fkey, fsample, ftotal = _candidates(fan_source, fcount, grid)
+            if fkey is not None:
+                dr.eval(fkey, fsample)
+                cands.append((fkey, fsample))
+                total += ftotal
+            counts.append(fcount)
+            prims.append(fan_prim)
+
+    # ---- Depth test ----
+    target = dr.full(jit.UInt64, _EMPTY, S)
+    live = [(kk, ss) for kk, ss in cands if kk is not None]
+    passes = _depth_test(target, live) if live else 0
+
+    # ---- Resolve: per sample, the winning triangle's barycentrics and depth ----
+    valid = target != jit.UInt64(_EMPTY)
+    prim = dr.select(valid, jit.UInt32(target & jit.UInt64(0xFFFFFFFF)), 0)
+    s_idx = dr.arange(jit.UInt32, S)
+    pix, sub = s_idx // (k * k), s_idx % (k * k)
+    col, row = pix % W, pix // W
+    xs = (jit.Float(col) + (jit.Float(sub % k) + 0.5) * (1.0 / k)) * (2.0 / W) - 1.0
+    ys = 1.0 - (jit.Float(row) + (jit.Float(sub // k) + 0.5) * (1.0 / k)) * (2.0 / H)
+    v = []
+    for fk in corners:
+        fi = dr.gather(jit.UInt32, fk, prim, valid)
+        v.append([dr.gather(jit.Float, vt[a], fi, valid) for a in ("cx", "cy", "cw")])
+    e = []
+    for i in range(3):
+        a, b = v[(i + 1) % 3], v[(i + 2) % 3]
+        # (a × b) · (xs, ys, 1) in the homogeneous (x, y, w) plane
+        e.append((a[1] * b[2] - a[2] * b[1]) * xs + (a[2] * b[0] - a[0] * b[2]) * ys + (a[0] * b[1] - a[1] * b[0]))
+    inv = dr.select(valid, 1.0 / (e[0] + e[1] + e[2]), 0.0)
+    b1, b2 = e[1] * inv, e[2] * inv
+    depth = (1.0 - b1 - b2) * v[0][2] + b1 * v[1][2] + b2 * v[2][2]
+    out = dict(valid=valid, prim=prim, b1=dr.select(valid, b1, 0.0), b2=dr.select(valid, b2, 0.0),
+               depth=dr.select(valid, depth, 0.0),
+               object=dr.gather(jit.UInt32, inputs["face_object"], prim, valid),
+               front=dr.gather(jit.Bool, front, prim, valid))
+    dr.eval(out)
+    stats = RasterStats(triangles_submitted=T, triangles_clipped=n_clip, candidates=total, depth_passes=passes,
+                        _count=counts, _prims=prims, _cands=cands)
+    out["stats"] = stats
+    return out
