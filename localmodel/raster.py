@@ -277,6 +277,12 @@ class _Grid:
             return jit.Float64(c) * float(1 << self.bits)
         return (jit.Float64(c) * 2.0 + float(1 - self.k)) * float(1 << self.bits)
 
+    def column_affine(self) -> tuple[float, float]:
+        """(u, v) with ``sample_fixed(c) = u·c + v`` (the same for rows)."""
+        if self.k == 1:
+            return float(1 << self.bits), 0.0
+        return float(2 << self.bits), float((1 - self.k) * (1 << self.bits))
+
     def sample_pixel(self, c):
         """Position of sample column ``c`` in pixels, minus the half-pixel offset (Float)."""
         if self.k == 1:
@@ -357,61 +363,243 @@ def _setup(x, y, z, grid: _Grid):
     dzdy = da20 * dx01o - da01 * dx20o
     a0 = z[0] - (dzdx * x0c + dzdy * y0c)
     return dict(front=front, ok=ok, x0=x0, y0=y0, nx=x1 - x0 + 1, ny=y1 - y0 + 1, planes=planes,
-                zplane=(a0, dzdx, dzdy))
+                zplane=(a0, dzdx, dzdy), X=Xi, Y=Yi)
 
 
 def _counts(st):
-    """Candidate samples of each triangle (UInt32): its bounding box, 0 for none."""
-    n = dr.select(st["ok"] & (st["nx"] > 0) & (st["ny"] > 0), st["nx"] * st["ny"], 0)
+    """Rows of candidate samples of each triangle (UInt32): its bounding box's, 0 for none."""
+    n = dr.select(st["ok"] & (st["nx"] > 0) & (st["ny"] > 0), st["ny"], 0)
     return jit.UInt32(n)
 
 
-# ---- Candidates and the depth test ---------------------------------------------------------
+def _small(st):
+    """Triangles whose bounding box holds at most 2×2 samples (and at least one): their
+    samples are tested in the setup kernel itself (:func:`_inline_depth`)."""
+    return st["ok"] & (st["nx"] > 0) & (st["ny"] > 0) & (st["nx"] <= 2) & (st["ny"] <= 2)
 
-def _candidates(source: Callable, count, grid: _Grid):
-    """Evaluate every (triangle, candidate sample) pair of a triangle source.
 
-    ``source(index)`` returns the corner window coordinates ``(x, y, z)`` and the triangle
-    index (``prim``, draw order) of raster triangles ``index``; ``count`` is their
-    candidate counts (UInt32, evaluated). Returns ``(key, sample, total)``: per candidate
-    the depth key (``_EMPTY`` where the sample is not covered) and the sample index
-    (:class:`~localmodel.visibility.VisibilityBuffer` order), ``total`` the number of
-    candidates.
+def _local_edges(st, x0, y0, grid: _Grid):
+    """The edge functions of small triangles in int32, relative to the box's first sample
+    (X0, Y0): E_i = e0_i − dcdx_i·ΔX + dcdy_i·ΔY with e0_i = dcdx_i·(x_i − X0) −
+    dcdy_i·(y_i − Y0) + [fill rule]. The corners of a box of 2×2 samples lie within a few
+    pixels of it, so every product stays far below 2^31: the same integers as the float64
+    ones of :func:`_setup`, cheaper."""
+    X, Y = st["X"], st["Y"]
+    X0 = jit.Int32(x0) << grid.bits
+    Y0 = jit.Int32(y0) << grid.bits
+    out = []
+    for i in range(3):
+        j = (i + 1) % 3
+        dcdx, dcdy = Y[i] - Y[j], X[i] - X[j]
+        take = (dcdx < 0) | ((dcdx == 0) & (dcdy > 0))
+        e0 = dcdx * (X[i] - X0) - dcdy * (Y[i] - Y0) + dr.select(take, 1, 0)
+        out.append((e0, dcdx, dcdy))
+    return out
+
+
+def _key(zf, prim64):
+    """The depth key of a fragment: window z as a Z32_UNORM buffer stores it (llvmpipe:
+    ``trunc(z·2^31)``, z clamped to [0, 1] first) above the triangle index, so that the
+    minimum key is the nearest fragment and, at equal stored depth, the first drawn."""
+    return (jit.UInt64(jit.UInt32(zf * float(2 ** 31))) << 32) | prim64
+
+
+def _depth_write(depth, key, sample, passes, exact: bool):
+    """Write ``key`` at ``sample`` where it passes and is lower than the stored key:
+    a plain store (first pass) or an atomic minimum (second pass). Returns the writes."""
+    read, write = depth
+    lower = passes & (key < dr.gather(jit.UInt64, read, sample, passes))
+    if exact:
+        dr.scatter_reduce(dr.ReduceOp.Min, write, key, sample, lower, mode=dr.ReduceMode.Direct)
+    else:
+        dr.scatter(write, key, sample, lower)
+    return lower
+
+
+def _inline_depth(st, small, prim, grid: _Grid, depth):
+    """First depth-test pass (as :func:`_row_depth`) of the small triangles, in their setup
+    kernel: a loop over the up to four samples of the bounding box (a loop, so that its one
+    scatter is one side effect of one kernel), each tested against the three edge functions
+    (exact integers in float64; positive = inside, the fill rule is in the constants).
+
+    Returns the per-triangle record the second pass reads (:func:`_inline_exact`):
+    ``bits`` (UInt32: bit u for the covered sample u of the box, bit 4 a box two samples
+    wide, bits 5-7 the box's sample count), ``corner`` (x0 | y0 << 16) and the depth plane.
     """
+    a0, dzdx, dzdy = st["zplane"]
+    prim64 = jit.UInt64(prim)
+    nx, ny = jit.UInt32(st["nx"]), jit.UInt32(st["ny"])
+    x0, y0 = jit.UInt32(dr.maximum(st["x0"], 0)), jit.UInt32(dr.maximum(st["y0"], 0))
+    wide = nx == 2
+    n = dr.select(small, nx * ny, 0)
+
+    def cond(u, bits):
+        return u < n
+
+    edges = _local_edges(st, x0, y0, grid) if grid.k == 1 else None
+
+    def body(u, bits):
+        dx, dy = dr.select(wide, u & 1, 0), dr.select(wide, u >> 1, u)
+        c, g = x0 + dx, y0 + dy
+        inside = jit.Bool(True)
+        if edges is not None:                           # int32, exact: a box of 2x2 samples
+            step = 1 << grid.bits
+            for e0, ex, ey in edges:
+                inside &= (e0 - ex * jit.Int32(dx * step) + ey * jit.Int32(dy * step)) > 0
+        else:
+            Sx, Sy = grid.sample_fixed(c), grid.sample_fixed(g)
+            for cc, dcdx, dcdy in st["planes"]:
+                inside &= (cc + dcdy * Sy - dcdx * Sx) > 0.0
+        zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
+        inside &= zf < 1.0
+        _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), inside, exact=False)
+        return u + 1, bits | (jit.UInt32(inside) << u)
+
+    zero = dr.zeros(jit.UInt32, dr.width(small))
+    bits = dr.while_loop((zero, zero), cond, body)[1]
+    bits = bits | (jit.UInt32(wide) << 4) | (n << 5)
+    return dict(bits=bits, corner=x0 | (y0 << 16), a0=a0, dzdx=dzdx, dzdy=dzdy)
+
+
+def _inline_exact(rec: dict, grid: _Grid, depth):
+    """Second depth-test pass of the small triangles, from their records: each covered
+    sample's key again, written with an atomic minimum where still lower. Returns the
+    writes per triangle."""
+    bits = rec["bits"]
+    n = bits >> 5
+    wide = (bits & 16) != 0
+    x0, y0 = rec["corner"] & 0xFFFF, rec["corner"] >> 16
+    prim64 = jit.UInt64(dr.arange(jit.UInt32, dr.width(bits)))
+    a0, dzdx, dzdy = rec["a0"], rec["dzdx"], rec["dzdy"]
+
+    def cond(u, fixed):
+        return u < n
+
+    def body(u, fixed):
+        c = x0 + dr.select(wide, u & 1, 0)
+        g = y0 + dr.select(wide, u >> 1, u)
+        zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
+        hit = ((bits >> u) & 1) != 0
+        lower = _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), hit, exact=True)
+        return u + 1, fixed + jit.UInt32(lower)
+
+    zero = dr.zeros(jit.UInt32, dr.width(bits))
+    return dr.while_loop((zero, zero), cond, body)[1]
+
+
+def _fragments(bits):
+    """Fragments per small triangle, from its record's coverage bits."""
+    b = bits & 15
+    return (b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1) + ((b >> 3) & 1)
+
+
+# ---- Rows of candidate samples and the depth test -------------------------------------------
+
+def _rows(count, offset, total: int):
+    """One lane per (triangle, row of its bounding box): ``count`` is each raster
+    triangle's number of rows and ``offset`` its exclusive prefix sum (UInt32, evaluated),
+    ``total`` their sum. Returns ``(owner, row)``: the triangle and the row (from the box's
+    first) of every lane: the last triangle whose offset is at most the lane's, found by a
+    binary search when there are few lanes, else by a prefix maximum over the segment heads
+    (work lanes·log(triangles) against triangles + lanes)."""
     R = dr.width(count)
-    offset = dr.prefix_sum(count)                       # exclusive
+    j = dr.arange(jit.UInt32, total)
+    if total * max(R.bit_length(), 1) < 4 * (R + total):
+        owner = dr.binary_search(0, R, lambda i: dr.gather(jit.UInt32, offset, i) <= j) - 1
+    else:
+        heads = dr.zeros(jit.UInt32, total)
+        dr.scatter(heads, dr.arange(jit.UInt32, R), offset, count > 0)
+        owner = dr.prefix_reduce(dr.ReduceOp.Max, heads, exclusive=False)
+    row = j - dr.gather(jit.UInt32, offset, owner)
+    return owner, row
+
+
+def _lane_set(count):
+    """Lanes of raster triangles with ``count`` rows each: ``(owner, row, total)``."""
+    offset = dr.prefix_sum(count)
     dr.eval(offset)
+    R = dr.width(count)
     total = int(offset[R - 1]) + int(count[R - 1]) if R else 0
     if total == 0:
         return None, None, 0
-    # ---- Which triangle each candidate belongs to: prefix maximum over segment heads ----
-    heads = dr.zeros(jit.UInt32, total)
-    r = dr.arange(jit.UInt32, R)
-    dr.scatter(heads, r, offset, count > 0)
-    owner = dr.prefix_reduce(dr.ReduceOp.Max, heads, exclusive=False)
-    dr.eval(owner)
-    j = dr.arange(jit.UInt32, total)
-    local = j - dr.gather(jit.UInt32, offset, owner)
-    # ---- The candidate's triangle, set up again, and its sample ----
+    owner, row = _rows(count, offset, total)
+    return owner, row, total
+
+
+def _row_lanes(source: Callable, owner, row, grid: _Grid) -> dict:
+    """Set up every (triangle, row) lane: the row's covered columns, exactly.
+
+    The triangle is set up again from its corners; in its row (sample units, GL frame),
+    edge i is E_i(c) = P_i − Q_i·c at column c (exact integers in float64), so the columns
+    it allows are c < P_i/Q_i (Q_i > 0), c > P_i/Q_i (Q_i < 0), or all or none (Q_i = 0):
+    the quotient is rounded in float64, then moved by at most one column each way by exact
+    tests, so the interval is exactly the samples whose three edge functions are positive
+    (GL 2.1 §3.5.1, with the fill rule in the constants). Returns, per lane, ``first``
+    (UInt32 column), ``n`` (UInt32, covered columns), ``g`` (UInt32 row), ``prim`` and the
+    depth plane ``a0, dzdx, dzdy`` (Float).
+    """
     (x, y, z), prim = source(owner)
     st = _setup(x, y, z, grid)
-    nx = jit.UInt32(st["nx"])
-    row = jit.UInt32(dr.floor(jit.Float64(local) / jit.Float64(nx)))
-    col = local - row * nx
-    c = jit.UInt32(st["x0"]) + col                      # sample column, GL window frame
-    g = jit.UInt32(st["y0"]) + row                      # sample row, y up
-    Sx, Sy = grid.sample_fixed(c), grid.sample_fixed(g)
-    inside = jit.Bool(True)
-    for cc, dcdx, dcdy in st["planes"]:
-        inside &= (cc + dcdy * Sy - dcdx * Sx) > 0.0
+    g = jit.UInt32(st["y0"]) + row                      # sample row, GL frame (y up)
+    u, v = grid.column_affine()                         # sample_fixed(c) = u·c + v
+    Sy = jit.Float64(g) * u + v
+    lo = jit.Float64(st["x0"])
+    hi = jit.Float64(st["x0"] + st["nx"] - 1)
+    for c, dcdx, dcdy in st["planes"]:
+        P = c + dcdy * Sy - dcdx * v
+        Q = dcdx * u
+
+        def E(col):
+            return P - Q * col
+
+        m = dr.floor(P / Q)
+        # Q > 0: the last column with E > 0
+        up = dr.select(E(m + 1.0) > 0.0, m + 1.0, m)
+        up = dr.select(E(up) > 0.0, up, up - 1.0)
+        # Q < 0: the first column with E > 0
+        dn = m + 1.0
+        dn = dr.select(E(dn - 1.0) > 0.0, dn - 1.0, dn)
+        dn = dr.select(E(dn) > 0.0, dn, dn + 1.0)
+        hi = dr.select(Q > 0.0, dr.minimum(hi, up), hi)
+        lo = dr.select(Q < 0.0, dr.maximum(lo, dn), lo)
+        hi = dr.select((Q == 0.0) & (P <= 0.0), lo - 1.0, hi)
+    n = dr.maximum(hi - lo + 1.0, 0.0)
     a0, dzdx, dzdy = st["zplane"]
-    zf = dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0))
-    zf = dr.clip(zf, 0.0, 1.0)                          # the depth buffer's range
-    inside &= zf < 1.0                                  # LESS against the cleared 1.0
-    zq = jit.UInt64(jit.UInt32(zf * float(2 ** 31)))    # Z32_UNORM, as llvmpipe converts
-    key = dr.select(inside, (zq << 32) | jit.UInt64(prim), jit.UInt64(_EMPTY))
-    sample = _sample_index(c, g, grid)
-    return key, sample, total
+    return dict(first=jit.UInt32(dr.maximum(lo, 0.0)), n=jit.UInt32(n), g=g, prim=prim, a0=a0, dzdx=dzdx, dzdy=dzdy)
+
+
+def _row_depth(lanes: dict, grid: _Grid, depth, exact: bool):
+    """One pass of the depth test over the covered samples of every lane.
+
+    Visits the lane's columns in a loop; at each, the window depth is llvmpipe's plane
+    ``fma(dz/dy, y, fma(dz/dx, x, a0))``, clamped to [0, 1] and stored as Z32_UNORM does
+    (``trunc(z·2^31)``); the fragment passes if z < 1 (LESS against the cleared 1.0), and
+    its key (depth << 32 | triangle) goes into the depth buffer where it is lower than the
+    key read there. ``depth`` is the buffer as two Dr.Jit arrays over the same memory (read
+    and write), so a pass reads what earlier lanes of the same kernel wrote. ``exact``
+    writes with an atomic minimum, else with a plain store. Returns per lane ``(covered,
+    lowered)``: fragments, and writes.
+    """
+    first, n, g = lanes["first"], lanes["n"], lanes["g"]
+    a0, dzdx, dzdy = lanes["a0"], lanes["dzdx"], lanes["dzdy"]
+    yp = grid.sample_pixel(g)
+    prim64 = jit.UInt64(lanes["prim"])
+    base = _sample_index(jit.UInt32(0), g, grid) if grid.k == 1 else None
+    end = first + n
+
+    def cond(c, covered, lowered):
+        return c < end
+
+    def body(c, covered, lowered):
+        zf = dr.clip(dr.fma(dzdy, yp, dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)   # llvmpipe's order
+        inside = zf < 1.0                               # LESS against the cleared 1.0
+        sample = base + c if base is not None else _sample_index(c, g, grid)
+        lower = _depth_write(depth, _key(zf, prim64), sample, inside, exact)
+        return c + 1, covered + jit.UInt32(inside), lowered + jit.UInt32(lower)
+
+    zero = dr.zeros(jit.UInt32, dr.width(first))
+    _, covered, lowered = dr.while_loop((first, zero, zero), cond, body)
+    return covered, lowered
 
 
 def _sample_index(c, g, grid: _Grid):
@@ -425,36 +613,42 @@ def _sample_index(c, g, grid: _Grid):
     return (r * W + i) * (k * k) + b * k + a
 
 
-def _depth_test(target, cands):
-    """GL's depth test (LESS, first drawn wins at equal depth) without atomics.
+def _depth_buffer(size: int):
+    """A depth buffer of ``size`` keys, cleared (to ``_EMPTY``, GL's cleared depth 1.0), as
+    two Dr.Jit arrays mapping the same 64-byte aligned host memory: one to read, one to
+    write. Dr.Jit would otherwise copy an array that a kernel both reads and writes."""
+    raw = np.empty(size + 8, np.uint64)
+    off = (-raw.ctypes.data % 64) // 8
+    buf = raw[off:off + size]
+    buf.fill(_EMPTY)
+    return jit.UInt64(buf), jit.UInt64(buf)
 
-    Every covered candidate's key is scattered into ``target`` (one writer per sample
-    survives, whichever); then each candidate whose key is smaller than the stored one is
-    scattered again, on a shrinking set, until none is. The stored key only decreases, so
-    this ends with the minimum: the nearest depth, then the lowest triangle index.
-    """
-    for key, sample in cands:
-        dr.scatter(target, key, sample, key != jit.UInt64(_EMPTY))
-    dr.eval(target)
-    passes = 1
-    for key, sample in cands:
-        while True:
-            cur = dr.gather(jit.UInt64, target, sample)
-            lower = key < cur
-            n = int(dr.count(lower)[0]) if dr.width(lower) else 0
-            if n == 0:
-                break
-            passes += 1
-            idx = _compress(lower, n)
-            key = dr.gather(jit.UInt64, key, idx)
-            sample = dr.gather(jit.UInt32, sample, idx)
-            dr.scatter(target, key, sample)
-            dr.eval(target, key, sample)
-    return passes
+
+def _depth_test(depth, sets, grid: _Grid, small: dict | None = None):
+    """GL's depth test: LESS, and at equal depth the first drawn (the lower triangle
+    index) wins, by two passes over every fragment: of the lanes' rows
+    (:func:`_row_depth`) and of the small triangles (first pass in their setup kernel,
+    :func:`_inline_depth`; second from their records, :func:`_inline_exact`).
+
+    The first pass reads the buffer and writes lower keys with plain stores: two lanes
+    may race on a sample (two lanes of one SIMD packet, or two threads) and lose the lower
+    key. The second pass reads again and writes every key still lower than the one stored
+    with an atomic minimum (only those few pay for an atomic). After it, every fragment
+    either saw a key no higher than its own, or wrote its own with a minimum, and the
+    stored key only decreased in between: the buffer holds, per sample, the minimum over
+    its fragments, exactly. Returns, per set, the lanes' fragment counts, and the second
+    pass's corrections."""
+    covered = [_row_depth(lanes, grid, depth, exact=False)[0] for lanes in sets]
+    dr.eval(covered, sets)                              # lane setup and first pass, one kernel each
+    fixed = [_row_depth(lanes, grid, depth, exact=True)[1] for lanes in sets]
+    if small is not None:
+        fixed.append(_inline_exact(small, grid, depth))
+    dr.eval(fixed)
+    return covered, fixed
 
 
 def _compress(mask, n: int):
-    """Indices of the true entries of ``mask`` (``n`` of them) by a prefix sum."""
+    """Indices of the ``n`` true entries of ``mask``, by a prefix sum."""
     pos = dr.prefix_sum(jit.UInt32(mask))
     out = dr.zeros(jit.UInt32, n)
     dr.scatter(out, dr.arange(jit.UInt32, dr.width(mask)), pos, mask)
@@ -473,38 +667,37 @@ class RasterStats:
         Triangles drawn (all objects).
     triangles_clipped : int
         Triangles that crossed a plane of the view volume and went through the clipper.
-    candidates : int
-        (Triangle, sample) pairs evaluated: the samples of the bounding boxes.
-    depth_passes : int
-        Scatter passes of the depth test (1 when no sample had two candidates, 2-3 usually).
+
+    The other counts (properties) are computed on first use, on the host, from per-
+    triangle and per-lane counters the first pass kept.
     """
 
     triangles_submitted: int
     triangles_clipped: int
-    candidates: int
-    depth_passes: int
-    _count: object = field(default=None, repr=False)
-    _prims: object = field(default=None, repr=False)
-    _cands: list = field(default_factory=list, repr=False)
+    _sets: list = field(default_factory=list, repr=False)
+    _small: object = field(default=None, repr=False)
+    _drawn: object = field(default=None, repr=False)
+    _fixed: list = field(default_factory=list, repr=False)
+    _depth: object = field(default=None, repr=False)     # keeps the depth buffer's memory
 
     @cached_property
     def fragments_per_triangle(self) -> np.ndarray:
         """(triangles_submitted,) int64: samples each triangle covers before the depth test
         (GL's fragments, §3.5.1), summed over a clipped triangle's pieces."""
-        out = np.zeros(self.triangles_submitted, np.int64)
-        for (key, sample), prim in zip(self._cands, self._prims):
-            if key is None:
-                continue
-            covered = np.asarray(key != jit.UInt64(_EMPTY))
-            p = np.asarray(jit.UInt32(key & jit.UInt64(0xFFFFFFFF)))[covered]
-            np.add.at(out, p.astype(np.int64), 1)
+        T = self.triangles_submitted
+        out = np.asarray(self._small).astype(np.int64) if self._small is not None else np.zeros(T, np.int64)
+        for owner, fan_prim, covered in self._sets:
+            prim = np.asarray(owner).astype(np.int64)
+            if fan_prim is not None:
+                prim = np.asarray(fan_prim).astype(np.int64)[prim]
+            out = out + np.bincount(prim, weights=np.asarray(covered), minlength=T).astype(np.int64)
         return out
 
     @property
     def triangles_rasterized(self) -> int:
         """Triangles that survived clipping and culling with a non-zero snapped area and a
-        bounding box that meets the viewport (at least one candidate sample)."""
-        return int(sum(int(dr.count(c > 0)[0]) for c in self._count if dr.width(c)))
+        bounding box that meets the viewport (they reached the edge functions)."""
+        return int(np.count_nonzero(np.asarray(self._drawn))) if self._drawn is not None else 0
 
     @property
     def triangles_covering(self) -> int:
@@ -515,6 +708,11 @@ class RasterStats:
     def fragments(self) -> int:
         """Samples covered, summed over triangles, before the depth test."""
         return int(self.fragments_per_triangle.sum())
+
+    @property
+    def depth_corrections(self) -> int:
+        """Keys the depth test's second pass wrote (races of the first pass it repaired)."""
+        return int(sum(int(np.asarray(f).sum()) for f in self._fixed))
 
 
 def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS) -> dict:
@@ -538,29 +736,41 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
     T = len(geo.faces)
     S = W * H * k * k
 
-    # ---- Triangle setup: outcodes, clipping needs, candidate counts, facing ----
+    # ---- Triangle setup: outcodes, clipping, facing, the small triangles' samples ----
+    depth = _depth_buffer(S)
     corners = [faces[0], faces[1], faces[2]]
-    m = [dr.gather(jit.UInt32, vt["mask"], f) for f in corners]
-    culled = (m[0] & m[1] & m[2]) != 0
-    clip = ((m[0] | m[1] | m[2]) != 0) & ~culled
 
     def main_source(index):
         f = [dr.gather(jit.UInt32, fk, index) for fk in corners]
         xyz = tuple([dr.gather(jit.Float, vt[a], fi) for fi in f] for a in ("xw", "yw", "zw"))
         return xyz, index
 
-    (x, y, z), _ = main_source(dr.arange(jit.UInt32, T))
+    t = dr.arange(jit.UInt32, T)
+    m = [dr.gather(jit.UInt32, vt["mask"], f) for f in corners]
+    culled = (m[0] & m[1] & m[2]) != 0
+    clip = ((m[0] | m[1] | m[2]) != 0) & ~culled
+    (x, y, z), _ = main_source(t)
     st = _setup(x, y, z, grid)
-    count = dr.select(clip | culled, 0, _counts(st))
+    small = _small(st) & ~clip & ~culled
+    records = _inline_depth(st, small, t, grid, depth)  # the small triangles' first pass
+    rows = dr.select(clip | culled | small, 0, _counts(st))
     front = st["front"]
-    dr.eval(count, front, clip)
-    n_clip = int(dr.count(clip)[0]) if T else 0
+    drawn = small | (rows > 0)
+    packed = jit.UInt64(rows) | (jit.UInt64(clip) << 32)
+    dr.eval(packed, front, clip, rows, records, drawn)  # one kernel, with the small ones' tests
+    # one prefix sum: the lanes' offsets (low 32 bits) and the clipped count (high)
+    packed_offset = dr.prefix_sum(packed)
+    dr.eval(packed_offset)
+    last = int(packed_offset[T - 1]) + int(packed[T - 1]) if T else 0
+    n_lanes, n_clip = last & 0xFFFFFFFF, last >> 32
+    packed = packed_offset
 
-    cands, counts, prims = [], [count], [None]
-    key, sample, total = _candidates(main_source, count, grid)
-    cands.append((key, sample))
-    if key is not None:
-        dr.eval(key, sample)
+    sets, owners = [], []
+    if n_lanes:
+        owner, row = _rows(rows, jit.UInt32(packed & jit.UInt64(0xFFFFFFFF)), n_lanes)
+        sets.append(_row_lanes(main_source, owner, row, grid))
+        owners.append((owner, None))
+    fan_prim = None
 
     # ---- Triangles through a plane of the view volume: the clipper's fan triangles ----
     if n_clip:
@@ -581,48 +791,73 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
             (fx, fy, fz), _ = fan_source(dr.arange(jit.UInt32, len(tri)))
             fst = _setup(fx, fy, fz, grid)
             fcount = _counts(fst)
-            # facing of a clipped triangle: that of its pieces (they share the plane)
+            # facing of a clipped triangle: that of its pieces (they share its plane)
             dr.scatter(front, fst["front"], fan_prim, fst["ok"])
-            dr.eval(fcount, front)
-            fkey, fsample, ftotal = _candidates(fan_source, fcount, grid)
-            if fkey is not None:
-                dr.eval(fkey, fsample)
-                cands.append((fkey, fsample))
-                total += ftotal
-            counts.append(fcount)
-            prims.append(fan_prim)
+            dr.scatter(drawn, True, fan_prim, fcount > 0)
+            dr.eval(fcount, front, drawn)
+            fowner, frow, flanes = _lane_set(fcount)
+            if flanes:
+                sets.append(_row_lanes(fan_source, fowner, frow, grid))
+                owners.append((fowner, fan_prim))
 
-    # ---- Depth test ----
-    target = dr.full(jit.UInt64, _EMPTY, S)
-    live = [(kk, ss) for kk, ss in cands if kk is not None]
-    passes = _depth_test(target, live) if live else 0
+    # ---- Depth test (the small triangles' first pass is done) ----
+    first, fixed = _depth_test(depth, sets, grid, small=records)
+    target = depth[0]
 
-    # ---- Resolve: per sample, the winning triangle's barycentrics and depth ----
-    valid = target != jit.UInt64(_EMPTY)
-    prim = dr.select(valid, jit.UInt32(target & jit.UInt64(0xFFFFFFFF)), 0)
-    s_idx = dr.arange(jit.UInt32, S)
-    pix, sub = s_idx // (k * k), s_idx % (k * k)
+    # ---- Resolve: the covered samples, compacted, and their triangle's barycentrics ----
+    index = dr.compress(target != jit.UInt64(_EMPTY))   # the covered samples, in sample order
+    cov = _resolve(index, target, vt, inputs, front, grid)
+    out = dict(covered=cov, samples=S, per_sample=lambda: _full_size(target, cov, S))
+    stats = RasterStats(triangles_submitted=T, triangles_clipped=n_clip,
+                        _sets=[(ow, fp, cv) for (ow, fp), cv in zip(owners, first)],
+                        _small=_fragments(records["bits"]), _drawn=drawn, _fixed=fixed, _depth=depth)
+    out["stats"] = stats
+    return out
+
+
+def _resolve(index, target, vt, inputs, front, grid: _Grid) -> dict:
+    """Per covered sample (``index``, VisibilityBuffer order): its triangle, the
+    perspective-correct barycentrics (GL 2.1 eq. 3.9 in homogeneous form), −z_eye, object
+    and facing. Evaluated arrays, one entry per covered sample."""
+    if dr.width(index) == 0:
+        return dict(index=index, prim=jit.UInt32(), b1=jit.Float(), b2=jit.Float(), depth=jit.Float(),
+                    object=jit.UInt32(), front=jit.Bool())
+    W, H, k = grid.width, grid.height, grid.k
+    key = dr.gather(jit.UInt64, target, index)
+    prim = jit.UInt32(key & jit.UInt64(0xFFFFFFFF))
+    pix, sub = (index, 0) if k == 1 else (index // (k * k), index % (k * k))
     col, row = pix % W, pix // W
-    xs = (jit.Float(col) + (jit.Float(sub % k) + 0.5) * (1.0 / k)) * (2.0 / W) - 1.0
-    ys = 1.0 - (jit.Float(row) + (jit.Float(sub // k) + 0.5) * (1.0 / k)) * (2.0 / H)
+    if k == 1:
+        xs = (jit.Float(col) + 0.5) * (2.0 / W) - 1.0
+        ys = 1.0 - (jit.Float(row) + 0.5) * (2.0 / H)
+    else:
+        xs = (jit.Float(col) + (jit.Float(sub % k) + 0.5) * (1.0 / k)) * (2.0 / W) - 1.0
+        ys = 1.0 - (jit.Float(row) + (jit.Float(sub // k) + 0.5) * (1.0 / k)) * (2.0 / H)
     v = []
-    for fk in corners:
-        fi = dr.gather(jit.UInt32, fk, prim, valid)
-        v.append([dr.gather(jit.Float, vt[a], fi, valid) for a in ("cx", "cy", "cw")])
+    for fk in inputs["faces"]:
+        fi = dr.gather(jit.UInt32, fk, prim)
+        v.append([dr.gather(jit.Float, vt[a], fi) for a in ("cx", "cy", "cw")])
     e = []
     for i in range(3):
         a, b = v[(i + 1) % 3], v[(i + 2) % 3]
-        # (a × b) · (xs, ys, 1) in the homogeneous (x, y, w) plane
+        # (a × b) · (x_ndc, y_ndc, 1) in the homogeneous (x, y, w) plane
         e.append((a[1] * b[2] - a[2] * b[1]) * xs + (a[2] * b[0] - a[0] * b[2]) * ys + (a[0] * b[1] - a[1] * b[0]))
-    inv = dr.select(valid, 1.0 / (e[0] + e[1] + e[2]), 0.0)
+    inv = 1.0 / (e[0] + e[1] + e[2])
     b1, b2 = e[1] * inv, e[2] * inv
-    depth = (1.0 - b1 - b2) * v[0][2] + b1 * v[1][2] + b2 * v[2][2]
-    out = dict(valid=valid, prim=prim, b1=dr.select(valid, b1, 0.0), b2=dr.select(valid, b2, 0.0),
-               depth=dr.select(valid, depth, 0.0),
-               object=dr.gather(jit.UInt32, inputs["face_object"], prim, valid),
-               front=dr.gather(jit.Bool, front, prim, valid))
+    out = dict(index=index, prim=prim, b1=b1, b2=b2, depth=(1.0 - b1 - b2) * v[0][2] + b1 * v[1][2] + b2 * v[2][2],
+               object=dr.gather(jit.UInt32, inputs["face_object"], prim), front=dr.gather(jit.Bool, front, prim))
     dr.eval(out)
-    stats = RasterStats(triangles_submitted=T, triangles_clipped=n_clip, candidates=total, depth_passes=passes,
-                        _count=counts, _prims=prims, _cands=cands)
-    out["stats"] = stats
+    return out
+
+
+def _full_size(target, cov, S: int) -> dict:
+    """The fields of every sample (VisibilityBuffer order) from the compacted ones: 0 (or
+    False) where nothing is covered."""
+    valid = target != jit.UInt64(_EMPTY)
+    out = dict(valid=valid, prim=dr.zeros(jit.UInt32, S), b1=dr.zeros(jit.Float, S), b2=dr.zeros(jit.Float, S),
+               depth=dr.zeros(jit.Float, S), object=dr.zeros(jit.UInt32, S), front=dr.zeros(jit.Bool, S))
+    if dr.width(cov["index"]):
+        for name in ("prim", "b1", "b2", "depth", "object", "front"):
+            dr.scatter(out[name], cov[name], cov["index"])
+    dr.eval(out)
     return out

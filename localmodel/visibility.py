@@ -217,17 +217,25 @@ class VisibilityBuffer:
     height: int
     samples: int
     geometry: EyeGeometry
-    valid: object
-    prim: object
-    b1: object
-    b2: object
-    depth: object
-    object: object
     seconds: float
     setup_seconds: float = 0.0
-    front: object = None
     method: str = "raycast"
     stats: object = None
+    _samples: object = field(default=None, repr=False)   # the per-sample fields, or a function making them
+
+    @cached_property
+    def _per_sample(self) -> dict:
+        """The per-sample fields: given (ray casting), or made on first use from the
+        compacted covered samples (rasterization, where shading needs the compact ones only)."""
+        return self._samples() if callable(self._samples) else self._samples
+
+    valid = property(lambda self: self._per_sample["valid"], doc="Bool: coverage")
+    prim = property(lambda self: self._per_sample["prim"], doc="UInt32: global face index")
+    b1 = property(lambda self: self._per_sample["b1"], doc="Float: barycentric of vertex 1")
+    b2 = property(lambda self: self._per_sample["b2"], doc="Float: barycentric of vertex 2")
+    depth = property(lambda self: self._per_sample["depth"], doc="Float: −z_eye")
+    object = property(lambda self: self._per_sample["object"], doc="UInt32: object index")
+    front = property(lambda self: self._per_sample["front"], doc="Bool: front facing")
 
     @cached_property
     def covered(self) -> "CoveredSamples":
@@ -362,9 +370,16 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
         t0 = time.perf_counter()
         out = _raster.rasterize(geo, scene.camera, samples, subpixel_bits)
         dr.sync_thread()
-        return VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
-                                geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=t0 - t_setup,
-                                method=method, **out)
+        vis = VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
+                               geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=t0 - t_setup,
+                               method=method, stats=out["stats"], _samples=out["per_sample"])
+        # The rasterizer resolves the covered samples alone (compacted); the full-size
+        # fields are made from them only if read.
+        cov = out["covered"]
+        vis.__dict__["covered"] = CoveredSamples(
+            geometry=geo, index=cov["index"], prim=cov["prim"], b1=cov["b1"], b2=cov["b2"], object=cov["object"],
+            front=cov["front"], count=dr.width(cov["index"]), total=out["samples"])
+        return vis
     mscene = _mitsuba_scene(geo)
     dr.sync_thread()
     t0 = time.perf_counter()
@@ -384,4 +399,4 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     dr.sync_thread()
     return VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
                             geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=setup, method=method,
-                            **fields_)
+                            _samples=fields_)
