@@ -325,6 +325,50 @@ def _power(x, e, zero_possible: bool, T):
     return dr.select(e == 0, 1.0, p) if zero_possible else p
 
 
+def _power_in_range(x, e, zero_possible: bool, T):
+    """x^e for finite x ≥ 0 and results within range, as :func:`_power` but in float32
+    without the special-value branches of ``dr.log2``/``dr.exp2`` that such inputs never
+    take (x < 0, x = ∞, NaN, 2^t beyond the range): Dr.Jit 1.5's own polynomials
+    (Cephes: log(1 + z) = z − z²/2 + z³·P(z) on [√½, √2), 2^w on [−½, ½]) and exponent
+    handling, so the results are the same bit for bit. x = 0 (and subnormal x, which the
+    parallel launches treat as 0) gives 0; results below 2^-126 are 0 (``_EXP2_LOW``).
+    """
+    if T.name != "float32":
+        return _power(x, e, zero_possible, T)
+    UInt32, Int32, Float = jit.UInt32, jit.Int32, T.Float
+    # ---- log2(x) = k + ln(1 + z)·log2(e), x = m·2^k, 1 + z = m ∈ [√½, √2) ----
+    bits = dr.reinterpret_array(UInt32, x)
+    m = dr.reinterpret_array(Float, (bits & 0x807FFFFF) | 0x3F000000)      # [0.5, 1)
+    big = m >= 0.7071067690849304
+    z = m + (dr.select(big, 0.0, m) - 1.0)
+    z2 = z * z
+    z4 = z2 * z2
+    z8 = z4 * z4
+    P = dr.fma(z8, 0.07037683576345444,
+               dr.fma(z4, dr.fma(z2, dr.fma(z, -0.11514610052108765, 0.11676998436450958),
+                                 dr.fma(z, -0.12420140951871872, 0.14249323308467865)),
+                      dr.fma(z2, dr.fma(z, -0.16668057441711426, 0.2000071406364441),
+                             dr.fma(z, -0.24999994039535522, 0.3333333134651184))))
+    ln1p = z + dr.fma(-0.5, z2, P * (z * z2))
+    k = Float(Int32((bits & 0x7F800000) >> 23) - 127)
+    lg = dr.fma(ln1p, 1.4426950216293335, dr.select(big, k + 1.0, k))
+    # ---- 2^t = 2^n · 2^w, t = n + w, w ∈ (−½, ½] ----
+    t = e * lg
+    fl = dr.floor(t)
+    w = t - fl
+    up = w > 0.5
+    w = dr.select(up, w - 1.0, w)
+    w2 = w * w
+    w4 = w2 * w2
+    q = dr.fma(w, dr.fma(w4, dr.fma(w, 1.5353361959569156e-4, 1.3398873852565885e-3),
+                         dr.fma(w2, dr.fma(w, 9.61843691766262e-3, 5.5503323674201965e-2),
+                                dr.fma(w, 0.24022647738456726, 0.6931471824645996))), 1.0)
+    n = Int32(dr.select(up, fl + 1.0, fl))
+    p = q * dr.reinterpret_array(Float, UInt32(n + 127) << 23)
+    p = dr.select((x > 0.0) & (t >= _EXP2_LOW[T.name]), p, 0.0)
+    return dr.select(e == 0, 1.0, p) if zero_possible else p
+
+
 def _may_overflow(scene: Scene, mats: Sequence[Material], normal_length: float, max_value: float) -> bool:
     """Whether any term of the equation can leave the precision's range (a scene fact).
 
@@ -470,8 +514,20 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
     # ---- Eye vector: constant (infinite viewer) or per point (local viewer) ----
     if setup.any_specular:
         E = _unit(-V) if setup.local_viewer else T.Array3(0.0, 0.0, 1.0)
+    # Scenes within range (no saturating arithmetic) take the short forms below: the same
+    # equation, with what is per point computed once for all lights (n·E) and the products
+    # of light and material colours written so that, for a uniform material, the compiler
+    # hoists them out of the per-point loop (they are kernel constants).
+    fast = not setup.saturate
+    blinn_fast = fast and not precise and setup.model == "blinn"
+    if setup.any_specular and blinn_fast:
+        nE = _dot(n, E)
 
     for t in setup.lights:
+        if fast and not t.far:
+            c, spec_sum = _light_term(t, V, n, m, setup, c, spec_sum, E if setup.any_specular else None,
+                                      nE if (setup.any_specular and blinn_fast) else None, precise, check_n)
+            continue
         # ---- Light vector and distance attenuation ----
         att = None
         if t.positional:
@@ -565,6 +621,99 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
         if secondary is not None:
             secondary = dr.clip(secondary, 0.0, 1.0)
     return c, secondary
+
+
+def _light_term(t: _LightTerms, V, n, m: MaterialArrays, setup: LightingSetup, c, spec_sum, E, nE,
+                precise: bool, check_n: bool):
+    """One light's att_i · spot_i · [a_m·a_i + (n⊙L_i)·d_m·d_i + f_i·(n⊙h_i)^s·s_m·s_i],
+    added to ``c`` (and to ``spec_sum`` with separate specular), for scenes within range.
+
+    The same equation as the general loop of :func:`light`, arranged for speed:
+    L = (P − V)·(1/|P − V|) with one select (|P − V| = 0 gives L = 0), n·h as
+    (n·L + n·E)/|L + E| from the per-point n·E (|L + E| = 0 gives h = 0), and each colour
+    product (a_m·a_i, d_m·d_i, s_m·s_i) formed before it meets the per-point factors.
+    """
+    T = setup.T
+    # ---- Light vector and distance attenuation ----
+    att = None
+    if t.positional:
+        VP = t.P - V
+        d2 = dr.squared_norm(VP)
+        inv_d = dr.select(d2 > 0.0, dr.rsqrt(d2), 0.0)
+        L = VP * inv_d
+        if t.attenuated:
+            # 1/x as rsqrt(x)² (x ≥ 0): a fast reciprocal square root and a multiply
+            # instead of a division (about 2 ulp instead of ½; 1/0 = ∞ as before)
+            r = dr.rsqrt(t.k[0] + t.k[1] * (d2 * inv_d) + t.k[2] * d2)
+            att = r * r
+            if t.k0_zero:
+                att = dr.minimum(att, setup.max_value)
+    else:
+        L = t.L
+
+    # ---- Spotlight: (−L·ŝ)^e inside the cone, 0 outside ----
+    if t.spot:
+        cos_angle = -_dot(L, t.s_hat)
+        if t.narrow:
+            inside = _delta(-L, t.s_hat, True, True) <= t.delta_cutoff
+        else:
+            inside = cos_angle >= t.cos_cutoff
+        if t.spot_exp is None:
+            spot = dr.select(inside, 1.0, 0.0)
+        elif t.precise_spot:
+            spot = dr.select(inside, _power_near_one(_delta(-L, t.s_hat, True, True), t.spot_exp, T), 0.0)
+        else:
+            spot = dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True, T), 0.0)
+        att = spot if att is None else att * spot
+
+    # ---- The bracket, scalar factors times constant colours ----
+    nL = _dot(n, L)
+    inner = None
+    if t.has_ambient and m.ambient is not None:
+        inner = m.ambient * t.ambient
+    if t.has_diffuse:
+        diff_colour = m.diffuse * t.diffuse
+        g = dr.maximum(nL, 0.0)
+        inner = g * diff_colour if inner is None else dr.fma(g, diff_colour, inner)
+
+    # ---- Specular: f_i · (n⊙h)^s (Blinn) or f_i · (R⊙E)^s (Phong) ----
+    spec = None
+    if t.has_specular and setup.any_specular:
+        if nE is not None:
+            H = L + E
+            sq = dr.squared_norm(H)
+            cos_s = (nL + nE) * dr.select(sq > 0.0, dr.rsqrt(sq), 0.0)
+        elif setup.model == "blinn":
+            h = _unit(L + E)
+            if precise:
+                delta = _delta(n, h, check_n, True)
+            else:
+                cos_s = _dot(n, h)
+        else:
+            R = 2.0 * nL * n - L
+            if precise:
+                delta = _delta(R, E, True, setup.local_viewer)
+            else:
+                cos_s = _dot(R, E)
+        if setup.shininess_zero:
+            power = T.Float(1.0)
+        elif precise:
+            power = _power_near_one(delta, m.shininess, T)
+        else:
+            power = _power_in_range(dr.maximum(cos_s, 0.0), m.shininess, setup.shininess_mixed, T)
+        g = dr.select(nL > 0.0, power, 0.0)
+        spec_colour = m.specular * t.specular
+        if setup.separate_specular:
+            spec = (g if att is None else att * g) * spec_colour
+        else:
+            inner = g * spec_colour if inner is None else dr.fma(g, spec_colour, inner)
+
+    # ---- Accumulate: att_i · spot_i · [...] ----
+    if inner is not None:
+        c = c + (inner if att is None else att * inner)
+    if spec is not None:
+        spec_sum = spec_sum + spec
+    return c, spec_sum
 
 
 def _power_near_one(delta, e, T):

@@ -26,6 +26,10 @@ SETTINGS = dict(derandomize=True, deadline=None, database=None,
 colour = hs.lists(hs.floats(-0.5, 1.5, allow_nan=False), min_size=3, max_size=3)
 reflectance = hs.lists(hs.floats(0.0, 1.0, allow_nan=False), min_size=3, max_size=3)
 coord = hs.floats(-4.0, 4.0, allow_nan=False)
+# Exponents float32 represents exactly, so that both precisions evaluate the same scene:
+# a shininess like 2.5e-54 counts as 0 in float32 (0^0 = 1 where n.h <= 0) but not in
+# float64 (0^2.5e-54 = 0), a difference of scenes, not of arithmetic.
+exponent = hs.floats(0.0, 128.0, width=32, allow_subnormal=False)
 
 
 @hs.composite
@@ -41,7 +45,7 @@ def lights(draw):
     light["attenuation"] = [k0, k1, k2]
     if draw(hs.booleans()):
         light["spot_cutoff"] = draw(hs.one_of(hs.sampled_from([0.0, 90.0]), hs.floats(0.0, 90.0)))
-        light["spot_exponent"] = draw(hs.one_of(hs.just(0.0), hs.floats(0.0, 128.0)))
+        light["spot_exponent"] = draw(hs.one_of(hs.just(0.0), exponent))
         light["spot_direction"] = draw(hs.lists(coord, min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 0.1))
     return light
 
@@ -50,7 +54,7 @@ def lights(draw):
 def materials(draw):
     return {"ambient": draw(reflectance), "diffuse": draw(reflectance), "specular": draw(reflectance),
             "emission": draw(hs.lists(hs.floats(0.0, 0.3), min_size=3, max_size=3)),
-            "shininess": draw(hs.one_of(hs.sampled_from([0.0, 0.5, 1.0, 128.0]), hs.floats(0.0, 128.0)))}
+            "shininess": draw(hs.one_of(hs.sampled_from([0.0, 0.5, 1.0, 128.0]), exponent))}
 
 
 @hs.composite
