@@ -404,14 +404,15 @@ def _key(zf, prim64):
     return (jit.UInt64(jit.UInt32(zf * float(2 ** 31))) << 32) | prim64
 
 
-def _depth_write(depth, key, sample, passes, exact: bool):
-    """Write ``key`` at ``sample`` where it passes and is lower than the stored key:
-    a plain store (first pass) or an atomic minimum (second pass). Returns the writes."""
+def _depth_write(depth, key, sample, passes, mode: str):
+    """Where a fragment passes and its ``key`` is lower than the stored one: write it with
+    a plain store (``mode="plain"``, the first pass), only count it (``"check"``), or write
+    it with an atomic minimum (``"atomic"``). Returns the fragments that were lower."""
     read, write = depth
     lower = passes & (key < dr.gather(jit.UInt64, read, sample, passes))
-    if exact:
+    if mode == "atomic":
         dr.scatter_reduce(dr.ReduceOp.Min, write, key, sample, lower, mode=dr.ReduceMode.Direct)
-    else:
+    elif mode == "plain":
         dr.scatter(write, key, sample, lower)
     return lower
 
@@ -452,24 +453,24 @@ def _inline_depth(st, small, prim, grid: _Grid, depth):
                 inside &= (cc + dcdy * Sy - dcdx * Sx) > 0.0
         zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
         inside &= zf < 1.0
-        _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), inside, exact=False)
+        _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), inside, "plain")
         return u + 1, bits | (jit.UInt32(inside) << u)
 
     zero = dr.zeros(jit.UInt32, dr.width(small))
     bits = dr.while_loop((zero, zero), cond, body)[1]
     bits = bits | (jit.UInt32(wide) << 4) | (n << 5)
-    return dict(bits=bits, corner=x0 | (y0 << 16), a0=a0, dzdx=dzdx, dzdy=dzdy)
+    return dict(bits=bits, corner=x0 | (y0 << 16), a0=a0, dzdx=dzdx, dzdy=dzdy, prim=jit.UInt32(prim))
 
 
-def _inline_exact(rec: dict, grid: _Grid, depth):
-    """Second depth-test pass of the small triangles, from their records: each covered
-    sample's key again, written with an atomic minimum where still lower. Returns the
-    writes per triangle."""
+def _inline_exact(rec: dict, grid: _Grid, depth, mode: str):
+    """Later depth-test passes of the small triangles, from their records: each covered
+    sample's key again, counted (``mode="check"``) or written with an atomic minimum
+    (``"atomic"``) where still lower. Returns the lower keys per triangle."""
     bits = rec["bits"]
     n = bits >> 5
     wide = (bits & 16) != 0
     x0, y0 = rec["corner"] & 0xFFFF, rec["corner"] >> 16
-    prim64 = jit.UInt64(dr.arange(jit.UInt32, dr.width(bits)))
+    prim64 = jit.UInt64(rec["prim"])
     a0, dzdx, dzdy = rec["a0"], rec["dzdx"], rec["dzdy"]
 
     def cond(u, fixed):
@@ -480,7 +481,7 @@ def _inline_exact(rec: dict, grid: _Grid, depth):
         g = y0 + dr.select(wide, u >> 1, u)
         zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
         hit = ((bits >> u) & 1) != 0
-        lower = _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), hit, exact=True)
+        lower = _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), hit, mode)
         return u + 1, fixed + jit.UInt32(lower)
 
     zero = dr.zeros(jit.UInt32, dr.width(bits))
@@ -568,7 +569,7 @@ def _row_lanes(source: Callable, owner, row, grid: _Grid) -> dict:
     return dict(first=jit.UInt32(dr.maximum(lo, 0.0)), n=jit.UInt32(n), g=g, prim=prim, a0=a0, dzdx=dzdx, dzdy=dzdy)
 
 
-def _row_depth(lanes: dict, grid: _Grid, depth, exact: bool):
+def _row_depth(lanes: dict, grid: _Grid, depth, mode: str):
     """One pass of the depth test over the covered samples of every lane.
 
     Visits the lane's columns in a loop; at each, the window depth is llvmpipe's plane
@@ -576,9 +577,9 @@ def _row_depth(lanes: dict, grid: _Grid, depth, exact: bool):
     (``trunc(z·2^31)``); the fragment passes if z < 1 (LESS against the cleared 1.0), and
     its key (depth << 32 | triangle) goes into the depth buffer where it is lower than the
     key read there. ``depth`` is the buffer as two Dr.Jit arrays over the same memory (read
-    and write), so a pass reads what earlier lanes of the same kernel wrote. ``exact``
-    writes with an atomic minimum, else with a plain store. Returns per lane ``(covered,
-    lowered)``: fragments, and writes.
+    and write), so a pass reads what earlier lanes of the same kernel wrote; ``mode`` as in
+    :func:`_depth_write`. Returns per lane ``(covered, lowered)``: fragments, and keys
+    lower than the stored ones.
     """
     first, n, g = lanes["first"], lanes["n"], lanes["g"]
     a0, dzdx, dzdy = lanes["a0"], lanes["dzdx"], lanes["dzdy"]
@@ -594,7 +595,7 @@ def _row_depth(lanes: dict, grid: _Grid, depth, exact: bool):
         zf = dr.clip(dr.fma(dzdy, yp, dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)   # llvmpipe's order
         inside = zf < 1.0                               # LESS against the cleared 1.0
         sample = base + c if base is not None else _sample_index(c, g, grid)
-        lower = _depth_write(depth, _key(zf, prim64), sample, inside, exact)
+        lower = _depth_write(depth, _key(zf, prim64), sample, inside, mode)
         return c + 1, covered + jit.UInt32(inside), lowered + jit.UInt32(lower)
 
     zero = dr.zeros(jit.UInt32, dr.width(first))
@@ -626,33 +627,27 @@ def _depth_buffer(size: int):
 
 def _depth_test(depth, sets, grid: _Grid, small: dict | None = None):
     """GL's depth test: LESS, and at equal depth the first drawn (the lower triangle
-    index) wins, by two passes over every fragment: of the lanes' rows
-    (:func:`_row_depth`) and of the small triangles (first pass in their setup kernel,
-    :func:`_inline_depth`; second from their records, :func:`_inline_exact`).
+    index) wins, exactly, by two passes over every fragment, without an atomic per
+    fragment.
 
-    The first pass reads the buffer and writes lower keys with plain stores: two lanes
-    may race on a sample (two lanes of one SIMD packet, or two threads) and lose the lower
-    key. The second pass reads again and writes every key still lower than the one stored
-    with an atomic minimum (only those few pay for an atomic). After it, every fragment
-    either saw a key no higher than its own, or wrote its own with a minimum, and the
-    stored key only decreased in between: the buffer holds, per sample, the minimum over
-    its fragments, exactly. Returns, per set, the lanes' fragment counts, and the second
-    pass's corrections."""
-    covered = [_row_depth(lanes, grid, depth, exact=False)[0] for lanes in sets]
-    dr.eval(covered, sets)                              # lane setup and first pass, one kernel each
-    fixed = [_row_depth(lanes, grid, depth, exact=True)[1] for lanes in sets]
+    Fragments are the lanes' rows (:func:`_row_depth`) and the small triangles' samples
+    (first pass in their setup kernel, :func:`_inline_depth`; second from their records,
+    :func:`_inline_exact`). The first pass reads the buffer and writes lower keys with
+    plain stores: two lanes may race on a sample (two lanes of one SIMD packet, or two
+    threads) and the lower key may be lost. The second pass reads every fragment again and
+    writes the keys still lower than the stored one with an atomic minimum (only those few
+    pay for an atomic). After it, every fragment either saw a stored key no higher than its
+    own, or wrote its own with a minimum, and the stored key only decreased in between:
+    the buffer holds, per sample, the minimum over its fragments. Returns, per set, the
+    lanes' fragment counts, and the second pass's writes (per lane or triangle)."""
+    dr.eval(sets)                                       # set the lanes up once
+    covered = [_row_depth(lanes, grid, depth, "plain")[0] for lanes in sets]
+    dr.eval(covered)
+    fixed = [_row_depth(lanes, grid, depth, "atomic")[1] for lanes in sets]
     if small is not None:
-        fixed.append(_inline_exact(small, grid, depth))
+        fixed.append(_inline_exact(small, grid, depth, "atomic"))
     dr.eval(fixed)
     return covered, fixed
-
-
-def _compress(mask, n: int):
-    """Indices of the ``n`` true entries of ``mask``, by a prefix sum."""
-    pos = dr.prefix_sum(jit.UInt32(mask))
-    out = dr.zeros(jit.UInt32, n)
-    dr.scatter(out, dr.arange(jit.UInt32, dr.width(mask)), pos, mask)
-    return out
 
 
 # ---- The whole pass ------------------------------------------------------------------------
@@ -712,7 +707,7 @@ class RasterStats:
     @property
     def depth_corrections(self) -> int:
         """Keys the depth test's second pass wrote (races of the first pass it repaired)."""
-        return int(sum(int(np.asarray(f).sum()) for f in self._fixed))
+        return int(sum(int(np.asarray(f).astype(np.int64).sum()) for f in self._fixed))
 
 
 def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS) -> dict:
