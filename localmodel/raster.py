@@ -404,42 +404,39 @@ def _key(zf, prim64):
     return (jit.UInt64(jit.UInt32(zf * float(2 ** 31))) << 32) | prim64
 
 
-def _depth_write(depth, key, sample, passes, mode: str):
-    """Where a fragment passes and its ``key`` is lower than the stored one: write it with
-    a plain store (``mode="plain"``, the first pass), only count it (``"check"``), or write
-    it with an atomic minimum (``"atomic"``). Returns the fragments that were lower."""
+def _depth_write(depth, key, sample, passes):
+    """GL's depth test and write of one fragment: where it ``passes`` (covered, z < 1) and
+    its ``key`` is lower than the stored key read back, write the key with an atomic
+    minimum. The read is of the same memory the kernel writes (``depth`` is one buffer as
+    two Dr.Jit arrays), so a fragment behind one drawn earlier in the pass costs no atomic.
+    Every fragment thus either saw a stored key no higher than its own or wrote its own
+    with a minimum, and the stored key only decreases: after one pass the buffer holds,
+    per sample, the minimum key over its fragments, whatever the order the lanes ran in.
+    Returns the writes."""
     read, write = depth
     lower = passes & (key < dr.gather(jit.UInt64, read, sample, passes))
-    if mode == "atomic":
-        dr.scatter_reduce(dr.ReduceOp.Min, write, key, sample, lower, mode=dr.ReduceMode.Direct)
-    elif mode == "plain":
-        dr.scatter(write, key, sample, lower)
+    dr.scatter_reduce(dr.ReduceOp.Min, write, key, sample, lower, mode=dr.ReduceMode.Direct)
     return lower
 
 
 def _inline_depth(st, small, prim, grid: _Grid, depth):
-    """First depth-test pass (as :func:`_row_depth`) of the small triangles, in their setup
-    kernel: a loop over the up to four samples of the bounding box (a loop, so that its one
-    scatter is one side effect of one kernel), each tested against the three edge functions
-    (exact integers in float64; positive = inside, the fill rule is in the constants).
-
-    Returns the per-triangle record the second pass reads (:func:`_inline_exact`):
-    ``bits`` (UInt32: bit u for the covered sample u of the box, bit 4 a box two samples
-    wide, bits 5-7 the box's sample count), ``corner`` (x0 | y0 << 16) and the depth plane.
-    """
+    """The depth test of the small triangles in their setup kernel: a loop over the up to
+    four samples of the bounding box (a loop, so that its one scatter is one side effect of
+    one kernel), each tested against the three edge functions (exact integers; positive =
+    inside, the fill rule is in the constants), then :func:`_depth_write`. Returns the
+    fragments per triangle (UInt32)."""
     a0, dzdx, dzdy = st["zplane"]
     prim64 = jit.UInt64(prim)
     nx, ny = jit.UInt32(st["nx"]), jit.UInt32(st["ny"])
     x0, y0 = jit.UInt32(dr.maximum(st["x0"], 0)), jit.UInt32(dr.maximum(st["y0"], 0))
     wide = nx == 2
     n = dr.select(small, nx * ny, 0)
-
-    def cond(u, bits):
-        return u < n
-
     edges = _local_edges(st, x0, y0, grid) if grid.k == 1 else None
 
-    def body(u, bits):
+    def cond(u, covered):
+        return u < n
+
+    def body(u, covered):
         dx, dy = dr.select(wide, u & 1, 0), dr.select(wide, u >> 1, u)
         c, g = x0 + dx, y0 + dy
         inside = jit.Bool(True)
@@ -453,45 +450,11 @@ def _inline_depth(st, small, prim, grid: _Grid, depth):
                 inside &= (cc + dcdy * Sy - dcdx * Sx) > 0.0
         zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
         inside &= zf < 1.0
-        _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), inside, "plain")
-        return u + 1, bits | (jit.UInt32(inside) << u)
+        _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), inside)
+        return u + 1, covered + jit.UInt32(inside)
 
     zero = dr.zeros(jit.UInt32, dr.width(small))
-    bits = dr.while_loop((zero, zero), cond, body)[1]
-    bits = bits | (jit.UInt32(wide) << 4) | (n << 5)
-    return dict(bits=bits, corner=x0 | (y0 << 16), a0=a0, dzdx=dzdx, dzdy=dzdy, prim=jit.UInt32(prim))
-
-
-def _inline_exact(rec: dict, grid: _Grid, depth, mode: str):
-    """Later depth-test passes of the small triangles, from their records: each covered
-    sample's key again, counted (``mode="check"``) or written with an atomic minimum
-    (``"atomic"``) where still lower. Returns the lower keys per triangle."""
-    bits = rec["bits"]
-    n = bits >> 5
-    wide = (bits & 16) != 0
-    x0, y0 = rec["corner"] & 0xFFFF, rec["corner"] >> 16
-    prim64 = jit.UInt64(rec["prim"])
-    a0, dzdx, dzdy = rec["a0"], rec["dzdx"], rec["dzdy"]
-
-    def cond(u, fixed):
-        return u < n
-
-    def body(u, fixed):
-        c = x0 + dr.select(wide, u & 1, 0)
-        g = y0 + dr.select(wide, u >> 1, u)
-        zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
-        hit = ((bits >> u) & 1) != 0
-        lower = _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), hit, mode)
-        return u + 1, fixed + jit.UInt32(lower)
-
-    zero = dr.zeros(jit.UInt32, dr.width(bits))
     return dr.while_loop((zero, zero), cond, body)[1]
-
-
-def _fragments(bits):
-    """Fragments per small triangle, from its record's coverage bits."""
-    b = bits & 15
-    return (b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1) + ((b >> 3) & 1)
 
 
 # ---- Rows of candidate samples and the depth test -------------------------------------------
@@ -569,17 +532,15 @@ def _row_lanes(source: Callable, owner, row, grid: _Grid) -> dict:
     return dict(first=jit.UInt32(dr.maximum(lo, 0.0)), n=jit.UInt32(n), g=g, prim=prim, a0=a0, dzdx=dzdx, dzdy=dzdy)
 
 
-def _row_depth(lanes: dict, grid: _Grid, depth, mode: str):
-    """One pass of the depth test over the covered samples of every lane.
+def _row_depth(lanes: dict, grid: _Grid, depth):
+    """The depth test of the covered samples of every lane.
 
     Visits the lane's columns in a loop; at each, the window depth is llvmpipe's plane
     ``fma(dz/dy, y, fma(dz/dx, x, a0))``, clamped to [0, 1] and stored as Z32_UNORM does
     (``trunc(z·2^31)``); the fragment passes if z < 1 (LESS against the cleared 1.0), and
     its key (depth << 32 | triangle) goes into the depth buffer where it is lower than the
-    key read there. ``depth`` is the buffer as two Dr.Jit arrays over the same memory (read
-    and write), so a pass reads what earlier lanes of the same kernel wrote; ``mode`` as in
-    :func:`_depth_write`. Returns per lane ``(covered, lowered)``: fragments, and keys
-    lower than the stored ones.
+    key there (:func:`_depth_write`). Returns per lane ``(covered, written)``: fragments,
+    and writes.
     """
     first, n, g = lanes["first"], lanes["n"], lanes["g"]
     a0, dzdx, dzdy = lanes["a0"], lanes["dzdx"], lanes["dzdy"]
@@ -595,7 +556,7 @@ def _row_depth(lanes: dict, grid: _Grid, depth, mode: str):
         zf = dr.clip(dr.fma(dzdy, yp, dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)   # llvmpipe's order
         inside = zf < 1.0                               # LESS against the cleared 1.0
         sample = base + c if base is not None else _sample_index(c, g, grid)
-        lower = _depth_write(depth, _key(zf, prim64), sample, inside, mode)
+        lower = _depth_write(depth, _key(zf, prim64), sample, inside)
         return c + 1, covered + jit.UInt32(inside), lowered + jit.UInt32(lower)
 
     zero = dr.zeros(jit.UInt32, dr.width(first))
@@ -625,29 +586,15 @@ def _depth_buffer(size: int):
     return jit.UInt64(buf), jit.UInt64(buf)
 
 
-def _depth_test(depth, sets, grid: _Grid, small: dict | None = None):
-    """GL's depth test: LESS, and at equal depth the first drawn (the lower triangle
-    index) wins, exactly, by two passes over every fragment, without an atomic per
-    fragment.
-
-    Fragments are the lanes' rows (:func:`_row_depth`) and the small triangles' samples
-    (first pass in their setup kernel, :func:`_inline_depth`; second from their records,
-    :func:`_inline_exact`). The first pass reads the buffer and writes lower keys with
-    plain stores: two lanes may race on a sample (two lanes of one SIMD packet, or two
-    threads) and the lower key may be lost. The second pass reads every fragment again and
-    writes the keys still lower than the stored one with an atomic minimum (only those few
-    pay for an atomic). After it, every fragment either saw a stored key no higher than its
-    own, or wrote its own with a minimum, and the stored key only decreased in between:
-    the buffer holds, per sample, the minimum over its fragments. Returns, per set, the
-    lanes' fragment counts, and the second pass's writes (per lane or triangle)."""
+def _depth_test(depth, sets, grid: _Grid):
+    """GL's depth test over the lanes' rows (the small triangles' samples are tested in
+    their setup kernel): LESS, and at equal depth the first drawn (the lower triangle
+    index) wins, exactly, in one pass (:func:`_depth_write`). Returns, per set, the lanes'
+    fragment counts."""
     dr.eval(sets)                                       # set the lanes up once
-    covered = [_row_depth(lanes, grid, depth, "plain")[0] for lanes in sets]
+    covered = [_row_depth(lanes, grid, depth)[0] for lanes in sets]
     dr.eval(covered)
-    fixed = [_row_depth(lanes, grid, depth, "atomic")[1] for lanes in sets]
-    if small is not None:
-        fixed.append(_inline_exact(small, grid, depth, "atomic"))
-    dr.eval(fixed)
-    return covered, fixed
+    return covered
 
 
 # ---- The whole pass ------------------------------------------------------------------------
@@ -672,7 +619,6 @@ class RasterStats:
     _sets: list = field(default_factory=list, repr=False)
     _small: object = field(default=None, repr=False)
     _drawn: object = field(default=None, repr=False)
-    _fixed: list = field(default_factory=list, repr=False)
     _depth: object = field(default=None, repr=False)     # keeps the depth buffer's memory
 
     @cached_property
@@ -704,10 +650,6 @@ class RasterStats:
         """Samples covered, summed over triangles, before the depth test."""
         return int(self.fragments_per_triangle.sum())
 
-    @property
-    def depth_corrections(self) -> int:
-        """Keys the depth test's second pass wrote (races of the first pass it repaired)."""
-        return int(sum(int(np.asarray(f).astype(np.int64).sum()) for f in self._fixed))
 
 
 def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS) -> dict:
@@ -747,12 +689,12 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
     (x, y, z), _ = main_source(t)
     st = _setup(x, y, z, grid)
     small = _small(st) & ~clip & ~culled
-    records = _inline_depth(st, small, t, grid, depth)  # the small triangles' first pass
+    small_covered = _inline_depth(st, small, t, grid, depth)  # the small triangles, tested here
     rows = dr.select(clip | culled | small, 0, _counts(st))
     front = st["front"]
     drawn = small | (rows > 0)
     packed = jit.UInt64(rows) | (jit.UInt64(clip) << 32)
-    dr.eval(packed, front, clip, rows, records, drawn)  # one kernel, with the small ones' tests
+    dr.eval(packed, front, clip, rows, small_covered, drawn)  # one kernel, with the small ones' tests
     # one prefix sum: the lanes' offsets (low 32 bits) and the clipped count (high)
     packed_offset = dr.prefix_sum(packed)
     dr.eval(packed_offset)
@@ -796,7 +738,7 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
                 owners.append((fowner, fan_prim))
 
     # ---- Depth test (the small triangles' first pass is done) ----
-    first, fixed = _depth_test(depth, sets, grid, small=records)
+    first = _depth_test(depth, sets, grid)
     target = depth[0]
 
     # ---- Resolve: the covered samples, compacted, and their triangle's barycentrics ----
@@ -805,7 +747,7 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
     out = dict(covered=cov, samples=S, per_sample=lambda: _full_size(target, cov, S))
     stats = RasterStats(triangles_submitted=T, triangles_clipped=n_clip,
                         _sets=[(ow, fp, cv) for (ow, fp), cv in zip(owners, first)],
-                        _small=_fragments(records["bits"]), _drawn=drawn, _fixed=fixed, _depth=depth)
+                        _small=small_covered, _drawn=drawn, _depth=depth)
     out["stats"] = stats
     return out
 
