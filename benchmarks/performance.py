@@ -1,26 +1,33 @@
-"""shadecmp against Mesa's llvmpipe and numpy, side by side in one run: ratios, not absolutes.
+"""shadecmp against Mesa's llvmpipe, numpy and its own ray casting, side by side in one run.
 
     python benchmarks/performance.py [--quick]
 
-Every timing is the median of several runs, each ended by ``dr.sync_thread()`` (Dr.Jit)
-or by ``glReadPixels`` (GL); first runs (compilation, GL's shader generation) are excluded
-and reported apart. Absolute times on a shared 2-core machine mean little: read the ratios.
+Ratios, not absolutes: every comparison is measured in the same run, the two sides
+interleaved (A, B, A, B, ...) so that a change of the machine's load hits both. Every
+timing is the median of several runs, each ended by ``dr.sync_thread()`` (Dr.Jit) or by
+``glReadPixels`` (GL); first runs (compilation, GL's shader generation) are excluded and
+reported apart. The process's CPU time is printed beside the wall time of the Dr.Jit
+measurements: on a shared machine it moves less with the load of other programs.
 
-1. A frame of seed-example-2 with a second light (500×500, the 400×400 sphere: 159,602
-   vertices, 319,200 triangles, plus the 10×10 marker), in gouraud, flat and phong:
-   shadecmp's ray casting + shading + transfer to numpy, with the acceleration structure
-   kept between frames as a GL program keeps its vertex buffers; Mesa llvmpipe's
-   fixed-function pipeline drawing the same triangles from vertex buffer objects with
-   ``glReadPixels`` of the RGBA float image; and shadecmp re-shading a cached visibility
-   buffer (the sweep case).
-2. Per-pixel Phong at 1024² with 8 lights: shadecmp's lighting kernel against a
-   straightforward numpy float32 implementation of the same equations on the same points.
-3. The lighting kernel's throughput in light evaluations per second (points × lights) for
+1. Visibility by rasterization (GL's rules, ``method="raster"``) against ray casting
+   (``method="raycast"``, the acceleration structure kept): seed-example-2 at 500² (the
+   400×400 sphere, 319,200 triangles) and a 64×64 sphere filling a 1024² frame.
+2. How visibility time grows with triangles: spheres of 4×4 … 400×400 at 500², both
+   methods.
+3. A frame of seed-example-2 with a second light (500²) in gouraud, flat and phong:
+   shadecmp's visibility + shading + transfer to numpy, with the eye geometry kept between
+   frames as a GL program keeps its vertex buffers; Mesa llvmpipe's fixed-function pipeline
+   drawing the same triangles from vertex buffer objects with ``glReadPixels`` of the RGBA
+   float image; and shadecmp re-shading a cached visibility buffer (the sweep case).
+4. Per-pixel Phong at 1024² with 8 lights, the 64×64 sphere filling the frame: shadecmp's
+   whole frame (visibility, shading, transfer) against a straightforward numpy float32
+   implementation of the lighting alone at the same points.
+5. The lighting kernel's throughput in light evaluations per second (points × lights) for
    1 and 8 lights at 1024², float32 and float64, against an estimate of this machine's peak
    from the kernel's own floating-point operation count.
-4. ``shadecmp report seed-example-2`` end to end, cold (empty reference cache) and warm.
-5. Peak resident memory of rendering seed-example-1 (the 800×800 torus, 1.28 M triangles)
-   at 512² in all three modes.
+6. ``shadecmp report seed-example-2`` end to end, cold (empty reference cache) and warm.
+7. Peak resident memory of rendering seed-example-1 (the 800×800 torus, 1.28 M triangles)
+   at 1024² in all three modes.
 """
 
 from __future__ import annotations
@@ -44,6 +51,28 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))   # the GL oracle lives with the tests
 
 
+def timed(fn):
+    """(wall seconds, process CPU seconds) of one call, synchronised."""
+    dr.sync_thread()
+    t0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    dr.sync_thread()
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+def side_by_side(fns: dict, runs: int) -> dict:
+    """Median (wall, cpu) per named function, calls interleaved; first calls excluded."""
+    for fn in fns.values():
+        fn()
+    out = {k: ([], []) for k in fns}
+    for _ in range(runs):
+        for k, fn in fns.items():
+            w, c = timed(fn)
+            out[k][0].append(w)
+            out[k][1].append(c)
+    return {k: (statistics.median(w), statistics.median(c)) for k, (w, c) in out.items()}
+
+
 def median_time(fn, runs):
     times = []
     for _ in range(runs):
@@ -61,14 +90,45 @@ def two_light_scene(name="seed-example-2"):
     return scene.edited(doc)
 
 
-# ---- 1. Frames ---------------------------------------------------------------------------
+def eight_lights(n_lights=8):
+    return [{"position": [float(np.cos(a)) * 3, float(np.sin(a)) * 3, 2.0, 1.0], "diffuse": [0.3, 0.3, 0.3],
+             "specular": [0.4, 0.4, 0.4], "ambient": [0.02, 0.02, 0.02], "attenuation": [1.0, 0.05, 0.01]}
+            for a in np.linspace(0, 2 * np.pi, n_lights, endpoint=False)]
+
+
+def filling_sphere(size=1024, slices=64, n_lights=8):
+    """A slices×slices sphere filling a size² frame (every pixel covered), lit by the
+    kernel benchmark's lights and material."""
+    return lm.load_scene({
+        "camera": {"width": size, "height": size, "fovy": 30.0},
+        "lights": eight_lights(n_lights), "light_model": {"local_viewer": True},
+        "objects": [{"shape": "sphere", "slices": slices, "stacks": slices, "transform": [{"translate": [0, 0, -1.5]}],
+                     "material": {"specular": [0.8, 0.8, 0.8], "shininess": 40.0}}]})
+
+
+def sphere_at(slices, size=500):
+    """seed-example-2's camera and sphere at another tessellation (no marker)."""
+    return lm.load_scene({"camera": {"width": size, "height": size, "fovy": 45.0},
+                          "objects": [{"shape": "sphere", "slices": slices, "stacks": slices,
+                                       "transform": [{"translate": [0, 0, -5.0]}]}]})
+
+
+# ---- 1. and 2. Visibility ----------------------------------------------------------------
+
+def visibility_pair(scene, runs):
+    for m in ("raster", "raycast"):
+        lm.visibility(scene, method=m)
+    return side_by_side({m: (lambda m=m: lm.visibility(scene, method=m)) for m in ("raster", "raycast")}, runs)
+
+
+# ---- 3. Frames -----------------------------------------------------------------------------
 
 def shadecmp_frame(scene, mode, runs):
     def frame():
         vis = lm.visibility(scene)
         return lm.resolve(vis, lm.shade(scene, vis, mode))
-    first = median_time(frame, 1)   # builds the acceleration structure, compiles
-    return median_time(frame, runs), first
+    first = median_time(frame, 1)   # compiles (or loads from the kernel cache)
+    return frame, first
 
 
 def shadecmp_reshade(scene, mode, runs):
@@ -76,17 +136,18 @@ def shadecmp_reshade(scene, mode, runs):
     return median_time(lambda: lm.resolve(vis, lm.shade(scene, vis, mode)), runs)
 
 
-def mesa_frames(scene, modes, runs):
-    """Median llvmpipe frame per mode: clear, lights, draw from VBOs, glReadPixels."""
+def mesa_frames(scene, modes, runs, ours: dict | None = None):
+    """Median llvmpipe frame per mode (clear, lights, draw from VBOs, glReadPixels), each
+    run interleaved with a call of ``ours[mode]`` when given (whose median comes back too)."""
     import gl_oracle
     ok, why = gl_oracle.gl_available()
     if not ok:
-        return None, why
+        return None, why, {}
     from OpenGL import GL
 
     cam = scene.camera
     W, H, view = cam.width, cam.height, cam.view
-    out = {}
+    out, mine = {}, {}
     with gl_oracle._framebuffer(W, H, scene.options.clamp):
         buffers = []
         for obj in scene.objects:                 # vertex buffers, uploaded once
@@ -136,22 +197,28 @@ def mesa_frames(scene, modes, runs):
 
         for mode in modes:
             first = median_time(lambda: frame(mode), 1)
-            out[mode] = (median_time(lambda: frame(mode), runs), first)
+            g, s = [], []
+            for _ in range(runs):
+                t0 = time.perf_counter()
+                frame(mode)
+                g.append(time.perf_counter() - t0)
+                if ours and mode in ours:
+                    s.append(timed(ours[mode])[0])
+            out[mode] = (statistics.median(g), first)
+            if s:
+                mine[mode] = statistics.median(s)
         for _, vbo, _ in buffers:
             GL.glDeleteBuffers(3, vbo)
-    return out, gl_oracle.gl_info()
+    return out, gl_oracle.gl_info(), mine
 
 
-# ---- 2. and 3. The lighting kernel ---------------------------------------------------------
+# ---- 4. and 5. The lighting kernel ---------------------------------------------------------
 
 def lit_points(n_lights, size=1024, seed=0):
     """A scene with ``n_lights`` positional lights and ``size²`` points on a unit sphere
     facing the eye, with their normals (float64 numpy)."""
     rng = np.random.default_rng(seed)
-    lights = [{"position": [float(np.cos(a)) * 3, float(np.sin(a)) * 3, 2.0, 1.0], "diffuse": [0.3, 0.3, 0.3],
-               "specular": [0.4, 0.4, 0.4], "ambient": [0.02, 0.02, 0.02], "attenuation": [1.0, 0.05, 0.01]}
-              for a in np.linspace(0, 2 * np.pi, n_lights, endpoint=False)]
-    scene = lm.load_scene({"lights": lights, "light_model": {"local_viewer": True},
+    scene = lm.load_scene({"lights": eight_lights(n_lights), "light_model": {"local_viewer": True},
                            "objects": [{"shape": "sphere", "material": {"specular": [0.8, 0.8, 0.8],
                                                                          "shininess": 40.0}}]})
     u = rng.uniform(-0.9, 0.9, (size * size, 2))
@@ -187,6 +254,22 @@ def numpy_phong_f32(V, n, scene):
     return np.clip(c, 0, 1)
 
 
+def covered_points(scene):
+    """Eye-space points and unit normals (float64 numpy) of a frame's covered samples, as
+    Phong shading interpolates them."""
+    vis = lm.visibility(scene)
+    geo = vis.geometry
+    valid = np.asarray(vis.valid, bool)
+    prim = np.asarray(vis.prim, np.int64)[valid]
+    b1 = np.asarray(vis.b1, np.float64)[valid][:, None]
+    b2 = np.asarray(vis.b2, np.float64)[valid][:, None]
+    f = geo.faces[prim]
+    w = (1.0 - b1 - b2, b1, b2)
+    V = sum(wk * geo.positions[f[:, k]] for k, wk in enumerate(w))
+    n = sum(wk * geo.normals[f[:, k]] for k, wk in enumerate(w))
+    return V, n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
 def kernel(scene, V, n, precision):
     T = precision_types(precision)
     setup = LightingSetup(scene, T)
@@ -219,7 +302,7 @@ def flops_per_lane(run):
     return ops, int(width.group(1)) if width else 1
 
 
-# ---- 4. and 5. End to end, memory ---------------------------------------------------------
+# ---- 6. and 7. End to end, memory ---------------------------------------------------------
 
 def report_times():
     with tempfile.TemporaryDirectory() as tmp:
@@ -237,7 +320,7 @@ RSS_SCRIPT = """
 import resource, localmodel as lm
 s = lm.load_scene("seed-example-1")
 doc = s.document
-doc["camera"]["width"] = doc["camera"]["height"] = 512
+doc["camera"]["width"] = doc["camera"]["height"] = 1024
 s = s.edited(doc)
 for mode in lm.MODES:
     lm.render(s, mode)
@@ -250,29 +333,70 @@ def peak_rss_gib():
     return int(r.stdout.split()[-1]) / 2 ** 20
 
 
+def ms(x):
+    return f"{x * 1e3:7.1f} ms"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer runs, skip the report and the memory test")
     args = ap.parse_args()
     runs = 5 if args.quick else 15
-    print(f"# shadecmp {lm.__version__}, {os.cpu_count()} cores; medians of {runs} runs\n")
+    print(f"# shadecmp {lm.__version__}, {os.cpu_count()} cores; medians of {runs} runs, interleaved\n")
 
+    # ---- 1. Visibility ----
+    print("## 1. Visibility: rasterization (GL's rules) vs ray casting (median wall / process CPU)")
+    for label, scene in (("seed-example-2, 500², 319,300 triangles", lm.load_scene("seed-example-2")),
+                         ("64x64 sphere filling 1024²", filling_sphere())):
+        t = visibility_pair(scene, runs)
+        (rw, rc), (cw, cc) = t["raster"], t["raycast"]
+        print(f"   {label}: raster {ms(rw)} / {ms(rc)} CPU, raycast {ms(cw)} / {ms(cc)} CPU -> "
+              f"raster is {cw / rw:4.1f}x faster (CPU {cc / rc:4.1f}x; target >= 3)")
+
+    # ---- 2. Growth with triangles ----
+    print("\n## 2. Visibility time against triangles (sphere at 500², median wall)")
+    print(f"   {'tessellation':>12} {'triangles':>10} {'raster':>10} {'raycast':>10}  raycast/raster")
+    for k in (4, 8, 16, 32, 64, 128, 256, 400):
+        scene = sphere_at(k)
+        t = visibility_pair(scene, max(3, runs // 3))
+        tris = sum(len(o.mesh.faces) for o in scene.objects)
+        print(f"   {f'{k}x{k}':>12} {tris:10d} {ms(t['raster'][0])} {ms(t['raycast'][0])}  {t['raycast'][0] / t['raster'][0]:5.1f}x")
+
+    # ---- 3. Frames against Mesa ----
     scene = two_light_scene()
     tris = sum(len(o.mesh.faces) for o in scene.objects)
-    print(f"## 1. Frame: seed-example-2 + a second light, {scene.camera.width}x{scene.camera.height}, {tris} triangles")
-    mesa, info = mesa_frames(scene, ("gouraud", "flat"), runs)
+    print(f"\n## 3. Frame: seed-example-2 + a second light, {scene.camera.width}x{scene.camera.height}, {tris} triangles")
+    frames, firsts = {}, {}
+    for mode in ("gouraud", "flat", "phong"):
+        frames[mode], firsts[mode] = shadecmp_frame(scene, mode, runs)
+    mesa, info, ours = mesa_frames(scene, ("gouraud", "flat"), runs, ours=frames)
     print(f"   Mesa: {info}")
     for mode in ("gouraud", "flat", "phong"):
-        ours, first = shadecmp_frame(scene, mode, runs)
+        frame_t = ours.get(mode) or side_by_side({mode: frames[mode]}, runs)[mode][0]
         reshade = shadecmp_reshade(scene, mode, runs)
-        line = f"   {mode:8s} shadecmp frame {ours * 1e3:7.1f} ms (first {first:5.2f} s), re-shade {reshade * 1e3:6.1f} ms"
+        line = (f"   {mode:8s} shadecmp frame {ms(frame_t)} (first {firsts[mode]:5.2f} s), "
+                f"re-shade {ms(reshade)}")
         if mesa and mode in mesa:
             g, g_first = mesa[mode]
-            line += (f" | llvmpipe frame {g * 1e3:7.1f} ms (first {g_first:5.2f} s) | frame ratio shadecmp/Mesa "
-                     f"{ours / g:5.2f} (target <= 0.5), Mesa/re-shade {g / reshade:5.1f}x (target >= 20)")
+            line += (f" | llvmpipe frame {ms(g)} (first {g_first:5.2f} s) | frame ratio shadecmp/Mesa "
+                     f"{frame_t / g:5.2f} (target <= 0.15), Mesa/re-shade {g / reshade:5.1f}x")
         print(line)
 
-    print("\n## 2./3. Lighting kernel, 1024² points")
+    # ---- 4. Per-pixel Phong frame against numpy's lighting ----
+    print("\n## 4. Per-pixel Phong, 64x64 sphere filling 1024², 8 lights, float32")
+    sc = filling_sphere()
+    V, n = covered_points(sc)
+
+    def phong_frame():
+        vis = lm.visibility(sc)
+        return lm.resolve(vis, lm.shade(sc, vis, "phong"))
+    t = side_by_side({"frame": phong_frame}, runs)["frame"]
+    t_np = median_time(lambda: numpy_phong_f32(V, n, sc), max(3, runs // 5))
+    print(f"   shadecmp whole frame {ms(t[0])} (CPU {ms(t[1])}) for {len(V)} covered pixels | numpy float32 "
+          f"lighting alone {ms(t_np)} ({len(V) * 8 / t_np:.3g} evaluations/s) -> {t_np / t[0]:.0f}x (target >= 50)")
+
+    # ---- 5. The lighting kernel ----
+    print("\n## 5. Lighting kernel, 1024² points")
     for n_lights in (1, 8):
         sc, V, n = lit_points(n_lights)
         for precision in ("float32", "float64"):
@@ -288,17 +412,14 @@ def main():
                 peak_flops = (os.cpu_count() or 1) * 2.6e9 * width * 2 * 2
                 peak_evals = peak_flops / (ops / n_lights)
                 line += f"; peak estimate {peak_evals:.3g}/s -> {evals / peak_evals:.0%} of it"
+                if n_lights == 8:
+                    line += " (target >= 1e9/s)"
             print(line)
-        if n_lights == 8:
-            t_np = median_time(lambda: numpy_phong_f32(V, n, sc), max(3, runs // 5))
-            t_ours = median_time(kernel(sc, V, n, "float32"), runs)
-            print(f"   numpy float32, 8 lights: {t_np * 1e3:7.1f} ms ({V.shape[0] * 8 / t_np:.3g} evaluations/s) -> "
-                  f"shadecmp is {t_np / t_ours:.0f}x faster (target >= 100)")
 
     if not args.quick:
         cold, warm = report_times()
-        print(f"\n## 4. shadecmp report seed-example-2: cold {cold:.1f} s (target < 60), warm {warm:.1f} s (target < 10)")
-        print(f"\n## 5. Peak RSS, seed-example-1 at 512², three modes: {peak_rss_gib():.2f} GiB (target < 2)")
+        print(f"\n## 6. shadecmp report seed-example-2: cold {cold:.1f} s (target < 60), warm {warm:.1f} s (target < 10)")
+        print(f"\n## 7. Peak RSS, seed-example-1 at 1024², three modes: {peak_rss_gib():.2f} GiB (target < 2)")
 
 
 if __name__ == "__main__":

@@ -31,32 +31,40 @@ pipeline, per frame, with the rule each step implements:
   round to nearest even, after moving the sample grid to integers: ``X = rint((x_w − ½)·2^b)``.
 - Facing (§2.14.1, eq. 2.6): the sign of the snapped signed area; counter-clockwise in
   window coordinates (y up) is front. A zero snapped area draws nothing.
-- Coverage (§3.5.1): three integer edge functions (evaluated exactly, in float64) of the
-  triangle in clockwise order; a sample is inside when all three are positive, and on an
-  edge only for edges that llvmpipe's "top-left" convention takes in its y-down frame
-  (``bottom_edge_rule`` 0 on an FBO): edges with dy < 0, or horizontal edges with dx > 0.
-  A sample on an edge shared by two triangles belongs to exactly one of them.
+- Coverage (§3.5.1): three integer edge functions of the triangle taken clockwise (in
+  y-up window coordinates), evaluated exactly (int32 relative to the box for triangles
+  whose bounding box holds at most 2×2 samples, else float64 integers); a sample is inside
+  when all three are positive, and a sample exactly on an edge only for left edges and
+  bottom edges: llvmpipe's top-left convention in its y-down frame (``bottom_edge_rule``
+  0 on an FBO), i.e. edge i→j is taken when y_i < y_j, or y_i = y_j and x_i > x_j. A
+  sample on an edge shared by two triangles belongs to exactly one of them.
 - Samples: pixel centres ``(i + ½, j + ½)``; with ``samples = k`` the k×k grid
   ``(i + (a + ½)/k, j + (b + ½)/k)`` (the same positions as ray casting), the snapped
   vertices scaled by 2k so that the edge functions stay exact integers.
-- Depth (§3.5.1, eq. 3.10): window z is linear in window coordinates, interpolated with
-  llvmpipe's plane (``a₀ + x·∂z/∂x + y·∂z/∂y``, float32, in its order) and quantised as a
-  ``GL_DEPTH_COMPONENT32`` buffer stores it (``trunc(z·2³¹)``); the depth test is LESS
-  against a buffer cleared to 1, so the nearest fragment wins and, at equal depth, the
-  first drawn (the lower triangle index: objects in order, faces in order). Resolved
-  without atomics: a 64-bit key (depth << 32 | triangle) per covered sample is scattered,
-  and every sample whose stored key is larger than one of its candidates' is scattered
-  again until none is (:func:`_depth_test`).
+- Depth (§3.5.1, eq. 3.10, §4.1.5): window z is linear in window coordinates,
+  interpolated with llvmpipe's plane (``a₀ + x·∂z/∂x + y·∂z/∂y``, float32, in its order),
+  clamped to [0, 1] and quantised as a ``GL_DEPTH_COMPONENT32`` buffer stores it
+  (``trunc(z·2³¹)``); the test is LESS against a buffer cleared to 1, so the nearest
+  fragment wins and, at equal stored depth, the first drawn: the lower triangle index
+  (objects in order, faces in order), through a 64-bit key depth << 32 | triangle whose
+  minimum per sample is kept (:func:`_depth_write`).
 - Barycentrics (§3.5.1, eq. 3.9, perspective-correct): from the triangle's clip-space
   x, y, w (homogeneous 2D: b_i ∝ (v_j × v_k)·(x_ndc, y_ndc, 1)), valid inside clipped
   pieces too; eye depth −z_eye = Σ b_i w_i.
 
-**Data parallel formulation.** One kernel per vertex; one per triangle (setup, bounding
-box of candidate samples, their count); an exclusive prefix sum of the counts; one thread
-per (triangle, candidate sample) pair, its triangle found by a prefix maximum over the
-segment heads; the depth test on packed keys; one resolve kernel per sample. Work is
-triangles + candidate samples, so 0.3-pixel triangles and screen-filling ones are both
-cheap (a triangle's candidates are its bounding box's samples).
+**Data-parallel formulation.** One kernel per vertex. One per triangle: setup, the
+bounding box of candidate samples (llvmpipe's, its low end rounded up: a sample left of or
+below every vertex is outside), and, for a box of at most 2×2 samples (most triangles of
+a finely tessellated mesh), the depth test of those samples right there. For the other
+triangles, one lane per (triangle, row of its box): an exclusive prefix sum of the row
+counts, the lane's triangle found by a binary search or a prefix maximum over the segment
+heads, and the row's covered columns solved exactly from the three edge functions; then a
+loop over those columns does the depth test. The depth test needs no atomic per fragment:
+each reads the key stored at its sample, from the memory the kernel writes, and only a
+fragment in front of it writes, with an atomic minimum (exact whatever the order). One
+compaction of the covered samples and one resolve kernel over them (barycentrics, object,
+facing). Work is triangles + covered samples, so 0.3-pixel triangles and screen-filling
+ones are both cheap.
 
 References: OpenGL 2.1 specification (Segal & Akeley, 2006), sections 2.11-2.12, 2.14.1 and
 3.5; Mesa 22.3 ``src/gallium/drivers/llvmpipe/lp_setup_tri.c`` (snapping, edge functions,
@@ -227,7 +235,8 @@ def clip_triangles(clip: np.ndarray, window: np.ndarray, outcodes: np.ndarray, w
                                  np.where(going_out, -dpp / denom, -dpp / denom)).astype(f32)
                 out_v = np.where(from_cur[:, None], cur, prev)
                 in_v = np.where(from_cur[:, None], prev, cur)
-                new = (out_v + t[:, None] * (in_v - out_v)).astype(f32)   # LINTERP(t, out, in)
+                with np.errstate(invalid="ignore", over="ignore"):     # lanes that do not cross
+                    new = (out_v + t[:, None] * (in_v - out_v)).astype(f32)   # LINTERP(t, out, in)
                 Po[r[cross], no[cross]] = new[cross]
                 no += cross
         dead = bad.any(axis=1)
@@ -255,7 +264,7 @@ def clip_triangles(clip: np.ndarray, window: np.ndarray, outcodes: np.ndarray, w
     return tris[order].astype(f32), parent[order]
 
 
-# ---- Triangle setup (Dr.Jit, shared by the setup and the candidate kernels) ---------------
+# ---- Triangle setup (Dr.Jit, shared by the triangle and the row kernels) -------------------
 
 @dataclass
 class _Grid:
@@ -655,11 +664,25 @@ class RasterStats:
 def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS) -> dict:
     """Rasterize an :class:`~localmodel.visibility.EyeGeometry` as GL does (module docstring).
 
-    Returns a dict of Dr.Jit arrays, one entry per sample (VisibilityBuffer order):
-    ``valid`` (Bool), ``prim`` (UInt32), ``b1``, ``b2`` (Float, perspective-correct
-    barycentrics of corners 1 and 2), ``depth`` (Float, −z_eye), ``object`` (UInt32),
-    ``front`` (Bool, GL's facing of the triangle), 0/False where nothing is covered; and
-    ``stats`` (:class:`RasterStats`).
+    Parameters
+    ----------
+    geo : EyeGeometry
+        Its object-space positions and Mesa-rounded MVP matrices are what is drawn.
+    camera : Camera
+        Viewport ``width`` × ``height`` (``glViewport(0, 0, W, H)``, depth range [0, 1]).
+    samples : int
+        k: k×k samples per pixel (1: pixel centres, as GL without multisampling).
+    subpixel_bits : int
+        ``GL_SUBPIXEL_BITS``: window x/y are snapped to 2^-bits pixel.
+
+    Returns
+    -------
+    dict with ``covered`` (the covered samples, compacted, in sample order: ``index``
+    (UInt32, VisibilityBuffer sample order), ``prim`` (UInt32), ``b1``, ``b2`` (Float,
+    perspective-correct barycentrics of corners 1 and 2), ``depth`` (Float, −z_eye),
+    ``object`` (UInt32), ``front`` (Bool, GL's facing)), ``samples`` (the number of
+    samples), ``per_sample`` (a function making the same fields for every sample, 0/False
+    where nothing is covered, plus ``valid``) and ``stats`` (:class:`RasterStats`).
     """
     W, H, k = camera.width, camera.height, samples
     grid = _Grid(W, H, k, subpixel_bits)
@@ -737,7 +760,7 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
                 sets.append(_row_lanes(fan_source, fowner, frow, grid))
                 owners.append((fowner, fan_prim))
 
-    # ---- Depth test (the small triangles' first pass is done) ----
+    # ---- Depth test of the rows (the small triangles were tested in their setup kernel) ----
     first = _depth_test(depth, sets, grid)
     target = depth[0]
 
