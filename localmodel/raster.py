@@ -162,7 +162,9 @@ def _vertex_stage(inputs: dict, width: int, height: int):
     xw = dr.fma(cx * oow, sx, sx)
     yw = dr.fma(cy * oow, sy, sy)
     zw = dr.fma(cz * oow, 0.5, 0.5)
-    return dict(cx=cx, cy=cy, cz=cz, cw=cw, xw=xw, yw=yw, zw=zw, mask=mask)
+    # clip x and y packed in one 64-bit word: one gather for both where a sample is resolved
+    cxy = jit.UInt64(dr.reinterpret_array(UInt32, cx)) | (jit.UInt64(dr.reinterpret_array(UInt32, cy)) << 32)
+    return dict(cxy=cxy, cz=cz, cw=cw, xw=xw, yw=yw, zw=zw, mask=mask)
 
 
 # ---- Clipping (numpy float32, gallium draw_pipe_clip.c) ------------------------------------
@@ -413,39 +415,51 @@ def _key(zf, prim64):
     return (jit.UInt64(jit.UInt32(zf * float(2 ** 31))) << 32) | prim64
 
 
-def _depth_write(depth, key, sample, passes):
+def _depth_write(depth, key, sample, passes, atomic: bool = True):
     """GL's depth test and write of one fragment: where it ``passes`` (covered, z < 1) and
-    its ``key`` is lower than the stored key read back, write the key with an atomic
-    minimum. The read is of the same memory the kernel writes (``depth`` is one buffer as
-    two Dr.Jit arrays), so a fragment behind one drawn earlier in the pass costs no atomic.
-    Every fragment thus either saw a stored key no higher than its own or wrote its own
-    with a minimum, and the stored key only decreases: after one pass the buffer holds,
-    per sample, the minimum key over its fragments, whatever the order the lanes ran in.
-    Returns the writes."""
+    its ``key`` is lower than the stored key read back, write the key, with an atomic
+    minimum (``atomic``) or a plain store. The read is of the same memory the kernel writes
+    (``depth`` is one buffer as two Dr.Jit arrays), so a fragment behind one drawn earlier
+    costs no write. With atomic writes, every fragment either saw a stored key no higher
+    than its own or wrote its own with a minimum, and the stored key only decreases: after
+    one pass the buffer holds, per sample, the minimum key over its fragments, whatever the
+    order the lanes ran in. A plain store can lose a lower key to a concurrent higher one
+    (two lanes of a SIMD packet, or two threads, on one sample): a pass of plain stores
+    needs an atomic pass over the same fragments after it. Returns the writes."""
     read, write = depth
     lower = passes & (key < dr.gather(jit.UInt64, read, sample, passes))
-    dr.scatter_reduce(dr.ReduceOp.Min, write, key, sample, lower, mode=dr.ReduceMode.Direct)
+    if atomic:
+        dr.scatter_reduce(dr.ReduceOp.Min, write, key, sample, lower, mode=dr.ReduceMode.Direct)
+    else:
+        dr.scatter(write, key, sample, lower)
     return lower
 
 
 def _inline_depth(st, small, prim, grid: _Grid, depth):
-    """The depth test of the small triangles in their setup kernel: a loop over the up to
-    four samples of the bounding box (a loop, so that its one scatter is one side effect of
-    one kernel), each tested against the three edge functions (exact integers; positive =
-    inside, the fill rule is in the constants), then :func:`_depth_write`. Returns the
-    fragments per triangle (UInt32)."""
+    """The first depth-test pass of the small triangles, in their setup kernel: a loop over
+    the up to four samples of the bounding box (a loop, so that its one scatter is one side
+    effect of one kernel), each tested against the three edge functions (exact integers;
+    positive = inside, the fill rule is in the constants), then :func:`_depth_write` with a
+    plain store (an atomic per fragment costs here what two threads writing the same cache
+    lines cost: several times the whole kernel).
+
+    Returns the per-triangle record the second pass reads (:func:`_inline_exact`):
+    ``bits`` (UInt32: bit u for the covered sample u of the box, bit 4 a box two samples
+    wide, bits 5-7 the box's sample count), ``corner`` (x0 | y0 << 16) and the depth plane.
+    """
     a0, dzdx, dzdy = st["zplane"]
     prim64 = jit.UInt64(prim)
     nx, ny = jit.UInt32(st["nx"]), jit.UInt32(st["ny"])
     x0, y0 = jit.UInt32(dr.maximum(st["x0"], 0)), jit.UInt32(dr.maximum(st["y0"], 0))
     wide = nx == 2
     n = dr.select(small, nx * ny, 0)
-    edges = _local_edges(st, x0, y0, grid) if grid.k == 1 else None
 
-    def cond(u, covered):
+    def cond(u, bits):
         return u < n
 
-    def body(u, covered):
+    edges = _local_edges(st, x0, y0, grid) if grid.k == 1 else None
+
+    def body(u, bits):
         dx, dy = dr.select(wide, u & 1, 0), dr.select(wide, u >> 1, u)
         c, g = x0 + dx, y0 + dy
         inside = jit.Bool(True)
@@ -459,11 +473,45 @@ def _inline_depth(st, small, prim, grid: _Grid, depth):
                 inside &= (cc + dcdy * Sy - dcdx * Sx) > 0.0
         zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
         inside &= zf < 1.0
-        _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), inside)
-        return u + 1, covered + jit.UInt32(inside)
+        _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), inside, atomic=False)
+        return u + 1, bits | (jit.UInt32(inside) << u)
 
     zero = dr.zeros(jit.UInt32, dr.width(small))
+    bits = dr.while_loop((zero, zero), cond, body)[1]
+    bits = bits | (jit.UInt32(wide) << 4) | (n << 5)
+    return dict(bits=bits, corner=x0 | (y0 << 16), a0=a0, dzdx=dzdx, dzdy=dzdy, prim=jit.UInt32(prim))
+
+
+def _inline_exact(rec: dict, grid: _Grid, depth):
+    """The second depth-test pass of the small triangles, from their records: each covered
+    sample's key again, written with an atomic minimum where still lower than the stored
+    one (only a key a race of the first pass lost). Returns the writes per triangle."""
+    bits = rec["bits"]
+    n = bits >> 5
+    wide = (bits & 16) != 0
+    x0, y0 = rec["corner"] & 0xFFFF, rec["corner"] >> 16
+    prim64 = jit.UInt64(rec["prim"])
+    a0, dzdx, dzdy = rec["a0"], rec["dzdx"], rec["dzdy"]
+
+    def cond(u, fixed):
+        return u < n
+
+    def body(u, fixed):
+        c = x0 + dr.select(wide, u & 1, 0)
+        g = y0 + dr.select(wide, u >> 1, u)
+        zf = dr.clip(dr.fma(dzdy, grid.sample_pixel(g), dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)
+        hit = ((bits >> u) & 1) != 0
+        lower = _depth_write(depth, _key(zf, prim64), _sample_index(c, g, grid), hit)
+        return u + 1, fixed + jit.UInt32(lower)
+
+    zero = dr.zeros(jit.UInt32, dr.width(bits))
     return dr.while_loop((zero, zero), cond, body)[1]
+
+
+def _fragments(bits):
+    """Fragments per small triangle, from its record's coverage bits."""
+    b = bits & 15
+    return (b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1) + ((b >> 3) & 1)
 
 
 # ---- Rows of candidate samples and the depth test -------------------------------------------
@@ -595,14 +643,16 @@ def _depth_buffer(size: int):
     return jit.UInt64(buf), jit.UInt64(buf)
 
 
-def _depth_test(depth, sets, grid: _Grid):
-    """GL's depth test over the lanes' rows (the small triangles' samples are tested in
-    their setup kernel): LESS, and at equal depth the first drawn (the lower triangle
-    index) wins, exactly, in one pass (:func:`_depth_write`). Returns, per set, the lanes'
+def _depth_test(depth, sets, grid: _Grid, small: dict):
+    """GL's depth test, exactly: LESS, and at equal depth the first drawn (the lower
+    triangle index) wins. The lanes' rows are tested in one pass of atomic writes
+    (:func:`_row_depth`); the small triangles, whose first pass (plain stores) ran in their
+    setup kernel (:func:`_inline_depth`), get their atomic pass from their records
+    (:func:`_inline_exact`), after every first-pass write. Returns, per set, the lanes'
     fragment counts."""
     dr.eval(sets)                                       # set the lanes up once
     covered = [_row_depth(lanes, grid, depth)[0] for lanes in sets]
-    dr.eval(covered)
+    dr.eval(covered, _inline_exact(small, grid, depth))
     return covered
 
 
@@ -712,12 +762,13 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
     (x, y, z), _ = main_source(t)
     st = _setup(x, y, z, grid)
     small = _small(st) & ~clip & ~culled
-    small_covered = _inline_depth(st, small, t, grid, depth)  # the small triangles, tested here
+    records = _inline_depth(st, small, t, grid, depth)  # the small triangles' first pass
     rows = dr.select(clip | culled | small, 0, _counts(st))
-    front = st["front"]
+    # per triangle, the object (bits 0-30) and GL's facing (bit 31): one gather in the resolve
+    info = inputs["face_object"] | dr.select(st["front"], jit.UInt32(1 << 31), 0)
     drawn = small | (rows > 0)
     packed = jit.UInt64(rows) | (jit.UInt64(clip) << 32)
-    dr.eval(packed, front, clip, rows, small_covered, drawn)  # one kernel, with the small ones' tests
+    dr.eval(packed, info, clip, rows, records, drawn)  # one kernel, with the small ones' first pass
     # one prefix sum: the lanes' offsets (low 32 bits) and the clipped count (high)
     packed_offset = dr.prefix_sum(packed)
     dr.eval(packed_offset)
@@ -736,7 +787,8 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
     if n_clip:
         idx = np.flatnonzero(np.asarray(clip))
         fidx = np.asarray(geo.faces[idx])
-        cc = np.stack([np.asarray(vt[a]) for a in ("cx", "cy", "cz", "cw")], -1)[fidx]
+        cxy = np.asarray(vt["cxy"]).view(np.float32).reshape(-1, 2)   # (x, y) per vertex
+        cc = np.concatenate([cxy, np.stack([np.asarray(vt[a]) for a in ("cz", "cw")], -1)], -1)[fidx]
         ww = np.stack([np.asarray(vt[a]) for a in ("xw", "yw", "zw")], -1)[fidx]
         oc = np.asarray(vt["mask"])[fidx]
         tri, parent = clip_triangles(cc, ww, oc, W, H)
@@ -752,33 +804,35 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
             fst = _setup(fx, fy, fz, grid)
             fcount = _counts(fst)
             # facing of a clipped triangle: that of its pieces (they share its plane)
-            dr.scatter(front, fst["front"], fan_prim, fst["ok"])
+            fan_info = dr.gather(jit.UInt32, inputs["face_object"], fan_prim) | dr.select(fst["front"], jit.UInt32(1 << 31), 0)
+            dr.scatter(info, fan_info, fan_prim, fst["ok"])
             dr.scatter(drawn, True, fan_prim, fcount > 0)
-            dr.eval(fcount, front, drawn)
+            dr.eval(fcount, info, drawn)
             fowner, frow, flanes = _lane_set(fcount)
             if flanes:
                 sets.append(_row_lanes(fan_source, fowner, frow, grid))
                 owners.append((fowner, fan_prim))
 
-    # ---- Depth test of the rows (the small triangles were tested in their setup kernel) ----
-    first = _depth_test(depth, sets, grid)
+    # ---- Depth test: the rows; the small triangles' second pass ----
+    first = _depth_test(depth, sets, grid, records)
     target = depth[0]
 
     # ---- Resolve: the covered samples, compacted, and their triangle's barycentrics ----
     index = dr.compress(target != jit.UInt64(_EMPTY))   # the covered samples, in sample order
-    cov = _resolve(index, target, vt, inputs, front, grid)
+    cov = _resolve(index, target, vt, inputs, info, grid)
     out = dict(covered=cov, samples=S, per_sample=lambda: _full_size(target, cov, S))
     stats = RasterStats(triangles_submitted=T, triangles_clipped=n_clip,
                         _sets=[(ow, fp, cv) for (ow, fp), cv in zip(owners, first)],
-                        _small=small_covered, _drawn=drawn, _depth=depth)
+                        _small=_fragments(records["bits"]), _drawn=drawn, _depth=depth)
     out["stats"] = stats
     return out
 
 
-def _resolve(index, target, vt, inputs, front, grid: _Grid) -> dict:
+def _resolve(index, target, vt, inputs, info, grid: _Grid) -> dict:
     """Per covered sample (``index``, VisibilityBuffer order): its triangle, the
     perspective-correct barycentrics (GL 2.1 eq. 3.9 in homogeneous form), −z_eye, object
-    and facing. Evaluated arrays, one entry per covered sample."""
+    and facing (``info``: object | front << 31 per triangle). Evaluated arrays, one entry
+    per covered sample."""
     if dr.width(index) == 0:
         return dict(index=index, prim=jit.UInt32(), b1=jit.Float(), b2=jit.Float(), depth=jit.Float(),
                     object=jit.UInt32(), front=jit.Bool())
@@ -796,7 +850,9 @@ def _resolve(index, target, vt, inputs, front, grid: _Grid) -> dict:
     v = []
     for fk in inputs["faces"]:
         fi = dr.gather(jit.UInt32, fk, prim)
-        v.append([dr.gather(jit.Float, vt[a], fi) for a in ("cx", "cy", "cw")])
+        xy = dr.gather(jit.UInt64, vt["cxy"], fi)
+        v.append([dr.reinterpret_array(jit.Float, jit.UInt32(xy & jit.UInt64(0xFFFFFFFF))),
+                  dr.reinterpret_array(jit.Float, jit.UInt32(xy >> 32)), dr.gather(jit.Float, vt["cw"], fi)])
     e = []
     for i in range(3):
         a, b = v[(i + 1) % 3], v[(i + 2) % 3]
@@ -804,8 +860,9 @@ def _resolve(index, target, vt, inputs, front, grid: _Grid) -> dict:
         e.append((a[1] * b[2] - a[2] * b[1]) * xs + (a[2] * b[0] - a[0] * b[2]) * ys + (a[0] * b[1] - a[1] * b[0]))
     inv = 1.0 / (e[0] + e[1] + e[2])
     b1, b2 = e[1] * inv, e[2] * inv
+    tri = dr.gather(jit.UInt32, info, prim)
     out = dict(index=index, prim=prim, b1=b1, b2=b2, depth=(1.0 - b1 - b2) * v[0][2] + b1 * v[1][2] + b2 * v[2][2],
-               object=dr.gather(jit.UInt32, inputs["face_object"], prim), front=dr.gather(jit.Bool, front, prim))
+               object=tri & 0x7FFFFFFF, front=(tri >> 31) != 0)
     dr.eval(out)
     return out
 
