@@ -48,7 +48,6 @@ from localmodel._platform import dr
 from localmodel.lighting import LightingSetup, light, precision_types
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "tests"))   # the GL oracle lives with the tests
 
 
 def timed(fn):
@@ -137,79 +136,29 @@ def shadecmp_reshade(scene, mode, runs):
 
 
 def mesa_frames(scene, modes, runs, ours: dict | None = None):
-    """Median llvmpipe frame per mode (clear, lights, draw from VBOs, glReadPixels), each
-    run interleaved with a call of ``ours[mode]`` when given (whose median comes back too)."""
-    import gl_oracle
-    ok, why = gl_oracle.gl_available()
+    """Median llvmpipe frame per mode (clear, camera and lights from the scene file through
+    GL/GLU, draw from vertex buffers uploaded once, glReadPixels, glFinish:
+    :func:`compare.opengl.timing.frames_of`), each run interleaved with a call of
+    ``ours[mode]`` when given (whose median comes back too)."""
+    from compare import opengl
+    from compare.opengl.timing import frames_of
+
+    ok, why = opengl.available()
     if not ok:
         return None, why, {}
-    from OpenGL import GL
-
-    cam = scene.camera
-    W, H, view = cam.width, cam.height, cam.view
     out, mine = {}, {}
-    with gl_oracle._framebuffer(W, H, scene.options.clamp):
-        buffers = []
-        for obj in scene.objects:                 # vertex buffers, uploaded once
-            vbo = GL.glGenBuffers(3)
-            m = obj.mesh
-            for b, arr, target in ((vbo[0], m.positions, GL.GL_ARRAY_BUFFER), (vbo[1], m.normals, GL.GL_ARRAY_BUFFER),
-                                   (vbo[2], m.faces, GL.GL_ELEMENT_ARRAY_BUFFER)):
-                data = np.ascontiguousarray(arr, dtype=np.uint32 if target == GL.GL_ELEMENT_ARRAY_BUFFER else np.float32)
-                GL.glBindBuffer(target, b)
-                GL.glBufferData(target, data.nbytes, data, GL.GL_STATIC_DRAW)
-            buffers.append((obj, vbo, m.faces.size))
-
-        def frame(mode):
-            GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
-            GL.glMatrixMode(GL.GL_PROJECTION)
-            GL.glLoadMatrixd(np.ascontiguousarray(cam.projection.T))
-            GL.glShadeModel(GL.GL_FLAT if mode == "flat" else GL.GL_SMOOTH)
-            GL.glLightModelfv(GL.GL_LIGHT_MODEL_AMBIENT, gl_oracle._f4(scene.light_model.ambient))
-            GL.glLightModeli(GL.GL_LIGHT_MODEL_LOCAL_VIEWER, int(scene.light_model.local_viewer))
-            GL.glMatrixMode(GL.GL_MODELVIEW)
-            for i, li in enumerate(scene.lights):
-                L = GL.GL_LIGHT0 + i
-                GL.glEnable(L)
-                GL.glLoadMatrixd(np.ascontiguousarray(li.modelview(view).T))
-                GL.glLightfv(L, GL.GL_POSITION, gl_oracle._f4(li.position))
-                for pname, v in ((GL.GL_AMBIENT, li.ambient), (GL.GL_DIFFUSE, li.diffuse), (GL.GL_SPECULAR, li.specular)):
-                    GL.glLightfv(L, pname, gl_oracle._f4(v))
-            GL.glEnableClientState(GL.GL_VERTEX_ARRAY)
-            GL.glEnableClientState(GL.GL_NORMAL_ARRAY)
-            for obj, vbo, count in buffers:
-                GL.glLoadMatrixd(np.ascontiguousarray(obj.modelview(view).T))
-                if obj.lit:
-                    GL.glEnable(GL.GL_LIGHTING)
-                    gl_oracle._set_material(GL.GL_FRONT_AND_BACK, obj.material)
-                else:
-                    GL.glDisable(GL.GL_LIGHTING)
-                    GL.glColor4f(*gl_oracle._f4(obj.color))
-                GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo[0])
-                GL.glVertexPointer(3, GL.GL_FLOAT, 0, None)
-                GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo[1])
-                GL.glNormalPointer(GL.GL_FLOAT, 0, None)
-                GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, vbo[2])
-                GL.glDrawElements(GL.GL_TRIANGLES, count, GL.GL_UNSIGNED_INT, None)
-            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
-            GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, 0)
-            return gl_oracle._read_rgba(W, H)
-
-        for mode in modes:
-            first = median_time(lambda: frame(mode), 1)
+    for mode in modes:
+        with frames_of(scene, mode, readback=True) as frame:
+            first = frame()
             g, s = [], []
             for _ in range(runs):
-                t0 = time.perf_counter()
-                frame(mode)
-                g.append(time.perf_counter() - t0)
+                g.append(frame())
                 if ours and mode in ours:
                     s.append(timed(ours[mode])[0])
-            out[mode] = (statistics.median(g), first)
-            if s:
-                mine[mode] = statistics.median(s)
-        for _, vbo, _ in buffers:
-            GL.glDeleteBuffers(3, vbo)
-    return out, gl_oracle.gl_info(), mine
+        out[mode] = (statistics.median(g), first)
+        if s:
+            mine[mode] = statistics.median(s)
+    return out, opengl.describe(), mine
 
 
 # ---- 4. and 5. The lighting kernel ---------------------------------------------------------

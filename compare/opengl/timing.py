@@ -36,14 +36,64 @@ Clocks:
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 from . import buffers, context, framebuffer, glsl, state
 from .fixed import check_fixed_function
 
-__all__ = ["time_frames", "METHODS"]
+__all__ = ["time_frames", "frames_of", "METHODS"]
 
 METHODS = ("auto", "GL_TIME_ELAPSED", "glFinish wall time")
+
+
+@contextlib.contextmanager
+def frames_of(scene, mode: str, readback: bool = False):
+    """Set up once (framebuffer, vertex buffers, the GLSL program; the context current) and
+    yield ``frame(finish=True)``, which draws one frame of ``scene`` in ``mode`` (clear,
+    camera and light state, every object; ``glReadPixels`` with ``readback``) and, with
+    ``finish``, ends it with ``glFinish`` and returns its wall seconds. For callers that
+    interleave GL frames with other work (``benchmarks/performance.py``)."""
+    if mode == "phong":
+        glsl.check_glsl(scene)
+    else:
+        check_fixed_function(scene, mode)
+    data = state.scene_data(scene)
+    cam = data["camera"]
+    W, H = cam["width"], cam["height"]
+    from OpenGL import GL
+    with context.current():
+        bufs = [buffers.upload_mesh(o.mesh) for o in scene.objects]
+        try:
+            with framebuffer.framebuffer(W, H, data["options"]["clamp"]):
+                if mode == "phong":
+                    glsl.program(len(data["lights"]))          # compiled before the first frame
+                draws = [b.draw for b in bufs]
+
+                def frame(finish: bool = True):
+                    t0 = time.perf_counter()
+                    framebuffer.clear()
+                    state.set_projection(cam)
+                    GL.glShadeModel(GL.GL_FLAT if mode == "flat" else GL.GL_SMOOTH)
+                    state.set_light_model(data["light_model"], data["options"])
+                    state.set_view_and_lights(data)
+                    if mode == "phong":
+                        before_draw = glsl.use_program(data)
+                        state.draw_objects(data, draws, before_draw)
+                        GL.glUseProgram(0)
+                    else:
+                        state.draw_objects(data, draws)
+                    if readback:
+                        framebuffer.read_rgba(W, H)
+                    if finish:
+                        GL.glFinish()
+                        return time.perf_counter() - t0
+                    return None
+
+                yield frame
+        finally:
+            for b in bufs:
+                b.delete()
 
 
 def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
@@ -102,57 +152,33 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
         raise ValueError(f"this context has no timer queries (GL 3.3 or GL_ARB_timer_query): {gl['version']}")
     query = method == "GL_TIME_ELAPSED"
 
-    data = state.scene_data(scene)
-    cam = data["camera"]
-    W, H = cam["width"], cam["height"]
     from OpenGL import GL
     samples, wall = [], []
-    with context.current():
-        bufs = [buffers.upload_mesh(o.mesh) for o in scene.objects]
+    with frames_of(scene, mode, readback) as frame:
         q = GL.glGenQueries(1) if query else None
         q = int(q[0]) if query and hasattr(q, "__len__") else q
         try:
-            with framebuffer.framebuffer(W, H, data["options"]["clamp"]):
-                if mode == "phong":
-                    glsl.program(len(data["lights"]))          # compiled before the first frame
-                draws = [b.draw for b in bufs]
-
-                def frame() -> None:
-                    framebuffer.clear()
-                    state.set_projection(cam)
-                    GL.glShadeModel(GL.GL_FLAT if mode == "flat" else GL.GL_SMOOTH)
-                    state.set_light_model(data["light_model"], data["options"])
-                    state.set_view_and_lights(data)
-                    if mode == "phong":
-                        before_draw = glsl.use_program(data)
-                        state.draw_objects(data, draws, before_draw)
-                        GL.glUseProgram(0)
-                    else:
-                        state.draw_objects(data, draws)
-                    if readback:
-                        framebuffer.read_rgba(W, H)
-
-                for k in range(warmup + frames):
-                    t0 = time.perf_counter()
-                    if query:
-                        GL.glBeginQuery(GL.GL_TIME_ELAPSED, q)
-                    frame()
-                    if query:
-                        GL.glEndQuery(GL.GL_TIME_ELAPSED)
-                    GL.glFinish()
-                    t1 = time.perf_counter()
-                    if query:
-                        ns = GL.glGetQueryObjectui64v(q, GL.GL_QUERY_RESULT)
-                        ns = int(ns[0]) if hasattr(ns, "__len__") else int(ns)
-                    if k >= warmup:
-                        wall.append(t1 - t0)
-                        samples.append(ns * 1e-9 if query else t1 - t0)
-                framebuffer.check_error("while timing")
+            for k in range(warmup + frames):
+                t0 = time.perf_counter()
+                if query:
+                    GL.glBeginQuery(GL.GL_TIME_ELAPSED, q)
+                frame(finish=False)
+                if query:
+                    GL.glEndQuery(GL.GL_TIME_ELAPSED)
+                GL.glFinish()
+                t1 = time.perf_counter()
+                if query:
+                    ns = GL.glGetQueryObjectui64v(q, GL.GL_QUERY_RESULT)
+                    ns = int(ns[0]) if hasattr(ns, "__len__") else int(ns)
+                if k >= warmup:
+                    wall.append(t1 - t0)
+                    samples.append(ns * 1e-9 if query else t1 - t0)
+            framebuffer.check_error("while timing")
         finally:
             if query:
                 GL.glDeleteQueries(1, [q])
-            for b in bufs:
-                b.delete()
+    data = state.scene_data(scene)
+    W, H = data["camera"]["width"], data["camera"]["height"]
     shader = "GLSL 1.20" if mode == "phong" else "fixed-function"
     about = {
         "method": method,
