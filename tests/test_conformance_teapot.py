@@ -3,19 +3,19 @@ and by real fixed-function OpenGL (Mesa's llvmpipe through ``compare.opengl.rend
 
 Both draw the same triangles (``scene.objects[k].mesh``: freeglut's teapot with its
 clockwise winding and provoking vertices, or the meshoptimizer output of a level of
-detail). The rules are those of ``test_conformance_gl``: over pixels covered in both
-images, at least 99.9 % within 1/255 (max channel) and none above 2/255; a pixel covered
-in only one image must have its centre within ``EDGE_TOL`` px of a projected triangle
-edge (GL snaps window coordinates to 2^-GL_SUBPIXEL_BITS px). Pixels whose centre lies
-that close to an edge are left out of the colour comparison: there the two may have
-rasterised different triangles (a tie on a shared edge), whose flat colours differ.
+detail). The rules are those of ``test_conformance_gl``, with localmodel's visibility
+rasterized at the context's ``GL_SUBPIXEL_BITS``: the pixels covered by one renderer only,
+and those both cover with a different triangle, are each at most ``TOL_COVERAGE`` of the
+pixels GL covers; over the pixels both cover with the same triangle, at least 99.9 % are
+within 1/255 (max channel) and none above 2/255. (On the built-in teapot, whose faces
+wind clockwise seen from outside, 2 of its 102,084 pixels take the other triangle of a
+shared edge: the ownership budget, not the colour, holds them.)
 
 Skipped, loudly, only where no GL context can be created.
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import warnings
 
@@ -38,7 +38,7 @@ if not _OK:
 
 TOL_PIXEL, TOL_SHARE, TOL_MAX = 1.0 / 255.0, 0.999, 2.0 / 255.0
 _bits = opengl.subpixel_bits() if _OK else 8
-EDGE_TOL = max(1e-4, 2.0 ** -_bits / math.sqrt(2.0))
+TOL_COVERAGE = 1e-4     # pixels covered by one renderer only, as in test_conformance_gl
 
 MATERIAL = {"ambient": [0.15, 0.07, 0.04], "diffuse": [0.6, 0.28, 0.16], "specular": [0.8, 0.8, 0.8],
             "shininess": 60.0}
@@ -83,45 +83,6 @@ CASES = {
 }
 
 
-def window_edges(scene) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end (E, 2) of every drawn triangle edge in window coordinates (x right, y
-    down, pixel centres at i + 0.5), triangles wholly in front of the near plane."""
-    cam = scene.camera
-    starts, ends = [], []
-    for obj in scene.objects:
-        m = obj.mesh
-        mv = obj.modelview(cam.view)
-        clip = np.c_[m.positions, np.ones(len(m.positions))] @ (cam.projection @ mv).T
-        w = clip[:, 3]
-        front = np.all(w[m.faces] >= cam.near, axis=1)
-        ndc = clip[:, :2] / np.where(w > 0, w, 1.0)[:, None]
-        xy = np.stack([(ndc[:, 0] + 1) / 2 * cam.width, (1 - ndc[:, 1]) / 2 * cam.height], -1)
-        tri = xy[m.faces[front]]
-        starts.append(tri.reshape(-1, 2))
-        ends.append(np.roll(tri, -1, axis=1).reshape(-1, 2))
-    return np.concatenate(starts), np.concatenate(ends)
-
-
-def near_edges(scene, tol: float) -> np.ndarray:
-    """(H, W) bool: pixel centres within ``tol`` px of a projected triangle edge."""
-    H, W = scene.camera.height, scene.camera.width
-    out = np.zeros((H, W), bool)
-    a, b = window_edges(scene)
-    lo = np.floor(np.minimum(a, b) - tol - 0.5).astype(int)
-    hi = np.ceil(np.maximum(a, b) + tol - 0.5).astype(int)
-    keep = (hi[:, 0] >= 0) & (hi[:, 1] >= 0) & (lo[:, 0] < W) & (lo[:, 1] < H)
-    for p, q, l, h in zip(a[keep], b[keep], lo[keep], hi[keep]):
-        x0, y0 = max(l[0], 0), max(l[1], 0)
-        x1, y1 = min(h[0], W - 1), min(h[1], H - 1)
-        ys, xs = np.mgrid[y0:y1 + 1, x0:x1 + 1]
-        c = np.stack([xs + 0.5, ys + 0.5], -1)
-        ab = q - p
-        t = np.clip(((c - p) @ ab) / max(ab @ ab, 1e-300), 0.0, 1.0)
-        d = np.linalg.norm(c - (p + t[..., None] * ab), axis=-1)
-        out[y0:y1 + 1, x0:x1 + 1] |= d <= tol
-    return out
-
-
 @pytest.fixture(scope="module")
 def scenes(tmp_path_factory):
     cache = {}
@@ -138,16 +99,21 @@ def scenes(tmp_path_factory):
 def test_teapot_and_meshes_match_opengl(scenes, name, mode):
     scene = scenes(name)
     rgb_gl, cov_gl = opengl.render_gl(scene, mode)
-    img = localmodel.render(scene, mode, samples=1)
-    cov_lm = localmodel.visibility(scene, 1).coverage > 0
-    edge = near_edges(scene, EDGE_TOL)
+    vis = localmodel.visibility(scene, 1, subpixel_bits=_bits)
+    img = localmodel.resolve(vis, localmodel.shade(scene, vis, mode))
+    cov_lm = vis.coverage > 0
     problems = []
-    stray = (cov_gl ^ cov_lm) & ~edge
-    if stray.any():
-        r, c = np.argwhere(stray)[0]
-        problems.append(f"{int(stray.sum())} pixels covered by one renderer only lie farther than {EDGE_TOL:.4f} px "
-                        f"from every edge (first at row {r}, col {c})")
-    same = cov_gl & cov_lm & ~edge
+    H, W = scene.camera.height, scene.camera.width
+    prim_lm = np.where(cov_lm, np.array(vis.prim).astype(np.int64).reshape(H, W), -1)
+    prim_gl = opengl.render_gl_prims(scene)
+    both = cov_gl & cov_lm
+    other = both & (prim_gl != prim_lm)
+    for what, mask in (("covered by one renderer only", cov_gl ^ cov_lm), ("covered by a different triangle", other)):
+        if mask.sum() > TOL_COVERAGE * cov_gl.sum():
+            r, c = np.argwhere(mask)[0]
+            problems.append(f"{int(mask.sum())} pixels {what} (limit {TOL_COVERAGE:.2%} of {int(cov_gl.sum())}; "
+                            f"first at row {r}, col {c})")
+    same = both & ~other
     assert same.sum() > 0.9 * cov_gl.sum() > 300, f"{name}: too few pixels to compare ({same.sum()})"
     d = np.abs(img.astype(np.float64) - rgb_gl.astype(np.float64)).max(axis=-1)[same]
     share = float(np.mean(d <= TOL_PIXEL))
