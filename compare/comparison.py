@@ -233,7 +233,7 @@ class SceneComparison:
     def read_images(self, path: str | os.PathLike) -> None:
         """Fill ``images``, ``maps``, ``variances`` and ``regions`` from a report's
         ``images.exr`` (float32, as written; regions as bool), by the layer index its header
-        holds. Needs Mitsuba (the EXR reader, :func:`localmodel.imageio.read_exr_layers`)."""
+        holds (the OpenEXR library, :func:`localmodel.imageio.read_exr_layers`)."""
         from localmodel.imageio import read_exr_layers
 
         layers, metadata = read_exr_layers(path)

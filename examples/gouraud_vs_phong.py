@@ -30,14 +30,20 @@ rows = analysis.tessellation_sweep(scene, [4, 8, 16, 32, 64, 128, 256], referenc
                                 regions={"highlight": highlight})
 
 with open(os.path.join(out, "sweep.csv"), "w", newline="") as f:
-    keys = ["mode", "level", "triangles", "shade_ms", "frame_ms", "rmse", "de2000_mean", "highlight_de2000_mean"]
+    keys = ["mode", "level", "triangles", "flops_per_frame", "kernel_ms", "kernel_ms_ci", "rmse", "de2000_mean",
+            "highlight_de2000_mean"]
     w = csv.DictWriter(f, keys, extrasaction="ignore")
     w.writeheader()
     w.writerows(rows)
 
+# The cheapest level: of those whose kernel-time interval overlaps the fastest one's, the least work.
 for e in analysis.equal_quality(rows, thresholds=(1.0,)):
-    print(f"{e['mode']:8s} reaches mean ΔE00 ≤ 1 at {e['level']}×{e['level']} in {e['shade_ms']} ms"
-          if e["level"] else f"{e['mode']:8s} never reaches mean ΔE00 ≤ 1 in these levels")
+    if e["level"] is None:
+        print(f"{e['mode']:8s} never reaches mean ΔE00 ≤ 1 in these levels")
+        continue
+    lo, hi = e[f"{e['cost']}_ci"]
+    print(f"{e['mode']:8s} reaches mean ΔE00 ≤ 1 at {e['level']}×{e['level']}: {e['flops_per_frame']:.3g} flops"
+          f" a frame, kernels {lo:.3g}–{hi:.3g} ms (95 % interval; tied: {e['tied_with'] or 'none'})")
 print("Pareto front:", [(r["mode"], r["level"]) for r in analysis.pareto_front(rows)])
 
 fig, ax = plt.subplots()

@@ -134,13 +134,14 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
 
 
 def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | None = None) -> str:
-    """Write one multi-layer OpenEXR file (float32, ZIP compression), whole or not at all;
-    return ``path``.
+    """Write one multi-layer OpenEXR file (ZIP compression), whole or not at all; return
+    ``path``.
 
     ``layers``: layer name → (H, W, 3) linear RGB, written as channels ``<name>.R``,
     ``<name>.G``, ``<name>.B``, or (H, W) values, written as ``<name>.Y`` (the layer
     convention tev, Blender and OpenImageIO read: the text before the last dot is the
-    layer). All layers share one H × W; row 0 is the top (increasing-y line order), NaN and
+    layer). A float16 array is written as half float, anything else as float32. All layers
+    share one H × W; row 0 is the top (increasing-y line order), NaN and
     Inf are kept. ``metadata``: optional string attributes of the header (JSON-able values
     are written as JSON text). Written by the OpenEXR library (PyPI ``OpenEXR``). Raises
     :class:`FileError` for a bad shape or name.
@@ -150,7 +151,8 @@ def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | Non
     path = os.fspath(path)
     channels, shape = {}, None
     for name, values in layers.items():
-        a = np.asarray(values, np.float32)
+        a = np.asarray(values)
+        a = a if a.dtype == np.float16 else a.astype(np.float32, copy=False)
         if a.ndim == 3 and a.shape[2] == 1:
             a = a[..., 0]
         if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)) or min(a.shape) < 1:
@@ -177,25 +179,29 @@ def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | Non
 
 
 def read_exr_layers(path: str | os.PathLike) -> tuple[dict, dict]:
-    """Read a multi-layer OpenEXR file through Mitsuba's ``Bitmap``: ``(layers, metadata)``,
-    layers as :func:`write_exr_layers` takes them ((H, W, 3) float32 for ``.R/.G/.B``,
-    (H, W) for one channel; other channel sets one array per channel), metadata the header's
-    string attributes. Raises :class:`FileError` when the file is missing or not an EXR."""
+    """Read a multi-layer OpenEXR file (the OpenEXR library, PyPI ``OpenEXR``):
+    ``(layers, metadata)``, layers as :func:`write_exr_layers` takes them ((H, W, 3) for
+    ``.R/.G/.B``, (H, W) for one channel, other channel sets one array per channel; float32
+    whatever the file's channel type, half channels exactly), metadata the header's string
+    attributes. Raises :class:`FileError` when the file is missing or not an EXR."""
+    import OpenEXR
+
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileError(path, "read", "no such file")
     try:
-        bmp = mi.Bitmap(path)
+        with OpenEXR.File(path, separate_channels=True) as f:
+            channels = {name: np.asarray(ch.pixels) for name, ch in f.channels().items()}
+            header = dict(f.header())
     except OSError as e:
         raise os_error(e, "read", path) from None
-    except (RuntimeError, ValueError) as e:
-        raise FileError(path, "read", f"not an OpenEXR file ({str(e).strip().splitlines()[0] if str(e).strip() else e})") from None
-    names = [f.name for f in bmp.struct_()]
-    values = np.array(bmp, copy=False).reshape(bmp.height(), bmp.width(), len(names))
+    except (RuntimeError, ValueError, TypeError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise FileError(path, "read", f"not an OpenEXR file ({first})") from None
     groups: dict = {}
-    for i, n in enumerate(names):
+    for n, v in channels.items():
         layer, _, ch = n.rpartition(".")
-        groups.setdefault(layer if layer else n, {})[ch if layer else ""] = values[..., i]
+        groups.setdefault(layer if layer else n, {})[ch if layer else ""] = v
     layers = {}
     for layer, chans in groups.items():
         if set(chans) == {"R", "G", "B"}:
@@ -205,11 +211,4 @@ def read_exr_layers(path: str | os.PathLike) -> tuple[dict, dict]:
         else:
             for ch, v in chans.items():
                 layers[f"{layer}.{ch}"] = v.astype(np.float32)
-    meta = bmp.metadata()
-    metadata = {}
-    for k in meta.keys():
-        try:
-            metadata[k] = meta[k] if isinstance(meta[k], str) else str(meta[k])
-        except Exception:          # a type Mitsuba's Properties cannot hand to Python
-            continue
-    return layers, metadata
+    return layers, {k: v for k, v in header.items() if isinstance(v, str)}

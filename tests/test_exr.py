@@ -39,10 +39,11 @@ def test_layers_become_named_float32_channels_in_a_zip_compressed_file(tmp_path)
     err = rng.random((37, 53)).astype(np.float32)
     err[5:9, 7] = np.nan
     long = "gouraud 16x16 signed relative error of luminance"             # > 31 bytes: EXR's long names
-    path = write_exr_layers(tmp_path / "x.exr", {"exact": rgb, "gouraud 16x16 dE2000": err, long: err[..., None]},
-                            metadata={"note": "hello", "data": {"a": [1, 2]}})
+    half = err.astype(np.float16)
+    path = write_exr_layers(tmp_path / "x.exr", {"exact": rgb, "gouraud 16x16 dE2000": err, long: err[..., None],
+                                                 "half": half}, metadata={"note": "hello", "data": {"a": [1, 2]}})
     channels, header = exr_channels(path)
-    assert sorted(channels) == sorted(["exact.R", "exact.G", "exact.B", "gouraud 16x16 dE2000.Y", f"{long}.Y"])
+    assert sorted(channels) == sorted(["exact.R", "exact.G", "exact.B", "gouraud 16x16 dE2000.Y", f"{long}.Y", "half.Y"])
     assert header["compression"] == OpenEXR.ZIP_COMPRESSION
     assert header["note"] == "hello" and header["data"] == '{"a":[1,2]}'
     for c, ch in enumerate("RGB"):
@@ -50,11 +51,23 @@ def test_layers_become_named_float32_channels_in_a_zip_compressed_file(tmp_path)
         np.testing.assert_array_equal(channels[f"exact.{ch}"], rgb[..., c])          # bit for bit, row 0 on top
     np.testing.assert_array_equal(channels["gouraud 16x16 dE2000.Y"], err)
     np.testing.assert_array_equal(channels[f"{long}.Y"], err)
+    assert channels["half.Y"].dtype == np.float16                          # float16 stays half
+    np.testing.assert_array_equal(channels["half.Y"], half)
 
-    layers, meta = read_exr_layers(path)                                  # Mitsuba's reader agrees
+    layers, meta = read_exr_layers(path)                                  # read back, float32
     np.testing.assert_array_equal(layers["exact"], rgb)
+    np.testing.assert_array_equal(layers["half"], half.astype(np.float32))
     np.testing.assert_array_equal(layers["gouraud 16x16 dE2000"], err)
     assert meta["note"] == "hello"
+
+    # another reader (Mitsuba's Bitmap, as a renderer would open it) finds the same channels;
+    # with a half channel in the file it reads every channel as half
+    import mitsuba as mi
+    bmp = mi.Bitmap(str(path))
+    names = [f.name for f in bmp.struct_()]
+    assert sorted(names) == sorted(channels)
+    values = np.array(bmp, copy=False).reshape(37, 53, len(names))
+    np.testing.assert_allclose(values[..., names.index("exact.G")][1:], rgb[1:, :, 1], rtol=1e-3, atol=1e-6)
 
 
 def test_the_file_takes_the_users_umask_and_bad_layers_are_refused(tmp_path):
@@ -102,12 +115,14 @@ def test_the_report_folder_holds_every_image_and_error_map_under_readable_names(
     for name in maps:
         assert f"{name}.Y" in channels
 
-    # the values are the comparison's arrays, as float32
+    # the images are the comparison's arrays as float32; maps and regions as half floats
     np.testing.assert_array_equal(np.stack([channels[f"exact.{ch}"] for ch in "RGB"], -1),
                                   c.images["exact"].astype(np.float32))
     np.testing.assert_array_equal(np.stack([channels[f"gouraud {coarse}x{coarse}.{ch}"] for ch in "RGB"], -1),
                                   c.images[f"gouraud-{coarse}"].astype(np.float32))
-    np.testing.assert_array_equal(channels[f"gouraud {own}x{own} dE2000.Y"], c.maps["gouraud-own:de2000"].astype(np.float32))
+    np.testing.assert_array_equal(channels[f"gouraud {own}x{own} dE2000.Y"],
+                                  c.maps["gouraud-own:de2000"].astype(np.float16).astype(np.float32))
+    assert channels[f"gouraud {own}x{own} dE2000.Y"].dtype == np.float16 and channels["exact.R"].dtype == np.float32
     np.testing.assert_array_equal(channels["highlight region.Y"], c.regions["highlight"].astype(np.float32))
 
 
@@ -118,7 +133,7 @@ def test_a_report_read_back_has_its_arrays_again(report):
     for key, image in c.images.items():
         np.testing.assert_array_equal(back.images[key], image.astype(np.float32))
     for key, values in c.maps.items():
-        np.testing.assert_array_equal(back.maps[key], values.astype(np.float32))
+        np.testing.assert_array_equal(back.maps[key], values.astype(np.float16).astype(np.float32))
     np.testing.assert_array_equal(back.regions["highlight"], c.regions["highlight"])
     assert SceneComparison.load(folder, arrays=False).images == {}
 

@@ -393,7 +393,9 @@ def exr_layers(c: SceneComparison) -> tuple[dict, dict]:
     ``gouraud 16x16``: linear RGB), the physical variance (``physical variance``, per
     channel), every error map (``<image> dE2000``, ``<image> FLIP``, ``<image> relative``:
     the signed relative error of luminance; the model error's ``exact vs physical dE2000``,
-    ...: one channel Y) and every region (``highlight region``: 1 inside, 0 outside).
+    ...: one channel Y, half float: three significant digits, what a map is read for) and
+    every region (``highlight region``: 1 inside, 0 outside, half float). Images and
+    variances stay float32.
     ``metadata["shadecmp"]``: layer → ``{"array", "key"}``, the comparison's dict and key
     each layer holds (what :meth:`SceneComparison.read_images` reads back)."""
     images = {e["key"]: e for e in c.image_index}
@@ -411,10 +413,17 @@ def exr_layers(c: SceneComparison) -> tuple[dict, dict]:
     for m in c.map_index:
         if m["key"] in c.maps:
             image = "exact vs physical" if m["against"] == "physical" else exr_layer_name(images[m["image"]], c.level)
-            add(f"{image} {EXR_MAP_NAMES.get(m['kind'], m['kind'])}", c.maps[m["key"]], "maps", m["key"])
+            add(f"{image} {EXR_MAP_NAMES.get(m['kind'], m['kind'])}", _half(c.maps[m["key"]]), "maps", m["key"])
     for name, mask in c.regions.items():
-        add(f"{name} region", np.asarray(mask, np.float32), "regions", name)
+        add(f"{name} region", np.asarray(mask, np.float16), "regions", name)
     return layers, {"shadecmp": {"scene": c.name, "layers": index}}
+
+
+def _half(values: np.ndarray) -> np.ndarray:
+    """``values`` as float16: finite magnitudes beyond half's range clipped to ±65504, NaN
+    and ±Inf kept."""
+    a = np.asarray(values, np.float32)
+    return np.where(np.isfinite(a), np.clip(a, -65504.0, 65504.0), a).astype(np.float16)
 
 
 # ---- Figures -----------------------------------------------------------------------------------
