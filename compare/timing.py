@@ -136,7 +136,8 @@ def first_shade(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision:
 
 
 def _warm_run(scene, vis, mode, precision, facts: dict) -> dict:
-    """One warm shade under Dr.Jit's kernel history: its wall, kernel and host ms."""
+    """One warm shade under Dr.Jit's kernel history: its wall, kernel and host ms; on the
+    first, the call's launches and its flops (``facts``)."""
     from .work import frame_flops
 
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
@@ -149,7 +150,13 @@ def _warm_run(scene, vis, mode, precision, facts: dict) -> dict:
         history = dr.kernel_history()
     kernel = sum(k.get("execution_time", 0.0) for k in history) * 1e-3      # ms → s
     if not facts:
-        facts.update(launches=len(history), frame_flops=frame_flops(history))
+        # A replayed (frozen) frame's history has no IR: count its flops on a traced one.
+        with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+            dr.kernel_history()
+            dr.eval(lm.shade(scene, vis, mode, precision, frozen=False))
+            dr.sync_thread()
+            traced = dr.kernel_history()
+        facts.update(launches=len(history), frame_flops=frame_flops(traced))
     return {"kernel": kernel * 1e3, "wall": wall * 1e3, "host": max(wall - kernel, 0.0) * 1e3}
 
 

@@ -22,7 +22,11 @@ loses precision and why is measured by ``compare.stability``.
 Colours are linear RGB (alpha is not carried). The kernel is *traced from the scene*:
 a term the scene cannot use (no spotlight, black specular, no attenuation, no local
 viewer, ...) is not in it, and every number that may change between frames of a sweep is
-an opaque Dr.Jit variable, so a sweep reuses one compiled kernel.
+an opaque Dr.Jit variable, so a sweep reuses one compiled kernel. With
+``LightingSetup(..., packed=True)`` those numbers are instead slots of one array uploaded
+per frame (:meth:`LightingSetup.constants`, read by :meth:`LightingSetup.bound`), and the
+setup's :meth:`~LightingSetup.signature` names everything the trace depends on: what
+``localmodel.shade`` needs to replay a frozen frame (``dr.freeze``) for any values.
 
 References: OpenGL 2.1 specification, section 2.14.1 and table 2.11; Mesa's
 ``src/mesa/main/ffvertex_prog.c``; B. T. Phong, "Illumination for computer generated
@@ -32,8 +36,9 @@ synthesized pictures", SIGGRAPH 1977.
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from types import SimpleNamespace
 from typing import Any, Sequence
 
@@ -63,6 +68,26 @@ def _opaque3(T, v: Sequence[float]):
     return T.Array3(*(dr.opaque(T.Float, float(x)) for x in v[:3]))
 
 
+@dataclass(frozen=True)
+class _Slot:
+    """A constant's place in a packed setup's constant array: ``size`` (1 or 3) values
+    from ``index``."""
+
+    index: int
+    size: int
+
+
+@dataclass(frozen=True)
+class _Table:
+    """A table of ``rows`` × ``stride`` constants (one row per object or material), at
+    ``base`` of the packed constant array, or in ``data`` (its own uploaded array)."""
+
+    base: int
+    rows: int
+    stride: int
+    data: Any = None
+
+
 def _nonzero(v: Sequence[float]) -> bool:
     return any(float(x) != 0.0 for x in v[:3])
 
@@ -85,7 +110,8 @@ class _LightTerms:
     """One light in eye space, with the facts that decide which code is traced."""
 
     def __init__(self, light: Light, view: np.ndarray, T, any_ambient: bool, any_specular: bool,
-                 saturate_colours: bool):
+                 saturate_colours: bool, const: "LightingSetup"):
+        scalar, vec3 = const._scalar, const._vec3
         p = light.eye_position(view)
         self.positional = p[3] != 0.0
         k0, k1, k2 = light.attenuation
@@ -108,24 +134,24 @@ class _LightTerms:
             if sigma > _FAR[T.name]:
                 self.far = True
                 direction = unit / np.linalg.norm(unit) * np.sign(p[3])
-                self.P = _opaque3(T, direction)
-                self.sigma = dr.opaque(T.Float, min(sigma, float(np.finfo(T.np).max)))
-                self.inv_sigma = dr.opaque(T.Float, 1.0 / sigma)
+                self.P = vec3(direction)
+                self.sigma = scalar(min(sigma, float(np.finfo(T.np).max)))
+                self.inv_sigma = scalar(1.0 / sigma)
             else:
-                self.P = _opaque3(T, xyz / p[3])
+                self.P = vec3(xyz / p[3])
         else:
             d = p[:3]
             length = np.linalg.norm(d)
-            self.L = _opaque3(T, d / length if length > 0 else d)
+            self.L = vec3(d / length if length > 0 else d)
         if self.attenuated:
-            self.k = [dr.opaque(T.Float, k) for k in (k0, k1, k2)]
+            self.k = [scalar(k) for k in (k0, k1, k2)]
 
         def colour(c):
             v = np.multiply(c[:3], scale)
             if saturate_colours:    # a folded 1/k0 may leave the precision's range
                 m = float(np.finfo(T.np).max)
                 v = np.clip(v, -m, m)
-            return _opaque3(T, v)
+            return vec3(v)
 
         self.ambient = colour(light.ambient) if self.has_ambient else None
         self.diffuse = colour(light.diffuse) if self.has_diffuse else None
@@ -134,15 +160,15 @@ class _LightTerms:
         if self.spot:
             s = light.eye_spot_direction(view)
             length = np.linalg.norm(s)
-            self.s_hat = _opaque3(T, s / length if length > 0 else s)
-            self.cos_cutoff = dr.opaque(T.Float, cos_cutoff(light.spot_cutoff))
+            self.s_hat = vec3(s / length if length > 0 else s)
+            self.cos_cutoff = scalar(cos_cutoff(light.spot_cutoff))
             # A cone narrower than 1°: test 1 − cos(angle) = |L + ŝ|²/2 against
             # 1 − cos(cutoff) = 2 sin²(cutoff/2); −L·ŝ ≥ cos(cutoff) cannot tell angles
             # below 3.4e-4 rad (float32) from 0, so a 0° cone would light a finite one.
             self.narrow = light.spot_cutoff < 1.0
             if self.narrow:
-                self.delta_cutoff = dr.opaque(T.Float, 2.0 * math.sin(math.radians(light.spot_cutoff) / 2.0) ** 2)
-            self.spot_exp = dr.opaque(T.Float, light.spot_exponent) if light.spot_exponent != 0.0 else None
+                self.delta_cutoff = scalar(2.0 * math.sin(math.radians(light.spot_cutoff) / 2.0) ** 2)
+            self.spot_exp = scalar(light.spot_exponent) if light.spot_exponent != 0.0 else None
             self.precise_spot = light.spot_exponent > 128.0
 
 
@@ -198,10 +224,18 @@ class LightingSetup:
         scene's own vertex normals, :func:`normal_bound`; 1 with ``options.normalize``).
         Decides, with the colours and attenuations, whether the saturating arithmetic
         described in :func:`light` is traced.
+    packed : bool
+        Keep every number (light positions and colours, attenuations, cone cosines, the
+        materials of :meth:`uniform_material` and the tables of :meth:`table`) as a slot
+        of one constant array instead of an opaque variable each: upload
+        :meth:`constants` once and light with :meth:`bound` (a frozen frame replays with
+        new values; ``localmodel.shade``). Unpacked (the default), the setup is ready to use.
     """
 
-    def __init__(self, scene: Scene, T, max_normal_length: float | None = None):
+    def __init__(self, scene: Scene, T, max_normal_length: float | None = None, packed: bool = False):
         self.T = T
+        self._packed: list[float] | None = [] if packed else None
+        self.buf = None
         lit = [o for o in scene.objects if o.lit]
         mats = [m for o in lit for m in ((o.material, o.back_material) if scene.light_model.two_side else (o.material,))]
         self.any_ambient = any(_nonzero(m.ambient) for m in mats)
@@ -222,7 +256,7 @@ class LightingSetup:
             max_normal_length = 1.0 if self.normalize else normal_bound(scene)
         self.saturate = _may_overflow(scene, mats, 1.0 if self.normalize else max_normal_length, self.max_value)
         view = scene.camera.view
-        self.lights = [_LightTerms(li, view, T, self.any_ambient, self.any_specular, self.saturate)
+        self.lights = [_LightTerms(li, view, T, self.any_ambient, self.any_specular, self.saturate, self)
                        for li in scene.lights]
         self.any_specular = self.any_specular and any(t.has_specular for t in self.lights)
         g = scene.light_model.ambient
@@ -232,40 +266,140 @@ class LightingSetup:
         self.model = scene.options.specular
         self.clamp = scene.options.clamp
 
+    # ---- Constants: opaque variables, or slots of the packed array ----
+
+    def _scalar(self, x: float):
+        if self._packed is None:
+            return dr.opaque(self.T.Float, float(x))
+        self._packed.append(float(x))
+        return _Slot(len(self._packed) - 1, 1)
+
+    def _vec3(self, v: Sequence[float]):
+        if self._packed is None:
+            return _opaque3(self.T, v)
+        self._packed.extend(float(x) for x in v[:3])
+        return _Slot(len(self._packed) - 3, 3)
+
     def _colour(self, c):
         if self.saturate:
             c = np.clip(np.asarray(c[:3], np.float64), -self.max_value, self.max_value)
-        return _opaque3(self.T, c)
+        return self._vec3(c)
+
+    def table(self, rows: np.ndarray) -> _Table:
+        """A table of constants, ``rows`` (n, k) float64, read with :meth:`lookup`: in the
+        packed array, or uploaded on its own."""
+        rows = np.atleast_2d(np.asarray(rows, np.float64))
+        n, k = rows.shape
+        if self._packed is None:
+            with np.errstate(over="ignore"):
+                return _Table(0, n, k, to_jit(self.T.Float, rows.astype(self.T.np).ravel()))
+        base = len(self._packed)
+        self._packed.extend(rows.ravel().tolist())
+        return _Table(base, n, k)
+
+    def lookup(self, table: _Table, index, column: int):
+        """``table[index, column]`` for a UInt32 ``index`` per point (Float)."""
+        data = self.buf if table.data is None else table.data
+        if data is None:
+            raise RuntimeError("a packed LightingSetup is read through bound(constants)")
+        return dr.gather(self.T.Float, data, table.base + table.stride * index + column)
+
+    def constants(self) -> np.ndarray:
+        """The packed constants, in the setup's precision (values beyond its range are ±∞,
+        as ``dr.opaque`` would make them), to upload once and pass to :meth:`bound`."""
+        if self._packed is None:
+            raise ValueError("constants() is for a LightingSetup(..., packed=True)")
+        with np.errstate(over="ignore"):
+            return np.asarray(self._packed, dtype=np.float64).astype(self.T.np)
+
+    def bound(self, buf, *extra):
+        """A copy of this packed setup whose constants are read from ``buf`` (the uploaded
+        :meth:`constants`, a Float array), and ``extra`` (material arrays, lists of them)
+        with their slots read from it too: ``(setup, *extra)`` when ``extra`` is given."""
+        T = self.T
+
+        def value(x):
+            if isinstance(x, _Slot):
+                v = [dr.gather(T.Float, buf, x.index + k) for k in range(x.size)]
+                return v[0] if x.size == 1 else T.Array3(*v)
+            if isinstance(x, list):
+                return [value(v) for v in x]
+            if isinstance(x, MaterialArrays):
+                return MaterialArrays(*(value(getattr(x, f.name)) for f in fields(x)))
+            if isinstance(x, _LightTerms):
+                t = copy.copy(x)
+                t.__dict__ = {k: value(v) for k, v in vars(x).items()}
+                return t
+            return x
+
+        new = copy.copy(self)
+        new.__dict__ = {k: value(v) for k, v in vars(self).items()}
+        new.buf, new._packed = buf, None
+        return (new, *(value(x) for x in extra)) if extra else new
+
+    def signature(self, *extra) -> tuple:
+        """Everything the traced kernel depends on, as a hashable tuple: every flag, the
+        precision, and where each constant sits (its value is not in it): two packed
+        setups with the same signature trace the same code, for any constants. ``extra``:
+        more of what the caller traces from (material arrays, tables, flags)."""
+        def sig(x):
+            if x is None or isinstance(x, (bool, int, float, str, _Slot)):
+                return x
+            if isinstance(x, np.generic):        # a numpy bool or number
+                return x.item()
+            if isinstance(x, _Table):
+                return ("table", x.base, x.rows, x.stride)
+            if isinstance(x, (list, tuple)):
+                return tuple(sig(v) for v in x)
+            if isinstance(x, MaterialArrays):
+                return ("material", *(sig(getattr(x, f.name)) for f in fields(x)))
+            if isinstance(x, _LightTerms):
+                return ("light", *sorted((k, sig(v)) for k, v in vars(x).items()))
+            if isinstance(x, SimpleNamespace):
+                return x.name
+            # a Dr.Jit value here would be baked into the signature's kernel unseen
+            raise TypeError(f"LightingSetup.signature: no signature for {type(x).__name__}")
+
+        if self._packed is None:
+            raise ValueError("signature() is for a LightingSetup(..., packed=True)")
+        own = tuple(sorted((k, sig(v)) for k, v in vars(self).items() if k not in ("_packed", "buf")))
+        return own + (len(self._packed),) + sig(extra)
+
+    # ---- Materials ----
 
     def uniform_material(self, m: Material) -> MaterialArrays:
-        """One material for every point, as opaque values."""
-        T = self.T
+        """One material for every point, as constants."""
         return MaterialArrays(
             ambient=self._colour(m.ambient) if self.any_ambient else None,
             diffuse=self._colour(m.diffuse),
             specular=self._colour(m.specular) if self.any_specular else None,
             emission=self._colour(m.emission) if self.any_emission else None,
-            shininess=dr.opaque(T.Float, m.shininess) if self.any_specular and not self.shininess_zero else None,
+            shininess=self._scalar(m.shininess) if self.any_specular and not self.shininess_zero else None,
         )
 
-    def gathered_material(self, materials: Sequence[Material], index) -> MaterialArrays:
-        """Per-point materials: ``materials[index]`` for a UInt32 ``index`` per point."""
-        T = self.T
+    def material_table(self, materials: Sequence[Material]) -> _Table:
+        """The materials as a :meth:`table` of rows (ambient, diffuse, specular, emission:
+        linear RGB; shininess), colours saturated where the setup saturates."""
+        rows = np.array([[*m.ambient[:3], *m.diffuse[:3], *m.specular[:3], *m.emission[:3], m.shininess]
+                         for m in materials], dtype=np.float64)
+        if self.saturate:
+            rows[:, :12] = np.clip(rows[:, :12], -self.max_value, self.max_value)
+        return self.table(rows)
 
-        def table3(attr):
-            a = np.array([getattr(m, attr)[:3] for m in materials], dtype=np.float64)
-            if self.saturate:
-                a = np.clip(a, -self.max_value, self.max_value)
-            a = a.astype(T.np)
-            return dr.gather(T.Array3, T.Array3(*(to_jit(T.Float, a[:, c]) for c in range(3))), index)
+    def gathered_material(self, materials: Sequence[Material] | _Table, index) -> MaterialArrays:
+        """Per-point materials: ``materials[index]`` for a UInt32 ``index`` per point
+        (``materials``: a list, or its :meth:`material_table`)."""
+        table = materials if isinstance(materials, _Table) else self.material_table(materials)
 
-        shin = to_jit(T.Float, [m.shininess for m in materials])
+        def colour(k):
+            return self.T.Array3(*(self.lookup(table, index, 3 * k + c) for c in range(3)))
+
         return MaterialArrays(
-            ambient=table3("ambient") if self.any_ambient else None,
-            diffuse=table3("diffuse"),
-            specular=table3("specular") if self.any_specular else None,
-            emission=table3("emission") if self.any_emission else None,
-            shininess=dr.gather(T.Float, shin, index) if self.any_specular and not self.shininess_zero else None,
+            ambient=colour(0) if self.any_ambient else None,
+            diffuse=colour(1),
+            specular=colour(2) if self.any_specular else None,
+            emission=colour(3) if self.any_emission else None,
+            shininess=self.lookup(table, index, 12) if self.any_specular and not self.shininess_zero else None,
         )
 
 

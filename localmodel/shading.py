@@ -17,12 +17,17 @@ All colours are linear RGB, eye space geometry.
 
 from __future__ import annotations
 
+import copy
+import gc
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
 from ._platform import dr, jit, to_jit
-from .lighting import LightingSetup, MaterialArrays, color_sum, light, precision_types, unit_normal
+from .lighting import LightingSetup, MaterialArrays, _Table, color_sum, light, precision_types, unit_normal
 from .scene import Scene, load_scene
 from .visibility import VisibilityBuffer, geometry_key, visibility
 
@@ -39,29 +44,69 @@ def interpolate(attr, vis: VisibilityBuffer, T):
     value per sample of ``vis`` (a :class:`VisibilityBuffer`, or its ``covered`` samples):
     (1 − b1 − b2)·a0 + b1·a1 + b2·a2 for the sample's triangle.
     """
-    f = vis.geometry.device(T)["faces"]
-    a0, a1, a2 = (dr.gather(type(attr), attr, dr.gather(jit.UInt32, fk, vis.prim), vis.valid) for fk in f)
-    b1, b2 = T.Float(vis.b1), T.Float(vis.b2)
+    faces = vis.geometry.device(T)["faces"]
+    return _interpolate(attr, faces, vis.prim, vis.valid, vis.b1, vis.b2, T)
+
+
+def _interpolate(attr, faces, prim, valid, b1, b2, T):
+    a0, a1, a2 = (dr.gather(type(attr), attr, dr.gather(jit.UInt32, fk, prim), valid) for fk in faces)
+    b1, b2 = T.Float(b1), T.Float(b2)
     return (1.0 - b1 - b2) * a0 + b1 * a1 + b2 * a2
 
 
-class _Materials:
-    """Front and back materials of the scene's objects, uniform when all lit objects share one."""
+class _Objects:
+    """What shading needs of the scene's objects beyond the lights: front and back
+    materials (uniform when all lit objects share one, else a table gathered per point)
+    and the colours of unlit objects (``glDisable(GL_LIGHTING)``), as constants of the
+    setup (packed or opaque, :class:`~localmodel.lighting.LightingSetup`)."""
 
     def __init__(self, scene: Scene, setup: LightingSetup):
-        self.scene, self.setup = scene, setup
-        self.front = [o.material for o in scene.objects]
-        self.back = [o.back_material for o in scene.objects]
+        self.T = setup.T
+        front = [o.material for o in scene.objects]
+        back = [o.back_material for o in scene.objects]
         lit = [k for k, o in enumerate(scene.objects) if o.lit]
-        self.uniform_front = len({self.front[k] for k in lit}) <= 1
-        self.uniform_back = len({self.back[k] for k in lit}) <= 1
-        self.first_lit = lit[0] if lit else 0
+        first = lit[0] if lit else 0
 
-    def at(self, index, back: bool = False) -> MaterialArrays:
-        mats = self.back if back else self.front
-        if (self.uniform_back if back else self.uniform_front):
-            return self.setup.uniform_material(mats[self.first_lit])
-        return self.setup.gathered_material(mats, index)
+        def side(mats):
+            uniform = len({mats[k] for k in lit}) <= 1
+            return setup.uniform_material(mats[first]) if uniform else setup.material_table(mats)
+
+        self.front = side(front)
+        self.back = side(back) if scene.light_model.two_side else None
+        self.lit = tuple(o.lit for o in scene.objects)
+        self.unlit = None
+        if not all(self.lit):
+            big = float(np.finfo(self.T.np).max)     # a colour beyond the precision's range saturates
+            colors = np.clip(np.array([o.color[:3] for o in scene.objects], dtype=np.float64), -big, big)
+            self.unlit = setup.table(np.column_stack([colors, self.lit]))
+        self.clamp = scene.options.clamp
+
+    def bound(self, packed: LightingSetup, constants) -> tuple[LightingSetup, "_Objects"]:
+        """The packed setup these objects were made with, and a copy of them, reading their
+        constants from the uploaded array (``LightingSetup.bound``)."""
+        setup, front, back = packed.bound(constants, self.front, self.back)
+        new = copy.copy(self)
+        new.front, new.back = front, back
+        return setup, new
+
+    def signature(self) -> tuple:
+        return (self.front, self.back, self.lit, self.unlit, self.clamp)
+
+    def at(self, setup: LightingSetup, index, back: bool = False) -> MaterialArrays:
+        m = self.back if back else self.front
+        return setup.gathered_material(m, index) if isinstance(m, _Table) else m
+
+    def finish(self, setup: LightingSetup, c, index, valid):
+        """Unlit objects take their colour; uncovered samples are 0."""
+        if self.unlit is not None:
+            unlit_c = self.T.Array3(*(setup.lookup(self.unlit, index, k) for k in range(3)))
+            if self.clamp:
+                unlit_c = dr.clip(unlit_c, 0.0, 1.0)
+            if any(self.lit):
+                c = dr.select(setup.lookup(self.unlit, index, 3) > 0.5, c, unlit_c)
+            else:
+                c = unlit_c
+        return dr.select(valid, c, 0.0)
 
 
 def _select_material(front_mask, mf: MaterialArrays, mb: MaterialArrays) -> MaterialArrays:
@@ -70,7 +115,8 @@ def _select_material(front_mask, mf: MaterialArrays, mb: MaterialArrays) -> Mate
                             for k in ("ambient", "diffuse", "specular", "emission", "shininess")))
 
 
-def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: str = "float32"):
+def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: str = "float32",
+          frozen: bool = True):
     """Shade every sample of a visibility buffer.
 
     Parameters
@@ -81,6 +127,13 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
     vis : VisibilityBuffer
     mode : "flat" | "gouraud" | "phong"
     precision : "float32" | "float64"
+    frozen : bool
+        Replay the frame's recorded kernels (``dr.freeze``) when a frame of the same
+        structure was shaded before: the same mode, precision, sample counts and
+        lighting terms (:meth:`~localmodel.lighting.LightingSetup.signature`), whatever
+        the colours, positions and other values. Every number is uploaded in one array per
+        call, so a repeat traces nothing. ``False`` traces the frame as it goes (the
+        kernel history then has each kernel's IR).
 
     Returns
     -------
@@ -93,92 +146,168 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
         raise ValueError("the visibility buffer was computed for another geometry or camera; "
                          "compute it again with localmodel.visibility(scene)")
     T = precision_types(precision)
-    vis = vis.covered                     # shade the covered samples only, scatter back below
-    if vis.count == 0:
-        return dr.zeros(T.Array3, vis.total)
-    setup = LightingSetup(scene, T)
-    g = vis.geometry.device(T)
-    mats = _Materials(scene, setup)
-    two_side = scene.light_model.two_side
-    front = vis.front if two_side else None     # the visibility pass's facing, per sample
+    cov = vis.covered                     # shade the covered samples only, scatter back below
+    if cov.count == 0:
+        return dr.zeros(T.Array3, cov.total)
+    plan, constants, signature = _prepared(scene, T, mode, cov.total)
+    g = cov.geometry.device(T)
+    inputs = {"constants": constants,
+              "geometry": {k: g[k] for k in _GEOMETRY[plan.kind]},
+              "samples": {"prim": cov.prim, "b1": cov.b1, "b2": cov.b2, "object": cov.object, "index": cov.index,
+                          **({"front": cov.front} if plan.two_side else {})}}
+    if not frozen:
+        return _shade_body(plan, inputs)
+    key = (signature, cov.count, len(cov.geometry.positions), len(cov.geometry.faces))
+    body = _FROZEN.get(key)
+    if body is None:
+        body = _FROZEN[key] = _freeze(plan)
+        while len(_FROZEN) > KEEP_FROZEN:
+            _FROZEN.popitem(last=False)
+    _FROZEN.move_to_end(key)
+    return _without_gc(body, inputs)
 
-    if mode == "phong":
+
+def _without_gc(body, inputs):
+    """``body(inputs)`` with Python's cyclic collector paused. A collection while a frozen
+    function records frees garbage Dr.Jit arrays, and a release that needs a host callback
+    cannot be recorded in Dr.Jit 1.x ("RecordThreadState::enqueue_host_func(): this
+    function cannot be recorded!", then abort); seen after many warm calls under the kernel
+    history (tests/test_frozen.py)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return body(inputs)
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _prepared(scene: Scene, T, mode: str, total: int):
+    """The frame's plan, its constants uploaded, and its signature: made once per scene,
+    precision, mode and sample count (a Scene never changes) and kept with the scene."""
+    per_scene = _PREPARED.setdefault(scene, {})
+    key = (T.name, mode, total)
+    if key not in per_scene:
+        setup = LightingSetup(scene, T, packed=True)
+        objects = _Objects(scene, setup)
+        plan = _Plan(mode=mode, two_side=scene.light_model.two_side,
+                     centroid=mode == "flat" and scene.options.flat == "centroid", total=total,
+                     setup=setup, objects=objects)
+        constants = to_jit(T.Float, setup.constants())
+        dr.eval(constants)
+        per_scene[key] = (plan, constants, plan.signature())
+    return per_scene[key]
+
+
+_PREPARED: "weakref.WeakKeyDictionary[Scene, dict]" = weakref.WeakKeyDictionary()
+
+
+def _freeze(plan: "_Plan"):
+    """The frame of ``plan`` frozen: recorded at its first call, replayed after."""
+    def frame(inputs):
+        return _shade_body(plan, inputs)
+    return dr.freeze(frame, limit=1)
+
+
+KEEP_FROZEN = 64
+"""Frozen frames kept (most recently used last), one per frame structure and size."""
+_FROZEN: OrderedDict = OrderedDict()
+
+_GEOMETRY = {"phong": ("positions", "normals", "faces"),
+             "centroid": ("face_centroids", "face_normals", "face_object"),
+             "vertex": ("positions", "normals", "faces", "vertex_object")}
+"""The eye-space geometry arrays each kind of frame reads (``EyeGeometry.device``)."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    """What a frame traces from, besides its input arrays: the mode, the two-sided and
+    centroid flags, the sample count, and the packed setup and objects (their slots)."""
+
+    mode: str
+    two_side: bool
+    centroid: bool
+    total: int
+    setup: LightingSetup
+    objects: _Objects
+
+    @property
+    def kind(self) -> str:
+        return "phong" if self.mode == "phong" else "centroid" if self.centroid else "vertex"
+
+    def signature(self) -> tuple:
+        return (self.mode, self.two_side, self.centroid, self.total,
+                self.setup.signature(*self.objects.signature()))
+
+
+def _shade_body(plan: _Plan, inputs: dict):
+    """The frame from its inputs (constants, eye-space geometry, covered samples): what
+    :func:`shade` freezes. Reads no value from the scene, only the plan's structure."""
+    T = plan.setup.T
+    setup, objects = plan.objects.bound(plan.setup, inputs["constants"])
+    g, s = inputs["geometry"], inputs["samples"]
+    prim, obj, valid = s["prim"], s["object"], True
+    front = s["front"] if plan.two_side else None      # the visibility pass's facing, per sample
+
+    if plan.kind == "phong":
         # ---- Interpolate position and normal, renormalise, light per sample ----
-        V = interpolate(g["positions"], vis, T)
-        n = unit_normal(interpolate(g["normals"], vis, T), T)      # a zero normal stays zero
-        primary, secondary = _light_points(V, n, vis.object, front, mats, setup, unit_normals=True)
-    elif mode == "flat" and scene.options.flat == "centroid":
+        V = _interpolate(g["positions"], g["faces"], prim, valid, s["b1"], s["b2"], T)
+        n = unit_normal(_interpolate(g["normals"], g["faces"], prim, valid, s["b1"], s["b2"], T), T)
+        primary, secondary = _light_points(V, n, obj, front, objects, setup, unit_normals=True)
+    elif plan.kind == "centroid":
         # ---- Light each face at its centroid with its geometric normal, then look it up ----
-        sides = [light(g["face_centroids"], g["face_normals"], mats.at(g["face_object"]), setup, True)]
-        if two_side:
-            sides.append(light(g["face_centroids"], -g["face_normals"], mats.at(g["face_object"], back=True),
-                               setup, True))
-        looked_up = [[None if c is None else dr.gather(T.Array3, c, vis.prim, vis.valid) for c in side]
-                     for side in sides]
+        C, N, fo = g["face_centroids"], g["face_normals"], g["face_object"]
+        sides = [light(C, N, objects.at(setup, fo), setup, True)]
+        if plan.two_side:
+            sides.append(light(C, -N, objects.at(setup, fo, back=True), setup, True))
+        looked_up = [[None if c is None else dr.gather(T.Array3, c, prim, valid) for c in side] for side in sides]
         primary, secondary = looked_up[0]
-        if two_side:
+        if plan.two_side:
             primary = dr.select(front, primary, looked_up[1][0])
             secondary = None if secondary is None else dr.select(front, secondary, looked_up[1][1])
     else:
         # ---- Light at the vertices, then interpolate (gouraud) or take the provoking vertex ----
-        P, N = g["positions"], g["normals"]
-        sides = [(mats.at(g["vertex_object"]), N)]
-        if two_side:
-            sides.append((mats.at(g["vertex_object"], back=True), -N))
+        P, N, vo = g["positions"], g["normals"], g["vertex_object"]
+        sides = [(objects.at(setup, vo), N)]
+        if plan.two_side:
+            sides.append((objects.at(setup, vo, back=True), -N))
         per_side = []
         for m, n in sides:
             primary, secondary = light(P, n, m, setup)
             # One kernel for all vertex colours: gathering from unevaluated components
             # would evaluate (and recompute) each component in a kernel of its own.
             dr.eval(primary, secondary)
-            if mode == "gouraud":
-                per_side.append([None if c is None else interpolate(c, vis, T) for c in (primary, secondary)])
+            if plan.mode == "gouraud":
+                per_side.append([None if c is None else _interpolate(c, g["faces"], prim, valid, s["b1"], s["b2"], T)
+                                 for c in (primary, secondary)])
             else:
-                last = dr.gather(jit.UInt32, g["faces"][2], vis.prim, vis.valid)
-                per_side.append([None if c is None else dr.gather(T.Array3, c, last, vis.valid)
+                last = dr.gather(jit.UInt32, g["faces"][2], prim, valid)
+                per_side.append([None if c is None else dr.gather(T.Array3, c, last, valid)
                                  for c in (primary, secondary)])
         primary, secondary = per_side[0]
-        if two_side:
+        if plan.two_side:
             (pb, sb) = per_side[1]
             primary = dr.select(front, primary, pb)
             secondary = None if secondary is None else dr.select(front, secondary, sb)
 
-    c = _finish(scene, color_sum(primary, secondary, scene.options.clamp, _limit(setup)), vis.object, vis.valid, T)
-    out = dr.zeros(T.Array3, vis.total)
-    dr.scatter(out, c, vis.index)
+    c = objects.finish(setup, color_sum(primary, secondary, setup.clamp, _limit(setup)), obj, valid)
+    out = dr.zeros(T.Array3, plan.total)
+    dr.scatter(out, c, s["index"])
     return out
 
 
-def _light_points(V, n, index, front, mats: _Materials, setup: LightingSetup, unit_normals: bool = False):
+def _light_points(V, n, index, front, objects: _Objects, setup: LightingSetup, unit_normals: bool = False):
     """Light points of objects ``index``; with two-sided lighting, back-facing points
     (``front`` false) use the back material and −n."""
     if front is None:
-        return light(V, n, mats.at(index), setup, unit_normals)
-    m = _select_material(front, mats.at(index), mats.at(index, back=True))
+        return light(V, n, objects.at(setup, index), setup, unit_normals)
+    m = _select_material(front, objects.at(setup, index), objects.at(setup, index, back=True))
     return light(V, dr.select(front, n, -n), m, setup, unit_normals)
 
 
 def _limit(setup: LightingSetup):
     """The colour sum's saturation bound where the setup saturates (see ``light``)."""
     return setup.max_value if setup.saturate else None
-
-
-def _finish(scene: Scene, c, index, valid, T):
-    """Unlit objects (``glDisable(GL_LIGHTING)``) take their colour; uncovered samples are 0."""
-    lit = [o.lit for o in scene.objects]
-    if not all(lit):
-        big = float(np.finfo(T.np).max)     # a colour beyond the precision's range saturates
-        colors = np.clip(np.array([o.color[:3] for o in scene.objects], dtype=np.float64), -big, big).astype(T.np)
-        table = T.Array3(*(to_jit(T.Float, colors[:, k]) for k in range(3)))
-        unlit_c = dr.gather(T.Array3, table, index, valid)
-        if scene.options.clamp:
-            unlit_c = dr.clip(unlit_c, 0.0, 1.0)
-        if any(lit):
-            is_lit = dr.gather(jit.Bool, to_jit(jit.Bool, lit), index, valid)
-            c = dr.select(is_lit, c, unlit_c)
-        else:
-            c = unlit_c
-    return dr.select(valid, c, 0.0)
 
 
 def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "float32", *,
@@ -198,12 +327,12 @@ def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "floa
     """
     T = precision_types(precision)
     setup = LightingSetup(scene, T, max_normal_length=1.0 if renormalize else max_normal_length)
-    mats = _Materials(scene, setup)
+    objects = _Objects(scene, setup)
     front = front if scene.light_model.two_side else None
     if renormalize:
         n = unit_normal(n, T)
-    primary, secondary = _light_points(V, n, index, front, mats, setup, unit_normals=renormalize)
-    return _finish(scene, color_sum(primary, secondary, scene.options.clamp, _limit(setup)), index, valid, T)
+    primary, secondary = _light_points(V, n, index, front, objects, setup, unit_normals=renormalize)
+    return objects.finish(setup, color_sum(primary, secondary, setup.clamp, _limit(setup)), index, valid)
 
 
 def resolve(vis: VisibilityBuffer, colour) -> np.ndarray:
