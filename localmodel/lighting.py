@@ -43,7 +43,7 @@ from ._platform import dr, jit, to_jit
 from .scene import Light, Material, Scene
 
 __all__ = ["Precision", "precision_types", "MaterialArrays", "LightingSetup", "light", "color_sum",
-           "unit_normal", "cos_cutoff", "normal_bound"]
+           "unit_normal", "cos_cutoff", "spot_cone", "NARROW_CUTOFF", "normal_bound"]
 
 Precision = str  # "float32" | "float64"
 
@@ -135,13 +135,13 @@ class _LightTerms:
             s = light.eye_spot_direction(view)
             length = np.linalg.norm(s)
             self.s_hat = _opaque3(T, s / length if length > 0 else s)
-            self.cos_cutoff = dr.opaque(T.Float, cos_cutoff(light.spot_cutoff))
-            # A cone narrower than 1°: test 1 − cos(angle) = |L + ŝ|²/2 against
-            # 1 − cos(cutoff) = 2 sin²(cutoff/2); −L·ŝ ≥ cos(cutoff) cannot tell angles
-            # below 3.4e-4 rad (float32) from 0, so a 0° cone would light a finite one.
-            self.narrow = light.spot_cutoff < 1.0
+            # The cone test of spot_cone: −L·ŝ ≥ cos(cutoff), or for a cone narrower than
+            # 1° 1 − cos(angle) = |L + ŝ|²/2 ≤ 2 sin²(cutoff/2).
+            self.narrow, threshold = spot_cone(light.spot_cutoff)
             if self.narrow:
-                self.delta_cutoff = dr.opaque(T.Float, 2.0 * math.sin(math.radians(light.spot_cutoff) / 2.0) ** 2)
+                self.delta_cutoff = dr.opaque(T.Float, threshold)
+            else:
+                self.cos_cutoff = dr.opaque(T.Float, threshold)
             self.spot_exp = dr.opaque(T.Float, light.spot_exponent) if light.spot_exponent != 0.0 else None
             self.precise_spot = light.spot_exponent > 128.0
 
@@ -158,6 +158,31 @@ def cos_cutoff(cutoff_degrees: float) -> float:
     −L·ŝ < cos(cutoff)) puts them inside.
     """
     return math.sin(math.radians(90.0 - cutoff_degrees))
+
+
+NARROW_CUTOFF = 1.0
+"""Cutoffs (degrees) below this are tested on 1 − cos(angle) instead of the cosine."""
+
+
+def spot_cone(cutoff_degrees: float) -> tuple[bool, float]:
+    """The spotlight's cone test, one rule for every tier (GL 2.1 §2.14.1).
+
+    A point is inside the cone, and lit with (−L·ŝ)^e, where −L·ŝ ≥ cos(cutoff): the
+    boundary is inside. Returns ``(narrow, threshold)``:
+
+    - ``narrow`` False: test the cosine, −L·ŝ ≥ ``threshold`` = :func:`cos_cutoff`
+      (exactly 0 at 90°, so the points perpendicular to the axis are lit);
+    - ``narrow`` True (cutoff below :data:`NARROW_CUTOFF`): test 1 − cos(angle),
+      computed without cancellation as |L + ŝ|²/2, against ``threshold`` =
+      1 − cos(cutoff) = 2 sin²(cutoff/2). −L·ŝ rounds to 1 within 3.4e-4 rad in float32,
+      so the cosine test would make a 0° cone light a finite one.
+
+    Used by :func:`light` (the local model and the exact tier) and by the physical tier's
+    ``glspot`` emitter (``reference.plugins.glspot``).
+    """
+    if cutoff_degrees < NARROW_CUTOFF:
+        return True, 2.0 * math.sin(math.radians(cutoff_degrees) / 2.0) ** 2
+    return False, cos_cutoff(cutoff_degrees)
 
 
 def normal_bound(scene: Scene) -> float:

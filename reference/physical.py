@@ -3,11 +3,11 @@
 :func:`physical_mapping` translates the OpenGL scene into physical quantities
 (DESIGN.md section 4) as plain data, so that the report can print what was assumed:
 
-- material → :class:`~reference.plugins.GLPhongBSDF`: Lambertian ρd = diffuse plus a
+- material → :class:`~reference.plugins.glphong.GLPhongBSDF`: Lambertian ρd = diffuse plus a
   normalised Phong (ρs·(s+2)/(2π)·(R·ωo)ˢ) or Blinn (ρs·(s+8)/(8π)·(n·h)ˢ) lobe,
   ρs = specular; both scaled down together when ρd + ρs > 1 in some channel (energy
   conservation), which the mapping records;
-- positional light → Mitsuba ``point`` (or :class:`~reference.plugins.GLSpotEmitter` with
+- positional light → Mitsuba ``point`` (or :class:`~reference.plugins.glspot.GLSpotEmitter` with
   OpenGL's cosᵉ profile) of intensity π·d_i·D0²·att(D0), D0 the distance from the light to
   the centre of the lit objects' bounds, so that OpenGL's diffuse term is matched at D0;
   directional light → ``directional`` of irradiance π·d_i;
@@ -36,8 +36,9 @@ import numpy as np
 from localmodel import Scene
 from localmodel._platform import dr, mi, to_jit, jit
 
-from . import plugins
+from . import plugins  # noqa: F401  (registers glphong and glspot)
 from .exact import Hits, unit_rays
+from .plugins.glphong import clamp_energy
 from .surfaces import Surface, eye_mesh, mitsuba_shape
 
 __all__ = ["physical_mapping", "PhysicalResult", "render_physical", "LANES_PER_BATCH"]
@@ -132,7 +133,7 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
         if not obj.lit:
             continue
         m = obj.material
-        d, sp, factor = plugins.clamp_energy(m.diffuse[:3], m.specular[:3])
+        d, sp, factor = clamp_energy(m.diffuse[:3], m.specular[:3])
         entry = {"object": s.index, "diffuse": _rgb(d), "specular": _rgb(sp), "shininess": float(m.shininess),
                  "lobe": scene.options.specular, "energy_factor": float(factor),
                  "emission": _rgb(m.emission)}

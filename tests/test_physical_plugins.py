@@ -1,4 +1,4 @@
-"""Tests of the physical tier's Mitsuba plugins (``reference/plugins.py``).
+"""Tests of the physical tier's Mitsuba plugins (``reference/plugins/``: glphong.py, glspot.py).
 
 - ``glphong``: Mitsuba's chi-square test of ``sample`` against ``pdf`` (and a check that
   the same harness rejects wrong densities), white-furnace albedos from ``sample()``
@@ -22,7 +22,9 @@ import numpy as np
 import pytest
 
 from localmodel._platform import dr, mi
-from reference import plugins as P
+from localmodel.lighting import cos_cutoff
+from reference.plugins.glphong import clamp_energy
+from reference.plugins.glspot import gl_spot_profile
 
 chi2 = mi.chi2  # Mitsuba's chi-square harness (mitsuba/python/chi2.py); needs the variant set
 
@@ -414,23 +416,23 @@ def test_white_furnace_pure_diffuse(theta):
 # --------------------------------------------------------------------------------------
 
 def test_clamp_energy():
-    d, s, k = P.clamp_energy([0.2, 0.3, 0.4], [0.1, 0.1, 0.1])
+    d, s, k = clamp_energy([0.2, 0.3, 0.4], [0.1, 0.1, 0.1])
     assert k == 1.0
     np.testing.assert_array_equal(d, [0.2, 0.3, 0.4])
     np.testing.assert_array_equal(s, [0.1, 0.1, 0.1])
 
-    d, s, k = P.clamp_energy([0.8, 0.8, 0.8], [1.0, 0.5, 0.2])
+    d, s, k = clamp_energy([0.8, 0.8, 0.8], [1.0, 0.5, 0.2])
     assert k == pytest.approx(1.8)
     np.testing.assert_allclose(d + s, [1.0, 1.3 / 1.8, 1.0 / 1.8])
     np.testing.assert_allclose(d / s, np.array([0.8, 0.8, 0.8]) / [1.0, 0.5, 0.2])  # ratio kept
     assert np.max(d + s) == pytest.approx(1.0)
 
-    d, s, k = P.clamp_energy([1.0, 1.0, 1.0], [0.0, 0.0, 0.0])  # exactly 1: unchanged
+    d, s, k = clamp_energy([1.0, 1.0, 1.0], [0.0, 0.0, 0.0])  # exactly 1: unchanged
     assert k == 1.0 and np.all(d == 1.0)
-    d, s, k = P.clamp_energy([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    d, s, k = clamp_energy([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     assert k == 1.0 and np.all(d == 0) and np.all(s == 0)
     with pytest.raises(ValueError):
-        P.clamp_energy([-0.1, 0, 0], [0, 0, 0])
+        clamp_energy([-0.1, 0, 0], [0, 0, 0])
 
 
 # --------------------------------------------------------------------------------------
@@ -443,22 +445,27 @@ def glspot(**props):
 
 def test_gl_spot_profile_numpy():
     c = np.array([1.0, 0.9, 0.5, 0.1, 0.0, -0.5])
-    np.testing.assert_allclose(P.gl_spot_profile(c, 90.0, 2.0), [1.0, 0.81, 0.25, 0.01, 0.0, 0.0])
-    # exponent 0: hard cone, 0⁰ = 1 never reached (cos(90°) = 6e-17 > 0 keeps cosα = 0 out)
-    np.testing.assert_array_equal(P.gl_spot_profile(c, 90.0, 0.0), [1, 1, 1, 1, 0, 0])
+    np.testing.assert_allclose(gl_spot_profile(c, 90.0, 2.0), [1.0, 0.81, 0.25, 0.01, 0.0, 0.0])
+    # Exponent 0: a hard cone. GL 2.1 §2.14.1 lights the boundary (cosα ≥ cos(cutoff)), and
+    # cos(90°) is exactly 0 (localmodel.lighting.cos_cutoff), so cosα = 0 is lit with 0⁰ = 1.
+    np.testing.assert_array_equal(gl_spot_profile(c, 90.0, 0.0), [1, 1, 1, 1, 1, 0])
     # The test is cosα ≥ cos(cutoff), inclusive (an exact edge: test_spot_sample_direction's
-    # edge-e128 case). Note cos(radians(60)) is 0.5000000000000001 in double, so cosα = 0.5
-    # itself is just outside a 60° cone: probe either side instead.
-    np.testing.assert_array_equal(P.gl_spot_profile([0.5 + 1e-9, 0.5 - 1e-9], 60.0, 0.0), [1, 0])
-    assert P.gl_spot_profile(0.8, EDGE_DEG, 0.0) == 1.0
-    np.testing.assert_array_equal(P.gl_spot_profile(c, 0.0, 3.0), [1, 0, 0, 0, 0, 0])
-    np.testing.assert_allclose(P.gl_spot_profile(0.8, math.degrees(math.acos(0.8)), 128.0), 0.8 ** 128)
+    # edge-e128 case); either side of a 60° cone's edge.
+    np.testing.assert_array_equal(gl_spot_profile([0.5 + 1e-9, 0.5 - 1e-9], 60.0, 0.0), [1, 0])
+    # Narrower than 1°: the same test on 1 − cosα; a 0.5° cone holds 0.4° and not 0.6°.
+    np.testing.assert_array_equal(gl_spot_profile(np.cos(np.radians([0.4, 0.6])), 0.5, 0.0), [1, 0])
+    assert gl_spot_profile(0.8, EDGE_DEG, 0.0) == 1.0
+    np.testing.assert_array_equal(gl_spot_profile(c, 0.0, 3.0), [1, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(gl_spot_profile(0.8, EDGE_DEG, 128.0), 0.8 ** 128)
 
 
 # A point x lit from p: x − p = (1.5, 0, −2) is exact in float32, |x − p| = 2.5, and
-# cosα = 0.8 exactly in both float32 and float64 against the axis (0, 0, −1); the cone of
-# half-angle acos(0.8) has cos(cutoff) = 0.8 in both precisions: x is exactly on the edge.
-EDGE_DEG = math.degrees(math.acos(0.8))
+# cosα = 0.8 exactly in both float32 and float64 against the axis (0, 0, −1). The cone's
+# cos(cutoff) is localmodel.lighting.cos_cutoff's sin(90° − cutoff): for the double just
+# above degrees(acos(0.8)) it is 0.8 − 1 ulp, which rounds to float32's 0.8, so x is
+# exactly on the edge in float32 and 1 ulp inside in float64: lit in both.
+EDGE_DEG = float(np.nextafter(math.degrees(math.acos(0.8)), math.inf))
+assert cos_cutoff(EDGE_DEG) < 0.8 and np.float32(cos_cutoff(EDGE_DEG)) == np.float32(0.8)
 
 SPOT_CASES = [
     # (id, position, direction, cutoff, exponent, points x)
@@ -470,10 +477,14 @@ SPOT_CASES = [
      [(1.5, 0.0, 0.0), (0.0, 3.0, 1.0), (0.0, 0.0, 5.0), (0.3, 0.0, 0.0)]),
     ("cutoff90", (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), 90.0, 1.0,
      [(3.0, 0.0, 0.9), (3.0, 0.0, 1.0), (3.0, 0.0, 1.1), (0.0, 0.0, -2.0), (0.5, 0.5, 0.0)]),
+    # (3, 0, 1) is on the cone's boundary, cosα = 0 exactly: lit (GL 2.1 §2.14.1, 0⁰ = 1).
     ("cutoff90-e0", (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), 90.0, 0.0,
      [(3.0, 0.0, 0.9), (3.0, 0.0, 1.0), (3.0, 0.0, 1.1), (0.0, 0.0, -2.0)]),
+    # 1e-4 rad off the axis: float32's cosα rounds to 1, the narrow-cone test still sees it.
     ("cutoff0", (0.0, 0.0, 2.0), (0.0, 0.0, -1.0), 0.0, 10.0,
-     [(0.0, 0.0, 0.0), (0.0, 0.0, -3.0), (0.01, 0.0, 0.0)]),
+     [(0.0, 0.0, 0.0), (0.0, 0.0, -3.0), (0.01, 0.0, 0.0), (2e-4, 0.0, 0.0)]),
+    ("cutoff0.5", (0.0, 0.0, 2.0), (0.0, 0.0, -1.0), 0.5, 2.0,
+     [(0.0, 0.0, 0.0), (2.0 * math.tan(math.radians(0.4)), 0.0, 0.0), (2.0 * math.tan(math.radians(0.6)), 0.0, 0.0)]),
     ("exponent0", (0.3, 0.3, 2.0), (0.0, 0.0, -1.0), 45.0, 0.0,
      [(0.3, 0.3, 0.0), (1.0, 0.3, 0.0), (2.5, 0.3, 0.0)]),
 ]
@@ -498,7 +509,7 @@ def test_spot_sample_direction(position, direction, cutoff, exponent, points):
     dist = np.linalg.norm(to_light, axis=1)
     d = to_light / dist[:, None]
     cos_alpha = np.sum(-d * sdir, axis=1)
-    spot = P.gl_spot_profile(cos_alpha, cutoff, exponent)
+    spot = gl_spot_profile(cos_alpha, cutoff, exponent)
     ref_w = intensity[None, :] * (spot / dist ** 2)[:, None]
 
     # Geometry in float32 against float64: a few ulp (rtol 1e-6, atol 1e-6 for the zero
@@ -520,11 +531,13 @@ def test_spot_sample_direction(position, direction, cutoff, exponent, points):
 
 def test_spot_cases_cover_the_edges():
     """The cases above hit each branch: on-edge lit (tiny but non-zero), on-axis at cutoff 0, ..."""
-    assert P.gl_spot_profile(0.8, EDGE_DEG, 128.0) == pytest.approx(0.8 ** 128, rel=1e-12)
+    assert gl_spot_profile(0.8, EDGE_DEG, 128.0) == pytest.approx(0.8 ** 128, rel=1e-12)
     assert 0.8 ** 128 > 1e-13  # well inside float32's normal range: not flushed to zero
-    assert P.gl_spot_profile(1.0, 0.0, 10.0) == 1.0
-    assert P.gl_spot_profile(math.cos(math.radians(89.0)), 90.0, 0.0) == 1.0
-    assert P.gl_spot_profile(0.0, 90.0, 0.0) == 0.0
+    assert gl_spot_profile(1.0, 0.0, 10.0) == 1.0
+    assert gl_spot_profile(math.cos(math.radians(89.0)), 90.0, 0.0) == 1.0
+    assert gl_spot_profile(0.0, 90.0, 0.0) == 1.0     # the boundary of a 90° cone is lit (0⁰ = 1)...
+    assert gl_spot_profile(0.0, 90.0, 1.0) == 0.0     # ...with 0^e = 0 for e > 0
+    assert gl_spot_profile(-1e-12, 90.0, 0.0) == 0.0  # and just behind it is dark
 
 
 def test_spot_interface_and_validation():
@@ -576,7 +589,7 @@ def test_spot_sample_ray(cutoff, exponent):
     np.testing.assert_allclose(to_np(ray.o)[0], [0.1, 0.2, 0.3], rtol=1e-6)
     # Flux of the spot: ∫ I·spot dω over the sphere, by a fine midpoint rule in α (numpy).
     alpha = (np.arange(200_000) + 0.5) * (math.pi / 200_000)
-    flux = TWO_PI * np.sum(P.gl_spot_profile(np.cos(alpha), cutoff, e) * np.sin(alpha)) * (math.pi / 200_000)
+    flux = TWO_PI * np.sum(gl_spot_profile(np.cos(alpha), cutoff, e) * np.sin(alpha)) * (math.pi / 200_000)
     # 1e-4: the midpoint rule's error at the cone's discontinuous edge (≈ step/2 · spot·sin).
     np.testing.assert_allclose(to_np(w)[0], np.array(intensity) * flux, rtol=1e-4)
 
@@ -618,7 +631,7 @@ def analytic_radiance(x, diffuse, specular=0.0, shininess=0.0, lobe="phong", spo
     dist = np.linalg.norm(to_light, axis=1)
     L = to_light / dist[:, None]
     cos_alpha = np.sum(-L * sdir, axis=1)
-    profile = P.gl_spot_profile(cos_alpha, spot["cutoff"], spot["exponent"])
+    profile = gl_spot_profile(cos_alpha, spot["cutoff"], spot["exponent"])
     E = (profile * L[:, 2] / dist ** 2)[:, None] * np.array(spot["intensity"])[None, :]  # irradiance
     V = np.broadcast_to([0.0, 0.0, 1.0], x.shape)
     f_cos, _ = np_glphong(L, V, diffuse, specular, shininess, lobe)  # f·cosθo with θo = 0

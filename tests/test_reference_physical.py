@@ -118,6 +118,30 @@ def test_point_and_spot_lights_are_calibrated_at_D0(kind):
         assert dark.sum() > 100 and np.all(phys.image[dark] == 0)
 
 
+def test_both_tiers_light_the_boundary_of_a_90_degree_cone_alike():
+    # GL 2.1 §2.14.1: spot = (−L·ŝ)^e where −L·ŝ ≥ cos(cutoff), so the cone's boundary is lit.
+    # A spot at x = 0 pointing along +x with cutoff 90 lights the half-space x ≥ 0; with an
+    # odd width the centre column's rays have x = 0 exactly (float32 and float64), so every
+    # point they hit lies on the boundary, −L·ŝ = 0 exactly, in both tiers. Attenuation
+    # 1/d² is the physical falloff, so there the two tiers agree to float32 rounding.
+    size = 33
+    light = {"position": [0.0, 2.0, -2.5, 1.0], "diffuse": [1.0, 1.0, 1.0], "specular": [0, 0, 0],
+             "spot_direction": [1.0, 0.0, 0.0], "spot_cutoff": 90.0, "spot_exponent": 0.0,
+             "attenuation": [0.0, 0.0, 1.0]}
+    scene = scene_of([light], [ball(diffuse=[0.8, 0.8, 0.8])], size=size)
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    assert phys.integrator == "direct" and phys.mapping["lights"][0]["type"] == "spot"
+    centre = size // 2
+    lit = lit_interior(phys, exact)
+    edge = lit[:, centre]
+    assert edge.sum() > 5                               # the boundary is lit in the exact tier...
+    np.testing.assert_allclose(phys.image[edge, centre], exact.image[edge, centre], rtol=2e-5)   # ...and alike
+    assert np.all(exact.image[:, centre - 1] == 0) and np.all(phys.image[:, centre - 1] == 0)   # x < 0: dark
+    right = lit[:, centre + 1]
+    np.testing.assert_allclose(phys.image[right, centre + 1], exact.image[right, centre + 1], rtol=2e-5)
+
+
 def floor_scene():
     floor = {"shape": "cube", "size": 1.0, "transform": [{"translate": [0.0, -1.05, -4.0]}, {"scale": [6.0, 0.1, 6.0]}],
              "material": {"diffuse": [0.6, 0.6, 0.6], "specular": [0, 0, 0]}}
