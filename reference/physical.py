@@ -184,43 +184,108 @@ def _light_emitter(li: dict):
             "cutoff": li["cutoff"], "exponent": li["exponent"], "intensity": li["intensity"]}
 
 
-def components(scene: Scene, surfs: list[Surface], mapping: dict) -> list[tuple[str, object]]:
-    """One Mitsuba scene (eye space) per emitter group: each light alone, then the
-    environment with the emissive objects. Light transport is linear in the emitters, so
-    the sum of the components is the whole scene; rendering them apart removes the noise
-    of choosing an emitter per path, and leaves a delta light under ``direct`` noiseless.
-    The shapes (and their acceleration structures' inputs) are shared between components.
+def material_bsdf(material: dict, two_sided: bool) -> dict:
+    """The Mitsuba BSDF of one mapped material (an entry of ``mapping["materials"]``).
+
+    Mitsuba's built-in ``diffuse`` where the material has no specular lobe (ρs = 0: then
+    ``glphong`` is exactly the Lambertian ρd/π, and the built-in is the same BSDF with
+    fewer instructions and a zero-variance cosine sampling weight ρd), wrapped in
+    ``twosided`` for two-sided lighting as ``glphong``'s ``two_sided`` does; ``glphong``
+    otherwise.
     """
+    if not any(material["specular"]):
+        bsdf = {"type": "diffuse", "reflectance": _spectrum(material["diffuse"])}
+        return {"type": "twosided", "bsdf": bsdf} if two_sided else bsdf
+    return {"type": "glphong", "diffuse": material["diffuse"], "specular": material["specular"],
+            "shininess": material["shininess"], "lobe": material["lobe"], "two_sided": two_sided}
+
+
+@dataclass(eq=False)
+class Components:
+    """One Mitsuba scene (eye space) holding every emitter, rendered one emitter group at a
+    time: each light alone, then the environment with the emissive objects.
+
+    Light transport is linear in the emitters, so the sum of the components is the whole
+    scene; rendering them apart removes the noise of choosing an emitter per path, and
+    leaves a delta light under ``direct`` noiseless. :meth:`select` makes one group the
+    scene's only emitters: Mitsuba's emitter sampling weights pick its emitters alone
+    (one-hot), and the radiance of the environment and of the area emitters is 0 outside
+    their group. So all components share one acceleration structure (built once) and,
+    since only opaque parameters change between them, one compiled kernel.
+    """
+
+    scene: object
+    labels: list
+    settings: list          # per component: {scene parameter: value}
+    params: object = None
+
+    def __len__(self):
+        return len(self.labels)
+
+    def select(self, k: int) -> None:
+        """Make component ``k`` the scene's light (no-op when there is one component)."""
+        if len(self.labels) < 2:
+            return
+        for key, value in self.settings[k].items():
+            self.params[key] = value
+        self.params.update()
+
+
+def components(scene: Scene, surfs: list[Surface], mapping: dict) -> Components:
+    """The scene's emitter groups in one Mitsuba scene (:class:`Components`)."""
     mats = {m["object"]: m for m in mapping["materials"]}
-    plain, glowing = {}, {}
+    shapes, glowing = {}, []
     for s in surfs:
         if s.index not in mats:
             continue
         m = mats[s.index]
-        bsdf = mi.load_dict({"type": "glphong", "diffuse": m["diffuse"], "specular": m["specular"],
-                             "shininess": m["shininess"], "lobe": m["lobe"], "two_sided": mapping["two_sided"]})
-        plain[f"object{s.index}"] = mitsuba_shape(s, bsdf=bsdf)
+        bsdf = mi.load_dict(material_bsdf(m, mapping["two_sided"]))
+        emitter = None
         if any(x != 0.0 for x in m["emission"]):
             emitter = mi.load_dict({"type": "area", "radiance": _spectrum(m["emission"])})
-            glowing[f"object{s.index}"] = mitsuba_shape(s, bsdf=bsdf, emitter=emitter)
-    out = []
+            glowing.append(f"object{s.index}")
+        shapes[f"object{s.index}"] = mitsuba_shape(s, bsdf=bsdf, emitter=emitter)
+    lights = {}
     for li in mapping["lights"]:
         emitter = _light_emitter(li)
         if emitter is not None:
-            out.append((f"light {li['index']}", mi.load_dict({"type": "scene", **plain, "light": emitter})))
-    ambient = {**plain, **glowing}
-    if any(mapping["environment"]):
-        # Reached by BSDF sampling alone: for a uniform environment the BSDF's importance
-        # sampling is near perfect, while light sampling (uniform on the sphere) wastes half
-        # its samples below the horizon and is noisy on glossy lobes.
-        ambient["environment"] = {"type": "constant", "radiance": _spectrum(mapping["environment"]),
-                                  "sampling_weight": 0.0}
+            lights[f"light{li['index']}"] = emitter
+    emitters = dict(lights)
+    ambient = any(mapping["environment"])
+    if ambient:
+        # Reached by BSDF sampling alone (sampling weight 0): for a uniform environment the
+        # BSDF's importance sampling is near perfect, while light sampling (uniform on the
+        # sphere) wastes half its samples below the horizon and is noisy on glossy lobes.
+        emitters["environment"] = {"type": "constant", "radiance": _spectrum(mapping["environment"]),
+                                   "sampling_weight": 0.0}
         if not glowing:
-            # Mitsuba needs some emitter to sample; a black one contributes nothing.
-            ambient["black"] = {"type": "point", "position": [0.0, 0.0, 0.0], "intensity": _spectrum([0, 0, 0])}
-    if glowing or any(mapping["environment"]):
-        out.append(("ambient and emission", mi.load_dict({"type": "scene", **ambient})))
-    return out
+            # Mitsuba's emitter sampling needs a positive weight; a black light contributes nothing.
+            emitters["black"] = {"type": "point", "position": [0.0, 0.0, 0.0], "intensity": _spectrum([0, 0, 0]),
+                                 "sampling_weight": 0.0}
+    labels, groups = [f"light {name[5:]}" for name in lights], [[name] for name in lights]
+    if glowing or ambient:
+        labels.append("ambient and emission")
+        groups.append(glowing or ["black"])
+    if not labels:
+        return Components(None, [], [])
+    mscene = mi.load_dict({"type": "scene", **shapes, **emitters})
+    params = mi.traverse(mscene)
+    radiance = (["environment.radiance.value"] if ambient else []) + [f"{g}.emitter.radiance.value" for g in glowing]
+    on = {key: type(params[key])(params[key]) for key in radiance}
+    off = {key: dr.zeros(type(v), dr.width(v)) for key, v in on.items()}
+    weighted = list(lights) + (["black"] if ambient and not glowing else []) + glowing
+    settings = []
+    for label, group in zip(labels, groups):
+        emitting = label == "ambient and emission"
+        weights = {f"{e}.emitter.sampling_weight" if e in glowing else f"{e}.sampling_weight": float(e in group)
+                   for e in weighted}
+        settings.append(weights | (on if emitting else off))
+    comps = Components(mscene, labels, settings, params)
+    if len(labels) > 1:
+        for key in settings[0]:
+            if key not in params:
+                raise RuntimeError(f"physical tier: Mitsuba scene parameter {key!r} not found")
+    return comps
 
 
 def make_integrator(mapping: dict):
@@ -259,45 +324,155 @@ def stderr_summary(px: np.ndarray, quantile: float | None = None) -> float:
     return float(np.sqrt(np.mean(px * px))) if quantile is None else float(np.quantile(px, quantile))
 
 
+PILOT_SPP = 16
+"""Paths per ray of every component's first round under a standard-error target: enough
+to see whether the component is deterministic and to estimate its variance."""
+
+MAX_GROWTH = 8
+"""Largest factor by which one round multiplies a component's paths (a variance estimated
+from few paths may be low: the next round corrects it, rather than overshooting)."""
+
+_Float64, _Array3f64 = jit.Float64, jit.Array3f64
+
+
+def _divide(v, n: int):
+    """``v / n`` per channel, correctly rounded (as numpy divides). Dr.Jit turns a division
+    by a literal, or of a 3-vector by one number, into a multiplication by its reciprocal,
+    which rounds differently; a channel divided by an opaque number is a true division."""
+    d = dr.opaque(_Float64, n)
+    return _Array3f64(v.x / d, v.y / d, v.z / d)
+
+
 class _Estimate:
-    """Running sums of one component's radiance per traced ray (float64)."""
+    """Running float64 sums of one component's radiance per traced ray, on the device.
 
-    def __init__(self, label: str, mscene, rays: int):
-        self.label, self.scene = label, mscene
+    ``total`` and ``total_sq`` (Σx, Σx², float64) and the range ``lo``/``hi`` (float32)
+    of every ray's paths; a batch of ``m`` consecutive paths per ray is folded in by
+    :func:`drjit.block_reduce` in evaluated mode: a sum in path order, deterministic (no
+    atomics). Σx of float32 radiance is exact in float64 (so equal to numpy's) unless a
+    ray's paths span more than 2²⁹ in magnitude; Σx² rounds, in another order than
+    numpy's unrolled sum (a relative 1e-13 in the variance). The range is kept until it
+    shows the component is not deterministic.
+    """
+
+    def __init__(self, label: str, rays: int):
+        self.label = label
         self.n = 0
-        self.total = np.zeros((rays, 3))
-        self.total_sq = np.zeros((rays, 3))
-        self.lo = np.full((rays, 3), np.inf)
-        self.hi = np.full((rays, 3), -np.inf)
+        self.total = dr.zeros(_Array3f64, rays)
+        self.total_sq = dr.zeros(_Array3f64, rays)
+        self.lo = dr.full(mi.Color3f, math.inf, rays)
+        self.hi = dr.full(mi.Color3f, -math.inf, rays)
+        self._deterministic = None     # unknown until the first paths are in
+        self.rate = None               # seconds per path per ray in its latest round
+        self.share = 0.0               # its part of the mean-square measure (set by measure())
+        self.a = 0.0                   # share · n: its part at one path per ray
 
-    def add(self, x: np.ndarray) -> None:   # x: (rays, m, 3)
-        self.total += x.sum(axis=1)
-        self.total_sq += (x * x).sum(axis=1)
-        self.lo = np.minimum(self.lo, x.min(axis=1))
-        self.hi = np.maximum(self.hi, x.max(axis=1))
-        self.n += x.shape[1]
+    def add(self, L, m: int) -> None:
+        """Fold in radiance ``L`` (``mi.Color3f``, ``m`` consecutive paths per ray)."""
+        dr.eval(L)
+        x = _Array3f64(L)
+        self.total += dr.block_reduce(dr.ReduceOp.Add, x, m, mode="evaluated")
+        self.total_sq += dr.block_reduce(dr.ReduceOp.Add, x * x, m, mode="evaluated")
+        if self._deterministic is not False:
+            self.lo = dr.minimum(self.lo, dr.block_reduce(dr.ReduceOp.Min, L, m))
+            self.hi = dr.maximum(self.hi, dr.block_reduce(dr.ReduceOp.Max, L, m))
+            dr.eval(self.lo, self.hi)
+            self._deterministic = None
+        dr.eval(self.total, self.total_sq)
+        self.n += m
 
     @property
     def deterministic(self) -> bool:
         """Every path of every ray gave the same value to float32 rounding: delta lights
         under ``direct``, or a Lambertian surface under a uniform environment, whose
         cosine sampling is a zero-variance estimator."""
-        return self.n > 1 and bool(np.all(self.hi - self.lo <= FLOAT_FLOOR * np.maximum(-self.lo, self.hi)))
+        if self.n < 2:
+            return False
+        if self._deterministic is None:
+            lo, hi = self.lo, self.hi
+            same = (hi - lo) <= FLOAT_FLOOR * dr.maximum(-lo, hi)
+            self._deterministic = bool(dr.all(same.x & same.y & same.z, axis=None)[0])
+            if not self._deterministic:
+                self.lo = self.hi = None      # it stays so: no need to keep the range
+        return self._deterministic
 
     @property
-    def mean(self) -> np.ndarray:
-        return self.total / max(self.n, 1)
+    def mean(self):
+        return _divide(self.total, max(self.n, 1))
 
     @property
-    def variance(self) -> np.ndarray:
-        """Variance of the mean: the unbiased sample variance / n, at least the float32
-        rounding floor (FLOAT_FLOOR·|mean|)², so that a zero-variance estimator does not
-        claim more precision than its arithmetic has."""
+    def variance(self):
+        """Variance of the mean (``Array3f64``): the unbiased sample variance / n, at least
+        the float32 rounding floor (FLOAT_FLOOR·|mean|)², so that a zero-variance estimator
+        does not claim more precision than its arithmetic has."""
         m = self.mean
-        floor = (FLOAT_FLOOR * m) ** 2
+        floor = dr.square(FLOAT_FLOOR * m)
         if self.deterministic or self.n < 2:
             return floor
-        return np.maximum(np.maximum(self.total_sq / self.n - m * m, 0.0) / (self.n - 1), floor)
+        sample_var = _divide(dr.maximum(_divide(self.total_sq, self.n) - m * m, 0.0), self.n - 1)
+        return dr.maximum(sample_var, floor)
+
+
+class _PixelError:
+    """The stopping measure on the device: per-pixel standard error of the box-filtered
+    mean (largest channel), over the lit pixels, summarised by its RMS or a quantile."""
+
+    def __init__(self, hits: Hits, traced: np.ndarray, lit_px: np.ndarray, quantile: float | None):
+        self.n_rays, self.k2 = len(hits.valid), hits.samples ** 2
+        self.traced = to_jit(jit.UInt32, traced)
+        self.lit = to_jit(jit.UInt32, np.flatnonzero(lit_px.ravel()))
+        self.quantile = quantile
+
+    def pixel_variance(self, variance):
+        """(lit pixels,) float64: the largest channel of each lit pixel's variance."""
+        full = dr.zeros(_Array3f64, self.n_rays)
+        dr.scatter(full, variance, self.traced)
+        v = dr.block_reduce(dr.ReduceOp.Add, full, self.k2) / (self.k2 * self.k2) if self.k2 > 1 else full
+        return dr.gather(_Float64, dr.maximum(dr.maximum(v.x, v.y), v.z), self.lit)
+
+    def summary(self, pixel_variance) -> float:
+        if dr.width(self.lit) == 0:
+            return 0.0
+        if self.quantile is None:
+            return math.sqrt(dr.mean(pixel_variance, axis=None)[0])
+        return float(np.quantile(np.sqrt(np.array(pixel_variance)), self.quantile))
+
+
+def _plan(estimates: list, free: list, target_ms: float, min_spp: int, max_spp: int) -> dict:
+    """Paths per ray of each free component so that the modelled mean-square error
+    Σ a_c / n_c reaches ``target_ms`` at the least time Σ n_c·t_c.
+
+    a_c is the component's share of the measure at one path per ray (its variance term
+    times its paths), t_c its seconds per path per ray. The optimum is
+    n_c ∝ √(a_c / t_c) (a Lagrange multiplier); components that the optimum would give
+    fewer paths than they have (or than ``min_spp``) keep their count, those beyond
+    ``max_spp`` stop there, and the rest are solved again without them.
+    """
+    plan = {e.label: e.n for e in estimates}
+    fixed_ms = sum(e.share for e in estimates if e not in free)
+    free = list(free)
+    while free:
+        budget = target_ms - fixed_ms
+        if budget <= 0:
+            for e in free:
+                plan[e.label] = max_spp
+            break
+        scale = sum(math.sqrt(e.a * e.t) for e in free) / budget
+        want = {e.label: math.sqrt(e.a / e.t) * scale for e in free}
+        low = [e for e in free if want[e.label] < max(e.n, min_spp)]
+        high = [e for e in free if want[e.label] > max_spp]
+        if not low and not high:
+            for e in free:
+                plan[e.label] = int(math.ceil(want[e.label]))
+            break
+        for e in low:
+            plan[e.label] = max(e.n, min_spp)
+        for e in high:
+            plan[e.label] = max_spp
+        for e in low + high:
+            fixed_ms += e.a / plan[e.label]
+            free.remove(e)
+    return plan
 
 
 def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, *,
@@ -306,18 +481,24 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                     progress: bool | None = None) -> PhysicalResult:
     """Trace paths along the exact tier's rays until a fixed ``spp`` or a standard error.
 
-    Each emitter group (:func:`components`) is estimated on its own. With ``stderr``,
-    rendering goes in rounds: every component that is still noisy doubles its paths
-    (each launch with its own seed), until the standard error over the lit pixels is at
-    most ``stderr`` (:func:`stderr_summary`: the RMS, or a ``quantile`` if given), or ``max_spp`` is reached
-    (``capped``). A ray's variance comes from its own paths; a pixel's is the sum over
-    its k² rays divided by k⁴, and the components' variances add.
+    Each emitter group (:func:`components`) is estimated on its own, its moments kept
+    per ray in float64 on the device; the images come to the host once, at the end.
+
+    With ``spp``, every component gets exactly ``spp`` paths per ray. With ``stderr``,
+    rendering goes in rounds. The first gives every component :data:`PILOT_SPP` paths
+    (or ``min_spp`` if fewer); a deterministic component stops there. Then, from the
+    measured variance and seconds of each component, :func:`_plan` gives each the paths
+    that reach the target at the least time (at least ``min_spp``, at most ``max_spp``,
+    at most :data:`MAX_GROWTH` times its count per round); a component that has reached
+    its share of the error budget stops. Rounds go on until the standard error over the
+    lit pixels (:func:`stderr_summary`: the RMS, or a ``quantile`` if given) is at most
+    ``stderr``, or every component is deterministic or at ``max_spp`` (``capped``).
+    Each launch has its own seed. A ray's variance comes from its own paths; a pixel's is
+    the sum over its k² rays divided by k⁴, and the components' variances add.
     """
     from tqdm.auto import tqdm
 
     t0 = time.perf_counter()
-    comps = components(scene, surfs, mapping)
-    integrator = make_integrator(mapping)
     n_rays = len(hits.valid)
     lit_obj = np.array([o.lit for o in scene.objects] + [False])
     is_traced = hits.valid & lit_obj[np.where(hits.valid, hits.object, -1)]
@@ -325,60 +506,109 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
     lit_px = is_traced.reshape(hits.height, hits.width, -1).any(axis=2)
     adaptive = spp is None and stderr is not None
     target = spp if spp is not None else max_spp
-    estimates = [_Estimate(label, ms, len(traced)) for label, ms in comps] if len(traced) else []
+    comps = components(scene, surfs, mapping) if len(traced) else Components(None, [], [])
+    estimates = [_Estimate(label, len(traced)) for label in comps.labels]
     history = []
-
-    def combined_variance():
-        full = np.zeros((n_rays, 3))
-        for e in estimates:
-            full[traced] += e.variance
-        return full
+    mean_t = var_t = None
 
     if estimates:
+        integrator = make_integrator(mapping)
+        error = _PixelError(hits, traced, lit_px, quantile)
         o_j, d_j, tmax = unit_rays(scene.camera, hits.samples)
         idx_j = to_jit(jit.UInt32, traced)
         o_t, d_t = dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j)
         tmax_t = dr.gather(mi.Float, tmax, idx_j)
+        dr.eval(o_t, d_t, tmax_t)
         sampler = mi.load_dict({"type": "independent"})
         launch = 0
         bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']}, "
                    f"{len(estimates)} component{'s' if len(estimates) > 1 else ''})",
                    disable=None if progress is None else not progress, leave=False)
+
+        def render(k: int, e: _Estimate, paths: int) -> None:
+            """``paths`` more paths per ray of component k, in launches of at most
+            LANES_PER_BATCH lanes; ``m`` (opaque) and the seed change, the kernel does not."""
+            nonlocal launch
+            comps.select(k)
+            done = 0
+            t = time.perf_counter()
+            while done < paths:
+                m = max(1, min(paths - done, LANES_PER_BATCH // len(traced)))
+                lanes = len(traced) * m
+                sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, lanes)
+                launch += 1
+                ray_idx = dr.arange(jit.UInt32, lanes) // dr.opaque(jit.UInt32, m)
+                ray = mi.RayDifferential3f(mi.Ray3f(dr.gather(mi.Point3f, o_t, ray_idx),
+                                                    dr.gather(mi.Vector3f, d_t, ray_idx),
+                                                    dr.gather(mi.Float, tmax_t, ray_idx)))
+                L, _valid, _aov = integrator.sample(comps.scene, sampler, ray, None, True)
+                e.add(L, m)
+                done += m
+            e.rate = (time.perf_counter() - t) / paths
+            bar.update(max(est.n for est in estimates) - bar.n)
+
+        def measure() -> float:
+            per = [error.pixel_variance(e.variance) for e in estimates]
+            total = per[0]
+            for v in per[1:]:
+                total = total + v
+            reached = error.summary(total)
+            # Each component's share of the mean-square measure, and its value at one path.
+            ms_alone = [dr.mean(v, axis=None)[0] if dr.width(v) else 0.0 for v in per]
+            ratio = (reached * reached) / max(sum(ms_alone), 1e-300)
+            for e, ms in zip(estimates, ms_alone):
+                e.share = ms * ratio
+                e.a = e.share * e.n
+            history.append({"spp": {e.label: e.n for e in estimates}, "stderr": reached,
+                            "seconds": time.perf_counter() - t0})
+            bar.set_postfix(stderr=f"{reached:.2g}")
+            return reached
+
         try:
-            active = list(estimates)
-            while active:
-                for e in active:
-                    # Adaptive: the component's total doubles every round.
-                    want = min(target - e.n, max(min_spp, e.n) if adaptive else target - e.n)
-                    done = 0
-                    while done < want:
-                        m = max(1, min(want - done, LANES_PER_BATCH // len(traced)))
-                        lanes = len(traced) * m
-                        sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, lanes)
-                        launch += 1
-                        ray_idx = dr.arange(jit.UInt32, lanes) // m
-                        ray = mi.RayDifferential3f(mi.Ray3f(dr.gather(mi.Point3f, o_t, ray_idx),
-                                                            dr.gather(mi.Vector3f, d_t, ray_idx),
-                                                            dr.gather(mi.Float, tmax_t, ray_idx)))
-                        L, _valid, _aov = integrator.sample(e.scene, sampler, ray, None, True)
-                        x = np.array(dr.ravel(L), dtype=np.float64)   # one interleaved transfer
-                        e.add(x.reshape(len(traced), m, 3))
-                        done += m
-                    bar.update(max(est.n for est in estimates) - bar.n)
-                reached = stderr_summary(pixel_stderr(combined_variance(), hits)[lit_px], quantile)
-                history.append({"spp": {e.label: e.n for e in estimates}, "stderr": reached,
-                                "seconds": time.perf_counter() - t0})
-                bar.set_postfix(stderr=f"{reached:.2g}")
-                if not adaptive or reached <= stderr:
-                    break
-                active = [e for e in estimates if not e.deterministic and e.n < target]
+            if not adaptive:
+                for k, e in enumerate(estimates):
+                    render(k, e, target)
+                measure()
+            else:
+                pilot = min(PILOT_SPP, min_spp)
+                for k, e in enumerate(estimates):
+                    render(k, e, pilot)
+                first = True
+                while True:
+                    reached = measure()
+                    free = [e for e in estimates if not e.deterministic and e.n < target]
+                    if not free or (reached <= stderr and all(e.n >= min_spp for e in free)):
+                        break
+                    # Seconds per path: each component's own from its latest round, except
+                    # after the pilot, whose first launch also compiled the kernel: equal.
+                    for e in free:
+                        e.t = float(np.median([f.rate for f in free])) if first else e.rate
+                    first = False
+                    plan = (_plan(estimates, free, stderr * stderr, min_spp, target) if reached > stderr
+                            else {e.label: e.n for e in estimates})
+                    more = {}
+                    for e in free:
+                        want = max(plan[e.label], min_spp)
+                        more[e.label] = min(want, max(MAX_GROWTH * e.n, min_spp), target) - e.n
+                    if reached > stderr and not any(v > 0 for v in more.values()):
+                        # The model says the target is met but the measure says not (the
+                        # variance estimate is noisy): a quarter more paths for each.
+                        more = {e.label: min(target, max(e.n + 1, e.n * 5 // 4)) - e.n for e in free}
+                    for k, e in enumerate(estimates):
+                        if more.get(e.label, 0) > 0:
+                            render(k, e, more[e.label])
         finally:
             bar.close()
+        mean_t, var_t = estimates[0].mean, estimates[0].variance
+        for e in estimates[1:]:
+            mean_t, var_t = mean_t + e.mean, var_t + e.variance
     capped = adaptive and bool(history) and history[-1]["stderr"] > stderr
     mean_all = np.zeros((n_rays, 3))
-    for e in estimates:
-        mean_all[traced] += e.mean
-    var_all = combined_variance()
+    var_all = np.zeros((n_rays, 3))
+    if mean_t is not None:
+        # The images come to the host once, here.
+        mean_all[traced] = np.array(mean_t).T
+        var_all[traced] = np.array(var_t).T
     # Unlit objects show their colour (clamped as OpenGL does), uncovered samples are 0.
     unlit = hits.valid & ~is_traced
     if unlit.any():

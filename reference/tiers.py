@@ -197,7 +197,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         spp_used, integrator = max(res.spp.values(), default=0), mapping["integrator"]
         stderr_info = {"target": stderr if spp is None else None,
                        "measure": "rms" if quantile is None else f"p{100 * quantile:g}",
-                       "reached": res.history[-1]["stderr"] if res.history else 0.0,
+                       "reached": stderr_summary(px[lit], quantile),
                        "rms": stderr_summary(px[lit]), "p99": stderr_summary(px[lit], 0.99),
                        "max": float(px[lit].max()) if lit.any() else 0.0,
                        "capped": res.capped, "spp_per_component": res.spp, "history": res.history}

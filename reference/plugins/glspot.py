@@ -119,8 +119,9 @@ class GLSpotEmitter(mi.Emitter):
     ``intensity``  RGB (float, 3-vector)  1             radiant intensity I₀ on the axis (linear RGB)
     =============  =====================  ============  ============================================
 
-    ``traverse`` exposes ``intensity`` (differentiable), ``position``, ``direction`` and
-    ``exponent``. The dictionary that instantiates it::
+    ``traverse`` exposes ``sampling_weight`` (Mitsuba's, of every emitter), ``intensity``
+    (differentiable), ``position``, ``direction`` and ``exponent``. The dictionary that
+    instantiates it::
 
         mi.load_dict({"type": "glspot", "position": [1.0, 1.0, 1.0], "direction": [-0.5, -1.0, -1.0],
                       "cutoff": 20.0, "exponent": 1.0, "intensity": [1.6, 0.6, 0.9]})
@@ -241,6 +242,7 @@ class GLSpotEmitter(mi.Emitter):
         return mi.ScalarBoundingBox3f(p, p)
 
     def traverse(self, callback):
+        mi.Emitter.traverse(self, callback)   # sampling_weight, as every Mitsuba emitter
         callback.put("intensity", self.intensity, mi.ParamFlags.Differentiable)
         callback.put("position", self.position, mi.ParamFlags.NonDifferentiable)
         callback.put("direction", self.direction, mi.ParamFlags.NonDifferentiable)
