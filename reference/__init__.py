@@ -13,7 +13,7 @@ from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant fi
 from .exact import Hits, trace
 from .physical import physical_mapping
 from .surfaces import Surface, surfaces
-from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, TIERS, Reference, render
+from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, TIERS, Reference, forget, render
 
-__all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP",
+__all__ = ["TIERS", "Reference", "render", "forget", "DEFAULT_STDERR", "DEFAULT_MAX_SPP",
            "Surface", "surfaces", "Hits", "trace", "physical_mapping"]

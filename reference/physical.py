@@ -27,6 +27,7 @@ otherwise. Radiance is linear RGB (Mitsuba's ``rgb`` variants), not clamped.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass
@@ -36,15 +37,16 @@ import numpy as np
 from localmodel import Scene
 from localmodel._platform import dr, mi, to_jit, jit
 
-from . import plugins  # noqa: F401  (registers glphong and glspot)
+from . import plugins  # noqa: F401  (registers glphong, glspot and glpath)
 from .exact import Hits, unit_rays
 from .plugins.glphong import clamp_energy
 from .surfaces import Surface, eye_mesh, mitsuba_shape
 
-__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "LANES_PER_BATCH"]
+__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH"]
 
-LANES_PER_BATCH = 1 << 22
-"""Most ray samples traced in one Mitsuba kernel launch (memory bound, ~4 M)."""
+PATHS_PER_LAUNCH = 1 << 22
+"""Most paths traced in one kernel launch (~4 M): the progress bar's step. Memory does not
+bound it: a launch is one lane per ray looping over its paths."""
 
 CONVEX = ("sphere", "planar")
 
@@ -200,41 +202,41 @@ def material_bsdf(material: dict, two_sided: bool) -> dict:
             "shininess": material["shininess"], "lobe": material["lobe"], "two_sided": two_sided}
 
 
-@dataclass(eq=False)
-class Components:
-    """One Mitsuba scene (eye space) holding every emitter, rendered one emitter group at a
-    time: each light alone, then the environment with the emissive objects.
+LABEL = "lights, environment and emission"
+"""The one estimate's name in ``stderr["spp_per_component"]``: ``glpath`` samples every
+light at every vertex, so the lights are not rendered apart."""
 
-    Light transport is linear in the emitters, so the sum of the components is the whole
-    scene; rendering them apart removes the noise of choosing an emitter per path, and
-    leaves a delta light under ``direct`` noiseless. :meth:`select` makes one group the
-    scene's only emitters: Mitsuba's emitter sampling weights pick its emitters alone
-    (one-hot), and the radiance of the environment and of the area emitters is 0 outside
-    their group. So all components share one acceleration structure (built once) and,
-    since only opaque parameters change between them, one compiled kernel.
+_LAST: dict = {}
+"""The last Mitsuba scene built, by its surfaces and mapping: the references of one scene
+(a pilot, the reference, the path tracer's curve) share one Mitsuba scene, its
+acceleration structure and its kernel."""
+
+
+def forget() -> None:
+    """Drop the Mitsuba scene kept by :func:`mitsuba_scene` (and its plugins' instances)."""
+    _LAST.clear()
+
+
+def mitsuba_scene(surfs: list[Surface], mapping: dict):
+    """The physical scene in Mitsuba (eye space), or None when it has no emitter.
+
+    Lit objects with their BSDFs (:func:`material_bsdf`) and, where the material emits,
+    an ``area`` emitter; every light as its emitter; the ambient light as a ``constant``
+    environment of sampling weight 0: for a uniform environment the BSDF's importance
+    sampling is near perfect, while light sampling (uniform on the sphere) wastes half its
+    samples below the horizon and is noisy on glossy lobes. ``glpath`` samples every delta
+    light itself; where there are area emitters the lights get sampling weight 0, so that
+    the scene's emitter sampling picks among the area emitters alone.
+
+    The same object again for the same surfaces and mapping as the last call
+    (:data:`_LAST`).
     """
-
-    scene: object
-    labels: list
-    settings: list          # per component: {scene parameter: value}
-    params: object = None
-
-    def __len__(self):
-        return len(self.labels)
-
-    def select(self, k: int) -> None:
-        """Make component ``k`` the scene's light (no-op when there is one component)."""
-        if len(self.labels) < 2:
-            return
-        for key, value in self.settings[k].items():
-            self.params[key] = value
-        self.params.update()
-
-
-def components(scene: Scene, surfs: list[Surface], mapping: dict) -> Components:
-    """The scene's emitter groups in one Mitsuba scene (:class:`Components`)."""
+    key = (tuple(id(s) for s in surfs), json.dumps(mapping, sort_keys=True))
+    if _LAST.get("key") == key:
+        return _LAST["scene"]
+    _LAST.clear()
     mats = {m["object"]: m for m in mapping["materials"]}
-    shapes, glowing = {}, []
+    shapes, glowing = {}, False
     for s in surfs:
         if s.index not in mats:
             continue
@@ -243,55 +245,32 @@ def components(scene: Scene, surfs: list[Surface], mapping: dict) -> Components:
         emitter = None
         if any(x != 0.0 for x in m["emission"]):
             emitter = mi.load_dict({"type": "area", "radiance": _spectrum(m["emission"])})
-            glowing.append(f"object{s.index}")
+            glowing = True
         shapes[f"object{s.index}"] = mitsuba_shape(s, bsdf=bsdf, emitter=emitter)
-    lights = {}
+    emitters = {}
     for li in mapping["lights"]:
         emitter = _light_emitter(li)
         if emitter is not None:
-            lights[f"light{li['index']}"] = emitter
-    emitters = dict(lights)
-    ambient = any(mapping["environment"])
-    if ambient:
-        # Reached by BSDF sampling alone (sampling weight 0): for a uniform environment the
-        # BSDF's importance sampling is near perfect, while light sampling (uniform on the
-        # sphere) wastes half its samples below the horizon and is noisy on glossy lobes.
+            emitters[f"light{li['index']}"] = emitter | {"sampling_weight": 0.0 if glowing else 1.0}
+    if any(mapping["environment"]):
+        # Mitsuba's emitter sampling needs some positive weight: with nothing else, the
+        # environment's (glpath then samples no emitter through the scene at all).
         emitters["environment"] = {"type": "constant", "radiance": _spectrum(mapping["environment"]),
-                                   "sampling_weight": 0.0}
-        if not glowing:
-            # Mitsuba's emitter sampling needs a positive weight; a black light contributes nothing.
-            emitters["black"] = {"type": "point", "position": [0.0, 0.0, 0.0], "intensity": _spectrum([0, 0, 0]),
-                                 "sampling_weight": 0.0}
-    labels, groups = [f"light {name[5:]}" for name in lights], [[name] for name in lights]
-    if glowing or ambient:
-        labels.append("ambient and emission")
-        groups.append(glowing or ["black"])
-    if not labels:
-        return Components(None, [], [])
-    mscene = mi.load_dict({"type": "scene", **shapes, **emitters})
-    params = mi.traverse(mscene)
-    radiance = (["environment.radiance.value"] if ambient else []) + [f"{g}.emitter.radiance.value" for g in glowing]
-    on = {key: type(params[key])(params[key]) for key in radiance}
-    off = {key: dr.zeros(type(v), dr.width(v)) for key, v in on.items()}
-    weighted = list(lights) + (["black"] if ambient and not glowing else []) + glowing
-    settings = []
-    for label, group in zip(labels, groups):
-        emitting = label == "ambient and emission"
-        weights = {f"{e}.emitter.sampling_weight" if e in glowing else f"{e}.sampling_weight": float(e in group)
-                   for e in weighted}
-        settings.append(weights | (on if emitting else off))
-    comps = Components(mscene, labels, settings, params)
-    if len(labels) > 1:
-        for key in settings[0]:
-            if key not in params:
-                raise RuntimeError(f"physical tier: Mitsuba scene parameter {key!r} not found")
-    return comps
+                                   "sampling_weight": 0.0 if emitters or glowing else 1.0}
+    mscene = None
+    if emitters or glowing:
+        mscene = mi.load_dict({"type": "scene", **shapes, **emitters})
+    _LAST.update(key=key, scene=mscene, surfaces=surfs)   # the surfaces keep the ids above alive
+    return mscene
 
 
 def make_integrator(mapping: dict):
+    """``glpath`` (every light at every vertex): unbounded with Russian roulette for
+    ``path``; one bounce (direct light, and the emitters met by one BSDF sample) for
+    ``direct``, the estimator of Mitsuba's ``direct``."""
     if mapping["integrator"] == "path":
-        return mi.load_dict({"type": "path", "max_depth": -1, "hide_emitters": False})
-    return mi.load_dict({"type": "direct", "hide_emitters": False})
+        return mi.load_dict({"type": "glpath", "max_depth": -1})
+    return mi.load_dict({"type": "glpath", "max_depth": 2})
 
 
 @dataclass(eq=False)
@@ -325,12 +304,17 @@ def stderr_summary(px: np.ndarray, quantile: float | None = None) -> float:
 
 
 PILOT_SPP = 16
-"""Paths per ray of every component's first round under a standard-error target: enough
-to see whether the component is deterministic and to estimate its variance."""
+"""Paths per ray of the first round under a standard-error target: enough to see whether
+the estimate is deterministic and to measure its variance."""
 
 MAX_GROWTH = 8
-"""Largest factor by which one round multiplies a component's paths (a variance estimated
-from few paths may be low: the next round corrects it, rather than overshooting)."""
+"""Largest factor by which one round multiplies the paths (a variance measured from few
+paths may be low, e.g. before a rare bright path is seen: the next round corrects it,
+rather than overshooting)."""
+
+MARGIN = 1.05
+"""Paths planned beyond the variance's estimate of what the target needs, so that the
+estimate's own noise seldom costs one more round."""
 
 _Float64, _Array3f64 = jit.Float64, jit.Array3f64
 
@@ -344,47 +328,48 @@ def _divide(v, n: int):
 
 
 class _Estimate:
-    """Running float64 sums of one component's radiance per traced ray, on the device.
+    """Running float64 sums of the radiance along every traced ray, on the device.
 
     ``total`` and ``total_sq`` (Σx, Σx², float64) and the range ``lo``/``hi`` (float32)
-    of every ray's paths; a batch of ``m`` consecutive paths per ray is folded in by
-    :func:`drjit.block_reduce` in evaluated mode: a sum in path order, deterministic (no
-    atomics). Σx of float32 radiance is exact in float64 (so equal to numpy's) unless a
-    ray's paths span more than 2²⁹ in magnitude; Σx² rounds, in another order than
-    numpy's unrolled sum (a relative 1e-13 in the variance). The range is kept until it
-    shows the component is not deterministic.
+    of every ray's paths. A launch (:meth:`trace`) is one kernel with a lane per ray that
+    loops over ``m`` paths (a symbolic ``dr.while_loop`` around ``glpath``), adding each
+    path's radiance to the sums in registers: a sum in path order, deterministic (no
+    atomics), and no per-path array in memory. The camera rays' first hits are computed
+    once, before the first launch. ``m`` and the seed are opaque, so every launch reuses
+    one compiled kernel.
     """
 
-    def __init__(self, label: str, rays: int):
-        self.label = label
+    def __init__(self, rays: int):
         self.n = 0
         self.total = dr.zeros(_Array3f64, rays)
         self.total_sq = dr.zeros(_Array3f64, rays)
         self.lo = dr.full(mi.Color3f, math.inf, rays)
         self.hi = dr.full(mi.Color3f, -math.inf, rays)
-        self._deterministic = None     # unknown until the first paths are in
-        self.rate = None               # seconds per path per ray in its latest round
-        self.share = 0.0               # its part of the mean-square measure (set by measure())
-        self.a = 0.0                   # share · n: its part at one path per ray
+        self._deterministic = None     # unknown until paths are in
 
-    def add(self, L, m: int) -> None:
-        """Fold in radiance ``L`` (``mi.Color3f``, ``m`` consecutive paths per ray)."""
-        dr.eval(L)
-        x = _Array3f64(L)
-        self.total += dr.block_reduce(dr.ReduceOp.Add, x, m, mode="evaluated")
-        self.total_sq += dr.block_reduce(dr.ReduceOp.Add, x * x, m, mode="evaluated")
-        if self._deterministic is not False:
-            self.lo = dr.minimum(self.lo, dr.block_reduce(dr.ReduceOp.Min, L, m))
-            self.hi = dr.maximum(self.hi, dr.block_reduce(dr.ReduceOp.Max, L, m))
-            dr.eval(self.lo, self.hi)
-            self._deterministic = None
-        dr.eval(self.total, self.total_sq)
+    def trace(self, integrator, mscene, sampler, ray, pi, m: int) -> None:
+        """Add ``m`` paths per ray along ``ray`` (first hits ``pi``; ``sampler`` seeded)."""
+
+        def cond(i, total, total_sq, lo, hi, sampler):
+            return i < dr.opaque(jit.UInt32, m)
+
+        def body(i, total, total_sq, lo, hi, sampler):
+            L = integrator.sample_hit(mscene, sampler, ray, pi)
+            sampler.advance()
+            x = _Array3f64(L)   # float32 radiance: x·x is exact in float64
+            return i + 1, total + x, total_sq + x * x, dr.minimum(lo, L), dr.maximum(hi, L), sampler
+
+        state = (dr.zeros(jit.UInt32, dr.width(ray.o)), self.total, self.total_sq, self.lo, self.hi, sampler)
+        _, self.total, self.total_sq, self.lo, self.hi, _ = dr.while_loop(state, cond, body,
+                                                                          label="physical reference paths")
+        dr.eval(self.total, self.total_sq, self.lo, self.hi)
         self.n += m
+        self._deterministic = None
 
     @property
     def deterministic(self) -> bool:
         """Every path of every ray gave the same value to float32 rounding: delta lights
-        under ``direct``, or a Lambertian surface under a uniform environment, whose
+        under ``direct``, with a Lambertian surface under a uniform environment, whose
         cosine sampling is a zero-variance estimator."""
         if self.n < 2:
             return False
@@ -392,8 +377,6 @@ class _Estimate:
             lo, hi = self.lo, self.hi
             same = (hi - lo) <= FLOAT_FLOOR * dr.maximum(-lo, hi)
             self._deterministic = bool(dr.all(same.x & same.y & same.z, axis=None)[0])
-            if not self._deterministic:
-                self.lo = self.hi = None      # it stays so: no need to keep the range
         return self._deterministic
 
     @property
@@ -415,7 +398,8 @@ class _Estimate:
 
 class _PixelError:
     """The stopping measure on the device: per-pixel standard error of the box-filtered
-    mean (largest channel), over the lit pixels, summarised by its RMS or a quantile."""
+    mean (largest channel), over the lit pixels, summarised by its RMS or a quantile
+    (the quantile is taken on the host, from one value per lit pixel)."""
 
     def __init__(self, hits: Hits, traced: np.ndarray, lit_px: np.ndarray, quantile: float | None):
         self.n_rays, self.k2 = len(hits.valid), hits.samples ** 2
@@ -423,56 +407,23 @@ class _PixelError:
         self.lit = to_jit(jit.UInt32, np.flatnonzero(lit_px.ravel()))
         self.quantile = quantile
 
-    def pixel_variance(self, variance):
-        """(lit pixels,) float64: the largest channel of each lit pixel's variance."""
+    def __call__(self, variance) -> float:
+        if dr.width(self.lit) == 0:
+            return 0.0
         full = dr.zeros(_Array3f64, self.n_rays)
         dr.scatter(full, variance, self.traced)
         v = dr.block_reduce(dr.ReduceOp.Add, full, self.k2) / (self.k2 * self.k2) if self.k2 > 1 else full
-        return dr.gather(_Float64, dr.maximum(dr.maximum(v.x, v.y), v.z), self.lit)
-
-    def summary(self, pixel_variance) -> float:
-        if dr.width(self.lit) == 0:
-            return 0.0
+        px = dr.gather(_Float64, dr.maximum(dr.maximum(v.x, v.y), v.z), self.lit)
         if self.quantile is None:
-            return math.sqrt(dr.mean(pixel_variance, axis=None)[0])
-        return float(np.quantile(np.sqrt(np.array(pixel_variance)), self.quantile))
+            return math.sqrt(dr.mean(px, axis=None)[0])
+        return float(np.quantile(np.sqrt(np.array(px)), self.quantile))
 
 
-def _plan(estimates: list, free: list, target_ms: float, min_spp: int, max_spp: int) -> dict:
-    """Paths per ray of each free component so that the modelled mean-square error
-    Σ a_c / n_c reaches ``target_ms`` at the least time Σ n_c·t_c.
-
-    a_c is the component's share of the measure at one path per ray (its variance term
-    times its paths), t_c its seconds per path per ray. The optimum is
-    n_c ∝ √(a_c / t_c) (a Lagrange multiplier); components that the optimum would give
-    fewer paths than they have (or than ``min_spp``) keep their count, those beyond
-    ``max_spp`` stop there, and the rest are solved again without them.
-    """
-    plan = {e.label: e.n for e in estimates}
-    fixed_ms = sum(e.share for e in estimates if e not in free)
-    free = list(free)
-    while free:
-        budget = target_ms - fixed_ms
-        if budget <= 0:
-            for e in free:
-                plan[e.label] = max_spp
-            break
-        scale = sum(math.sqrt(e.a * e.t) for e in free) / budget
-        want = {e.label: math.sqrt(e.a / e.t) * scale for e in free}
-        low = [e for e in free if want[e.label] < max(e.n, min_spp)]
-        high = [e for e in free if want[e.label] > max_spp]
-        if not low and not high:
-            for e in free:
-                plan[e.label] = int(math.ceil(want[e.label]))
-            break
-        for e in low:
-            plan[e.label] = max(e.n, min_spp)
-        for e in high:
-            plan[e.label] = max_spp
-        for e in low + high:
-            fixed_ms += e.a / plan[e.label]
-            free.remove(e)
-    return plan
+def paths_needed(n: int, reached: float, target: float) -> int:
+    """Paths per ray that bring the standard error from ``reached`` (at ``n`` paths) to
+    ``target``: the variance of a mean falls as 1/n, so n·(reached/target)², times
+    :data:`MARGIN`."""
+    return int(math.ceil(n * (reached / target) ** 2 * MARGIN))
 
 
 def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, *,
@@ -481,20 +432,19 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                     progress: bool | None = None) -> PhysicalResult:
     """Trace paths along the exact tier's rays until a fixed ``spp`` or a standard error.
 
-    Each emitter group (:func:`components`) is estimated on its own, its moments kept
-    per ray in float64 on the device; the images come to the host once, at the end.
+    ``glpath`` (:func:`make_integrator`) samples every light at every vertex, so one
+    estimate covers all emitters; its moments are kept per ray in float64 on the device
+    and the images come to the host once, at the end.
 
-    With ``spp``, every component gets exactly ``spp`` paths per ray. With ``stderr``,
-    rendering goes in rounds. The first gives every component :data:`PILOT_SPP` paths
-    (or ``min_spp`` if fewer); a deterministic component stops there. Then, from the
-    measured variance and seconds of each component, :func:`_plan` gives each the paths
-    that reach the target at the least time (at least ``min_spp``, at most ``max_spp``,
-    at most :data:`MAX_GROWTH` times its count per round); a component that has reached
-    its share of the error budget stops. Rounds go on until the standard error over the
-    lit pixels (:func:`stderr_summary`: the RMS, or a ``quantile`` if given) is at most
-    ``stderr``, or every component is deterministic or at ``max_spp`` (``capped``).
-    Each launch has its own seed. A ray's variance comes from its own paths; a pixel's is
-    the sum over its k² rays divided by k⁴, and the components' variances add.
+    With ``spp``, exactly ``spp`` paths per ray. With ``stderr``, rendering goes in
+    rounds: the first traces :data:`PILOT_SPP` paths (``min_spp`` if fewer), and a
+    deterministic estimate stops there; each further round traces the paths the measured
+    variance says the target needs (:func:`paths_needed`; at least ``min_spp``, at most
+    ``max_spp`` and :data:`MAX_GROWTH` times the paths so far), until the standard error
+    over the lit pixels (:func:`stderr_summary`: the RMS, or a ``quantile`` if given) is at
+    most ``stderr``, or ``max_spp`` is reached (``capped``). Each launch has its own seed.
+    A ray's variance comes from its own paths; a pixel's is the sum over its k² rays
+    divided by k⁴.
     """
     from tqdm.auto import tqdm
 
@@ -506,114 +456,76 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
     lit_px = is_traced.reshape(hits.height, hits.width, -1).any(axis=2)
     adaptive = spp is None and stderr is not None
     target = spp if spp is not None else max_spp
-    comps = components(scene, surfs, mapping) if len(traced) else Components(None, [], [])
-    estimates = [_Estimate(label, len(traced)) for label in comps.labels]
+    mscene = mitsuba_scene(surfs, mapping) if len(traced) else None
     history = []
-    mean_t = var_t = None
+    e = None
 
-    if estimates:
+    if mscene is not None:
         integrator = make_integrator(mapping)
         error = _PixelError(hits, traced, lit_px, quantile)
         o_j, d_j, tmax = unit_rays(scene.camera, hits.samples)
         idx_j = to_jit(jit.UInt32, traced)
-        o_t, d_t = dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j)
-        tmax_t = dr.gather(mi.Float, tmax, idx_j)
-        dr.eval(o_t, d_t, tmax_t)
+        ray = mi.Ray3f(dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j),
+                       dr.gather(mi.Float, tmax, idx_j))
+        # ---- The camera rays' first hits, once for every path ----
+        pi = mscene.ray_intersect_preliminary(ray, coherent=True)
+        dr.eval(ray, pi)
         sampler = mi.load_dict({"type": "independent"})
+        e = _Estimate(len(traced))
         launch = 0
-        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']}, "
-                   f"{len(estimates)} component{'s' if len(estimates) > 1 else ''})",
+        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']})",
                    disable=None if progress is None else not progress, leave=False)
 
-        def render(k: int, e: _Estimate, paths: int) -> None:
-            """``paths`` more paths per ray of component k, in launches of at most
-            LANES_PER_BATCH lanes; ``m`` (opaque) and the seed change, the kernel does not."""
+        def render(paths: int) -> None:
+            """``paths`` more paths per ray, in launches of at most PATHS_PER_LAUNCH paths,
+            each with its own seed."""
             nonlocal launch
-            comps.select(k)
             done = 0
-            t = time.perf_counter()
             while done < paths:
-                m = max(1, min(paths - done, LANES_PER_BATCH // len(traced)))
-                lanes = len(traced) * m
-                sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, lanes)
+                m = max(1, min(paths - done, PATHS_PER_LAUNCH // len(traced)))
+                sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, len(traced))
                 launch += 1
-                ray_idx = dr.arange(jit.UInt32, lanes) // dr.opaque(jit.UInt32, m)
-                ray = mi.RayDifferential3f(mi.Ray3f(dr.gather(mi.Point3f, o_t, ray_idx),
-                                                    dr.gather(mi.Vector3f, d_t, ray_idx),
-                                                    dr.gather(mi.Float, tmax_t, ray_idx)))
-                L, _valid, _aov = integrator.sample(comps.scene, sampler, ray, None, True)
-                e.add(L, m)
+                e.trace(integrator, mscene, sampler, ray, pi, m)
                 done += m
-            e.rate = (time.perf_counter() - t) / paths
-            bar.update(max(est.n for est in estimates) - bar.n)
+                bar.update(e.n - bar.n)
 
         def measure() -> float:
-            per = [error.pixel_variance(e.variance) for e in estimates]
-            total = per[0]
-            for v in per[1:]:
-                total = total + v
-            reached = error.summary(total)
-            # Each component's share of the mean-square measure, and its value at one path.
-            ms_alone = [dr.mean(v, axis=None)[0] if dr.width(v) else 0.0 for v in per]
-            ratio = (reached * reached) / max(sum(ms_alone), 1e-300)
-            for e, ms in zip(estimates, ms_alone):
-                e.share = ms * ratio
-                e.a = e.share * e.n
-            history.append({"spp": {e.label: e.n for e in estimates}, "stderr": reached,
-                            "seconds": time.perf_counter() - t0})
+            reached = error(e.variance)
+            history.append({"spp": {LABEL: e.n}, "stderr": reached, "seconds": time.perf_counter() - t0})
             bar.set_postfix(stderr=f"{reached:.2g}")
             return reached
 
         try:
             if not adaptive:
-                for k, e in enumerate(estimates):
-                    render(k, e, target)
+                render(target)
                 measure()
             else:
-                pilot = min(PILOT_SPP, min_spp)
-                for k, e in enumerate(estimates):
-                    render(k, e, pilot)
-                first = True
+                render(min(PILOT_SPP, min_spp))
                 while True:
                     reached = measure()
-                    free = [e for e in estimates if not e.deterministic and e.n < target]
-                    if not free or (reached <= stderr and all(e.n >= min_spp for e in free)):
+                    if e.deterministic or e.n >= target or (reached <= stderr and e.n >= min_spp):
                         break
-                    # Seconds per path: each component's own from its latest round, except
-                    # after the pilot, whose first launch also compiled the kernel: equal.
-                    for e in free:
-                        e.t = float(np.median([f.rate for f in free])) if first else e.rate
-                    first = False
-                    plan = (_plan(estimates, free, stderr * stderr, min_spp, target) if reached > stderr
-                            else {e.label: e.n for e in estimates})
-                    more = {}
-                    for e in free:
-                        want = max(plan[e.label], min_spp)
-                        more[e.label] = min(want, max(MAX_GROWTH * e.n, min_spp), target) - e.n
-                    if reached > stderr and not any(v > 0 for v in more.values()):
-                        # The model says the target is met but the measure says not (the
-                        # variance estimate is noisy): a quarter more paths for each.
-                        more = {e.label: min(target, max(e.n + 1, e.n * 5 // 4)) - e.n for e in free}
-                    for k, e in enumerate(estimates):
-                        if more.get(e.label, 0) > 0:
-                            render(k, e, more[e.label])
+                    want = max(paths_needed(e.n, reached, stderr) if reached > stderr else e.n, min_spp)
+                    more = min(want, max(MAX_GROWTH * e.n, min_spp), target) - e.n
+                    if more <= 0:
+                        # The estimate says the target is met, the measure says not (by a
+                        # hair): a quarter more paths.
+                        more = min(target, max(e.n + 1, e.n * 5 // 4)) - e.n
+                    render(more)
         finally:
             bar.close()
-        mean_t, var_t = estimates[0].mean, estimates[0].variance
-        for e in estimates[1:]:
-            mean_t, var_t = mean_t + e.mean, var_t + e.variance
     capped = adaptive and bool(history) and history[-1]["stderr"] > stderr
     mean_all = np.zeros((n_rays, 3))
     var_all = np.zeros((n_rays, 3))
-    if mean_t is not None:
+    if e is not None:
         # The images come to the host once, here.
-        mean_all[traced] = np.array(mean_t).T
-        var_all[traced] = np.array(var_t).T
+        mean_all[traced] = np.array(e.mean).T
+        var_all[traced] = np.array(e.variance).T
     # Unlit objects show their colour (clamped as OpenGL does), uncovered samples are 0.
     unlit = hits.valid & ~is_traced
     if unlit.any():
         colours = np.array([o.color[:3] for o in scene.objects], dtype=np.float64)
         c = colours[hits.object[unlit]]
         mean_all[unlit] = np.clip(c, 0.0, 1.0) if scene.options.clamp else c
-    return PhysicalResult(mean_all, var_all, lit_px, {e.label: e.n for e in estimates}, capped,
+    return PhysicalResult(mean_all, var_all, lit_px, {LABEL: e.n} if e is not None else {}, capped,
                           time.perf_counter() - t0, history)

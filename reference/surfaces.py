@@ -143,7 +143,18 @@ def surfaces(scene: Scene, tolerance_px: float = TOLERANCE_PX) -> list[Surface]:
 
 
 def eye_mesh(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The proxy's eye-space positions, unit normals (inverse transpose) and faces, float64."""
+    """The proxy's eye-space positions, unit normals (inverse transpose) and faces, float64
+    (computed once per Surface, read only)."""
+    cached = surface.__dict__.get("_eye_mesh")
+    if cached is None:
+        cached = _eye_mesh(surface)
+        for a in cached:
+            a.setflags(write=False)
+        surface.__dict__["_eye_mesh"] = cached       # a frozen dataclass: set through __dict__
+    return cached
+
+
+def _eye_mesh(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     m = surface.proxy
     mv = surface.modelview
     P = m.positions @ mv[:3, :3].T + mv[:3, 3]

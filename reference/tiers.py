@@ -12,20 +12,22 @@ Both use GL's sample rays: pixel centres (``samples = 1``) or the k×k strata of
 
 from __future__ import annotations
 
+import json
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from localmodel import Scene, load_scene
-from localmodel.visibility import pixel_objects
+from localmodel.visibility import geometry_key, pixel_objects
 
 from . import cache as _cache
 from .exact import shade_exact, trace
 from .physical import physical_mapping, pixel_stderr, render_physical, stderr_summary
 from .surfaces import surfaces
 
-__all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP"]
+__all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP", "forget"]
 
 TIERS = ("exact", "physical")
 
@@ -96,6 +98,45 @@ class Reference:
         """Everything but the arrays, as plain data."""
         return {k: getattr(self, k) for k in ("tier", "integrator", "spp", "samples", "seed", "seconds",
                                                "mapping", "stderr", "key")} | {"notes": list(self.notes)}
+
+
+_TRACED: "OrderedDict[str, tuple]" = OrderedDict()
+"""The surfaces and first hits of the last scenes rendered in this process, by geometry:
+the exact tier, a physical pilot, the reference and the path tracer's curve of one scene
+all see the same rays meet the same surfaces, so they trace them once."""
+
+_TRACED_SIZE = 2
+_TRACED_MAX_RAYS = 1 << 22      # larger ray sets are not kept (memory)
+
+
+def _surfaces_and_hits(scene: Scene, samples: int):
+    """(surfaces, hits) of ``scene`` at ``samples``, from :data:`_TRACED` when its geometry
+    (camera, shapes, transforms, meshes and their reference meshes) was traced before."""
+    key = json.dumps([geometry_key(scene), samples,
+                      [(o.reference, o.vertex_normals) for o in scene.objects]])
+    if key in _TRACED:
+        _TRACED.move_to_end(key)
+        return _TRACED[key]
+    surfs = surfaces(scene)
+    hits = trace(scene, samples, surfs)
+    for a in vars(hits).values():
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)       # shared between references: read only
+    if len(hits.valid) <= _TRACED_MAX_RAYS:
+        _TRACED[key] = (surfs, hits)
+        while len(_TRACED) > _TRACED_SIZE:
+            _TRACED.popitem(last=False)
+    return surfs, hits
+
+
+def forget() -> None:
+    """Drop what this process keeps between references of the same scene: traced first
+    hits (:data:`_TRACED`) and the physical tier's Mitsuba scene
+    (:func:`reference.physical.components`). Later references rebuild them."""
+    from . import physical
+
+    _TRACED.clear()
+    physical.forget()
 
 
 def _resolve(per_sample: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
@@ -171,8 +212,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
                                                                   "seconds", "mapping", "stderr", "key")})
 
     t0 = time.perf_counter()
-    surfs = surfaces(scene)
-    hits = trace(scene, samples, surfs)
+    surfs, hits = _surfaces_and_hits(scene, samples)
     W, H = scene.camera.width, scene.camera.height
     coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
     objects = pixel_objects(hits.valid, hits.object, W, H, samples)

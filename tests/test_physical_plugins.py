@@ -704,3 +704,81 @@ def test_render_after_parameter_update():
         assert np.count_nonzero(ref[keep, 0] > 0) > width, k
         # Same float32 rounding budget as test_render_direct_plane.
         np.testing.assert_allclose(img[keep], ref[keep], rtol=1e-4, atol=1e-7)
+
+
+# --------------------------------------------------------------------------------------
+# glpath: the same light transport as Mitsuba's own path and direct integrators
+# --------------------------------------------------------------------------------------
+
+def glpath_test_scene(integrator, for_glpath, width=24):
+    """A glossy sphere on a diffuse floor (interreflection), beside a small emissive panel,
+    under a point light, a glspot and a directional light, in a uniform environment
+    reached by BSDF sampling alone. ``glpath`` samples the delta lights itself, so in its
+    scene they have sampling weight 0 and the scene's emitter sampling picks the panel."""
+    w = 0.0 if for_glpath else 1.0
+    T = mi.ScalarTransform4f
+    return mi.load_dict({
+        "type": "scene",
+        "integrator": integrator,
+        "sensor": {"type": "perspective", "fov": 40.0,
+                   "to_world": T().look_at(origin=[0, 1.2, 4.5], target=[0, 0.2, 0], up=[0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": width, "height": width, "pixel_format": "rgb",
+                            "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent"}},
+        "ball": {"type": "sphere", "center": [0.0, 0.5, 0.0], "radius": 0.5,
+                 "bsdf": {"type": "glphong", "diffuse": [0.5, 0.3, 0.2], "specular": 0.4, "shininess": 20.0}},
+        "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90) @ T().scale(3.0),
+                  "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.6, 0.6, 0.6]}}},
+        "panel": {"type": "rectangle", "to_world": T().translate([-1.2, 0.6, -0.5]) @ T().rotate([0, 1, 0], 40)
+                  @ T().scale(0.3),
+                  "bsdf": {"type": "diffuse"},
+                  "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [3.0, 2.0, 1.0]}}},
+        "point": {"type": "point", "position": [1.0, 2.0, 1.0], "intensity": {"type": "rgb", "value": [4.0, 4.0, 3.0]},
+                  "sampling_weight": w},
+        "spot": {"type": "glspot", "position": [-0.5, 2.0, 1.5], "direction": [0.2, -1.0, -0.6], "cutoff": 35.0,
+                 "exponent": 4.0, "intensity": [3.0, 3.0, 5.0], "sampling_weight": w},
+        "sun": {"type": "directional", "direction": [-0.3, -1.0, -0.4], "irradiance": {"type": "rgb", "value": 0.8},
+                "sampling_weight": w},
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.2, 0.25, 0.3]}, "sampling_weight": 0.0},
+    })
+
+
+def repeated_renders(scene, spp, k=8):
+    """Per-pixel mean of k independent renders and the variance of that mean (numpy)."""
+    imgs = np.stack([np.array(mi.render(scene, spp=spp, seed=s), dtype=np.float64) for s in range(k)])
+    return imgs.mean(axis=0), imgs.var(axis=0, ddof=1) / k
+
+
+@pytest.mark.parametrize("glpath, mitsuba", [
+    ({"max_depth": -1}, {"type": "path", "max_depth": -1}),
+    ({"max_depth": -1, "rr_depth": 1}, {"type": "path", "max_depth": -1}),   # Russian roulette at every vertex
+    ({"max_depth": 2}, {"type": "direct"}),
+], ids=["path", "path-rr1", "direct"])
+def test_glpath_is_mitsubas_light_transport_with_less_noise(glpath, mitsuba):
+    ours = glpath_test_scene({"type": "glpath", **glpath}, for_glpath=True)
+    theirs = glpath_test_scene(mitsuba, for_glpath=False)
+    spp = 64
+    m_ours, v_ours = repeated_renders(ours, spp)
+    m_theirs, v_theirs = repeated_renders(theirs, spp)
+    # Same expectation: the difference of the two means is N(0, v_ours + v_theirs) per pixel
+    # if both are unbiased for the same light transport. 24²·3 z-values from 8 renders each
+    # (Student's t with 7 degrees of freedom per side): |z| > 5 has probability ~1e-3, so at
+    # most 1 % of them; and the image means agree within 4 of their standard errors.
+    v = v_ours + v_theirs
+    lit = v > 0
+    z = (m_ours - m_theirs)[lit] / np.sqrt(v[lit])
+    assert lit.sum() > 1000
+    assert np.mean(np.abs(z) > 5) < 0.01, np.sort(np.abs(z))[-10:]
+    diff = m_ours.mean() - m_theirs.mean()
+    assert abs(diff) < 4 * math.sqrt(v.sum()) / v.size, (diff, m_ours.mean())
+    assert m_ours.mean() > 0.05                      # lit, not trivially equal
+    # Every light sampled at every vertex: no noise of choosing one (3 delta lights and the
+    # panel), so glpath's variance at equal spp is well below Mitsuba's.
+    assert v_ours.mean() < 0.5 * v_theirs.mean(), (v_ours.mean(), v_theirs.mean())
+
+
+def test_glpath_validation():
+    for bad, word in (({"max_depth": 0}, "max_depth"), ({"rr_depth": 0}, "rr_depth"),
+                      ({"hide_emitters": True}, "hide_emitters")):
+        with pytest.raises(RuntimeError, match=word):
+            mi.load_dict({"type": "glpath", **bad})

@@ -7,6 +7,7 @@ import pytest
 
 import localmodel as lm
 import reference
+from reference.physical import LABEL
 
 CENTRE = np.array([0.0, 0.0, -4.0])
 
@@ -84,9 +85,11 @@ def test_stderr_target_is_met_or_the_cap_is_reported():
     assert ok.stderr["p99"] > ok.stderr["rms"]        # the stricter per-pixel measure is not met
     strict = reference.render(scene, "physical", stderr=0.01, quantile=0.99, cache=False, progress=False)
     assert strict.stderr["measure"] == "p99" and strict.stderr["p99"] <= 0.01 and strict.spp > ok.spp
-    # The delta light is noiseless after the first round; only the ambient part goes on.
-    assert ok.stderr["spp_per_component"] == {"light 0": 16, "ambient and emission": ok.spp}
-    assert ok.spp > 16
+    # One estimate for every emitter (glpath samples each light at each vertex), its paths
+    # planned from the pilot's variance: the target is met in few rounds and without the
+    # overshoot of doubling (up to √2 below the target).
+    assert list(ok.stderr["spp_per_component"]) == [LABEL] and ok.spp > 16
+    assert len(ok.stderr["history"]) <= 3 and ok.stderr["reached"] > 0.9 * 0.01, ok.stderr["history"]
     capped = reference.render(scene, "physical", stderr=1e-5, max_spp=32, cache=False, progress=False)
     assert capped.stderr["capped"] and capped.spp == 32
     assert any("cap of 32 spp" in n for n in capped.notes)

@@ -4,7 +4,7 @@ The physical tier asks what a light-transport simulation makes of an OpenGL mate
 (diffuse ρd, specular ρs, shininess s): a Lambertian term plus an energy-normalised Phong
 or Blinn–Phong lobe, which Mitsuba 3 does not ship. A material whose specular is 0 needs
 no such lobe: the physical tier gives it Mitsuba's own ``diffuse`` instead
-(:func:`reference.physical.components`), which is the same BSDF.
+(:func:`reference.physical.material_bsdf`), which is the same BSDF.
 
 Importing this module registers the plugin (``mi.load_dict({"type": "glphong", ...})``).
 It imports Mitsuba through :mod:`localmodel._platform`, which selects the variant (RGB
