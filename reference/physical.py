@@ -341,10 +341,12 @@ class _Estimate:
 
     def __init__(self, rays: int):
         self.n = 0
-        self.total = dr.zeros(_Array3f64, rays)
-        self.total_sq = dr.zeros(_Array3f64, rays)
-        self.lo = dr.full(mi.Color3f, math.inf, rays)
-        self.hi = dr.full(mi.Color3f, -math.inf, rays)
+        # Opaque (in memory, not literals that the first launch would fold away), so that
+        # the first launch compiles the same kernel as the later ones.
+        self.total = dr.opaque(_Array3f64, 0.0, rays)
+        self.total_sq = dr.opaque(_Array3f64, 0.0, rays)
+        self.lo = dr.opaque(mi.Color3f, math.inf, rays)
+        self.hi = dr.opaque(mi.Color3f, -math.inf, rays)
         self._deterministic = None     # unknown until paths are in
 
     def trace(self, integrator, mscene, sampler, ray, pi, m: int) -> None:

@@ -209,3 +209,27 @@ def test_mapping_reports_energy_clamp_and_the_integrators_reason():
     m = reference.physical_mapping(torus, reference.surfaces(torus))
     assert m["integrator"] == "path" and "non-convex" in m["why"]
     assert m["tessellation"][0]["sagitta_px"] <= 0.0101
+
+
+def test_every_launch_of_a_reference_reuses_one_compiled_kernel():
+    # The seed and the paths per launch are opaque: launches differ in data, not in code.
+    from localmodel._platform import dr
+
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.5, 0.5, 0.5]}],
+                     [ball(diffuse=[0.6, 0.6, 0.6], specular=[0.3, 0.3, 0.3], shininess=20.0)],
+                     ambient=(0.4, 0.4, 0.4), size=32)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        a = reference.render(scene, "physical", stderr=0.004, seed=3, cache=False, progress=False)
+        b = reference.render(scene, "physical", spp=24, seed=4, cache=False, progress=False)
+        history = [h for h in dr.kernel_history() if h["type"] == dr.KernelType.JIT]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert len(a.stderr["history"]) >= 2            # several rounds, so several launches
+    paths = max(history, key=lambda h: h["operation_count"])
+    launches = [h for h in history if h["hash"] == paths["hash"]]
+    assert len(launches) == len(a.stderr["history"]) + 1
+    assert all(h["cache_hit"] for h in launches[1:])
+    # Nothing else comes near the path kernel's size: it is the one being reused.
+    assert max(h["operation_count"] for h in history if h["hash"] != paths["hash"]) < paths["operation_count"] / 3
