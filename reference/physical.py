@@ -6,7 +6,8 @@
 - material → :class:`~reference.plugins.glphong.GLPhongBSDF`: Lambertian ρd = diffuse plus a
   normalised Phong (ρs·(s+2)/(2π)·(R·ωo)ˢ) or Blinn (ρs·(s+8)/(8π)·(n·h)ˢ) lobe,
   ρs = specular; both scaled down together when ρd + ρs > 1 in some channel (energy
-  conservation), which the mapping records;
+  conservation), which the mapping records; Mitsuba's own ``diffuse`` where ρs = 0
+  (:func:`material_bsdf`);
 - positional light → Mitsuba ``point`` (or :class:`~reference.plugins.glspot.GLSpotEmitter` with
   OpenGL's cosᵉ profile) of intensity π·d_i·D0²·att(D0), D0 the distance from the light to
   the centre of the lit objects' bounds, so that OpenGL's diffuse term is matched at D0;
@@ -19,10 +20,17 @@ nor reflect light; a sample whose first hit is one shows its colour, as in OpenG
 
 Rays are the exact tier's: GL's pixel centres (or k×k strata), unit directions, eye
 space; so the physical and exact images differ only by the model and by Monte Carlo
-noise, never by pixel sampling. Each ray's radiance comes from Mitsuba's own integrator
-(``integrator.sample``); the integrator is ``direct`` when no light can travel from one
-surface to another (one convex object) and ``path`` (unbounded depth, Russian roulette)
-otherwise. Radiance is linear RGB (Mitsuba's ``rgb`` variants), not clamped.
+noise, never by pixel sampling. Each ray's radiance comes from
+:class:`~reference.plugins.glpath.GLPathIntegrator`, Mitsuba's path tracer with next-event
+estimation to every light at every vertex, in one Mitsuba scene (:func:`mitsuba_scene`):
+``direct`` (one bounce) when no light can travel from one surface to another (one convex
+object), ``path`` (unbounded depth, Russian roulette) otherwise. Radiance is linear RGB
+(Mitsuba's ``rgb`` variants), not clamped.
+
+Where the time goes (seed-example-1 at the report's 256 spp, a 1.6 M-triangle torus proxy):
+the paths' ray casting against the proxy; one launch per round is one kernel over a lane per
+traced ray, the first hits are cast once, and the scene is built once per process
+(:data:`_LAST`).
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ camera ray, its first hit and the bounces N times. ``glpath`` is Mitsuba's ``pat
 next-event estimation to *every* delta light (point, spot, directional) at every vertex:
 each light's direct term is as noiseless as when rendered alone, and all of them share
 one path. Area emitters are sampled as ``path`` does (one, by the scene's emitter sampling
-weights, with multiple importance sampling against the BSDF); an environment of sampling
-weight 0 is reached by BSDF sampling alone.
+weights, with multiple importance sampling against the BSDF); the environment is reached
+by BSDF sampling alone.
 
 Importing this module registers the plugin (``mi.load_dict({"type": "glpath", ...})``);
 ``mi.render`` works with it as with any integrator. :meth:`GLPathIntegrator.sample_hit`
@@ -21,7 +21,9 @@ Conventions
 - Radiance in linear RGB (Mitsuba's ``rgb`` variants), not clamped.
 - Delta lights are those with ``DeltaPosition`` or ``DeltaDirection`` flags; they are
   never sampled through the scene's emitter distribution (set their ``sampling_weight``
-  to 0 when the scene has area emitters, so that the scene samples those alone).
+  to 0 when the scene has area emitters, so that the scene samples those alone). The
+  scene's emitter sampling is used only where it has area emitters of positive weight;
+  otherwise every emitter met by a BSDF sample counts in full.
 - The loop follows ``src/integrators/path.cpp`` (Mitsuba 3.9): the same MIS weights,
   Russian roulette (from ``rr_depth`` on, survival min(max β, 0.95)) and ray spawning.
 
@@ -115,7 +117,7 @@ class GLPathIntegrator(mi.SamplingIntegrator):
         lights = [e for e in scene.emitters()
                   if mi.has_flag(e.flags(), mi.EmitterFlags.DeltaPosition)
                   or mi.has_flag(e.flags(), mi.EmitterFlags.DeltaDirection)]
-        sample_area = any(not mi.has_flag(e.flags(), mi.EmitterFlags.Delta) and e.sampling_weight() > 0
+        sample_area = any(mi.has_flag(e.flags(), mi.EmitterFlags.Surface) and e.sampling_weight() > 0
                           for e in scene.emitters())
         hit_emitters = any(not mi.has_flag(e.flags(), mi.EmitterFlags.Delta) for e in scene.emitters())
         ctx = mi.BSDFContext()

@@ -117,6 +117,8 @@ class GLSpotEmitter(mi.Emitter):
                                                         180, no spot, is Mitsuba's ``point``)
     ``exponent``   float ≥ 0              0             spot exponent e (``GL_SPOT_EXPONENT``)
     ``intensity``  RGB (float, 3-vector)  1             radiant intensity I₀ on the axis (linear RGB)
+    ``sampling_    float ≥ 0              1             Mitsuba's emitter sampling weight (every
+    weight``                                            emitter's)
     =============  =====================  ============  ============================================
 
     ``traverse`` exposes ``sampling_weight`` (Mitsuba's, of every emitter), ``intensity``
