@@ -186,7 +186,11 @@ class Worker:
     def __call__(self, **task) -> dict:
         self.proc.stdin.write(json.dumps(task) + "\n")
         self.proc.stdin.flush()
-        out = json.loads(self.proc.stdout.readline())
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"{self.name}: the worker process ended (exit {self.proc.wait()}; "
+                               "-9 is a kill, e.g. by the kernel's out-of-memory killer)")
+        out = json.loads(line)
         if not out.pop("ok"):
             raise RuntimeError(f"{self.name}: {out['error']}")
         return out

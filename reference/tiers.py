@@ -13,6 +13,7 @@ Both use GL's sample rays: pixel centres (``samples = 1``) or the k×k strata of
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -69,7 +70,10 @@ class Reference:
     stderr : dict
         Physical: ``target``, ``measure`` ("rms" or "p99" etc.), ``reached`` (by that
         measure), ``rms``, ``p99`` and ``max`` of the per-pixel standard error over lit
-        pixels (largest channel), ``capped``, ``spp_per_component``, ``history``.
+        pixels (largest channel), ``capped``, ``spp_per_component`` (paths per ray of each
+        separately rendered group of emitters: one, :data:`reference.physical.LABEL`, as
+        ``glpath`` samples every emitter along each path), ``history`` (per round: spp,
+        standard error reached, seconds).
     """
 
     image: np.ndarray
@@ -106,6 +110,7 @@ the exact tier, a physical pilot, the reference and the path tracer's curve of o
 all see the same rays meet the same surfaces, so they trace them once."""
 
 _TRACED_SIZE = 2
+_TRACED_LOCK = threading.Lock()
 _TRACED_MAX_RAYS = 1 << 22      # larger ray sets are not kept (memory)
 
 
@@ -114,18 +119,20 @@ def _surfaces_and_hits(scene: Scene, samples: int):
     (camera, shapes, transforms, meshes and their reference meshes) was traced before."""
     key = json.dumps([geometry_key(scene), samples,
                       [(o.reference, o.vertex_normals) for o in scene.objects]])
-    if key in _TRACED:
-        _TRACED.move_to_end(key)
-        return _TRACED[key]
+    with _TRACED_LOCK:
+        if key in _TRACED:
+            _TRACED.move_to_end(key)
+            return _TRACED[key]
     surfs = surfaces(scene)
     hits = trace(scene, samples, surfs)
     for a in vars(hits).values():
         if isinstance(a, np.ndarray):
             a.setflags(write=False)       # shared between references: read only
     if len(hits.valid) <= _TRACED_MAX_RAYS:
-        _TRACED[key] = (surfs, hits)
-        while len(_TRACED) > _TRACED_SIZE:
-            _TRACED.popitem(last=False)
+        with _TRACED_LOCK:
+            _TRACED[key] = (surfs, hits)
+            while len(_TRACED) > _TRACED_SIZE:
+                _TRACED.popitem(last=False)
     return surfs, hits
 
 
@@ -135,7 +142,8 @@ def forget() -> None:
     (:func:`reference.physical.components`). Later references rebuild them."""
     from . import physical
 
-    _TRACED.clear()
+    with _TRACED_LOCK:
+        _TRACED.clear()
     physical.forget()
 
 

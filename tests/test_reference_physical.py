@@ -233,3 +233,24 @@ def test_every_launch_of_a_reference_reuses_one_compiled_kernel():
     assert all(h["cache_hit"] for h in launches[1:])
     # Nothing else comes near the path kernel's size: it is the one being reused.
     assert max(h["operation_count"] for h in history if h["hash"] != paths["hash"]) < paths["operation_count"] / 3
+
+
+def test_references_of_one_scene_share_its_hits_and_mitsuba_scene_and_are_the_same_for_it():
+    from reference import physical, tiers
+
+    scene = floor_scene()
+    reference.forget()
+    a = reference.render(scene, "physical", spp=8, seed=5, cache=False, progress=False)
+    kept = physical._LAST["scene"]
+    assert len(tiers._TRACED) == 1
+    reference.render(scene, "exact", cache=False)                      # same rays, same surfaces
+    b = reference.render(scene, "physical", spp=8, seed=5, cache=False, progress=False)
+    assert physical._LAST["scene"] is kept and len(tiers._TRACED) == 1
+    reference.forget()
+    assert not physical._LAST and not tiers._TRACED
+    c = reference.render(scene, "physical", spp=8, seed=5, cache=False, progress=False)
+    assert physical._LAST["scene"] is not kept
+    # Kept or rebuilt, the same seed gives the same image.
+    np.testing.assert_array_equal(a.image, b.image)
+    np.testing.assert_array_equal(a.image, c.image)
+    np.testing.assert_array_equal(a.variance, c.variance)
