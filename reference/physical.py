@@ -347,8 +347,9 @@ class _Estimate:
     one compiled kernel.
     """
 
-    def __init__(self, rays: int):
+    def __init__(self, rays: int, fixed=None):
         self.n = 0
+        self.fixed = fixed             # the part that is the same for every path (Array3f64)
         # Opaque (in memory, not literals that the first launch would fold away), so that
         # the first launch compiles the same kernel as the later ones.
         self.total = dr.opaque(_Array3f64, 0.0, rays)
@@ -357,14 +358,15 @@ class _Estimate:
         self.hi = dr.opaque(mi.Color3f, -math.inf, rays)
         self._deterministic = None     # unknown until paths are in
 
-    def trace(self, integrator, mscene, sampler, ray, pi, m: int) -> None:
-        """Add ``m`` paths per ray along ``ray`` (first hits ``pi``; ``sampler`` seeded)."""
+    def trace(self, integrator, mscene, sampler, ray, si, m: int) -> None:
+        """Add ``m`` paths per ray along ``ray`` (first hits ``si``; ``sampler`` seeded):
+        their random part, ``glpath``'s ``sample_beyond``."""
 
         def cond(i, total, total_sq, lo, hi, sampler):
             return i < dr.opaque(jit.UInt32, m)
 
         def body(i, total, total_sq, lo, hi, sampler):
-            L = integrator.sample_hit(mscene, sampler, ray, pi)
+            L = integrator.sample_beyond(mscene, sampler, ray, si)
             sampler.advance()
             x = _Array3f64(L)   # float32 radiance: x·x is exact in float64
             return i + 1, total + x, total_sq + x * x, dr.minimum(lo, L), dr.maximum(hi, L), sampler
@@ -391,17 +393,19 @@ class _Estimate:
 
     @property
     def mean(self):
-        return _divide(self.total, max(self.n, 1))
+        """Mean radiance per ray: the fixed part plus the paths' mean."""
+        m = _divide(self.total, max(self.n, 1))
+        return m if self.fixed is None else self.fixed + m
 
     @property
     def variance(self):
         """Variance of the mean (``Array3f64``): the unbiased sample variance / n, at least
         the float32 rounding floor (FLOAT_FLOOR·|mean|)², so that a zero-variance estimator
         does not claim more precision than its arithmetic has."""
-        m = self.mean
-        floor = dr.square(FLOAT_FLOOR * m)
+        floor = dr.square(FLOAT_FLOOR * self.mean)
         if self.deterministic or self.n < 2:
             return floor
+        m = _divide(self.total, self.n)
         sample_var = _divide(dr.maximum(_divide(self.total_sq, self.n) - m * m, 0.0), self.n - 1)
         return dr.maximum(sample_var, floor)
 
@@ -477,11 +481,12 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
         idx_j = to_jit(jit.UInt32, traced)
         ray = mi.Ray3f(dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j),
                        dr.gather(mi.Float, tmax, idx_j))
-        # ---- The camera rays' first hits, once for every path ----
-        pi = mscene.ray_intersect_preliminary(ray, coherent=True)
-        dr.eval(ray, pi)
+        # ---- The camera rays' first hits and their direct light, once for every path ----
+        si = mscene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
+        fixed = _Array3f64(integrator.first_direct(mscene, ray, si))
+        dr.eval(ray, si, fixed)
         sampler = mi.load_dict({"type": "independent"})
-        e = _Estimate(len(traced))
+        e = _Estimate(len(traced), fixed)
         launch = 0
         bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']})",
                    disable=None if progress is None else not progress, leave=False)
@@ -495,7 +500,7 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                 m = max(1, min(paths - done, PATHS_PER_LAUNCH // len(traced)))
                 sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, len(traced))
                 launch += 1
-                e.trace(integrator, mscene, sampler, ray, pi, m)
+                e.trace(integrator, mscene, sampler, ray, si, m)
                 done += m
                 bar.update(e.n - bar.n)
 

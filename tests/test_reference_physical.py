@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 
@@ -231,8 +233,9 @@ def test_every_launch_of_a_reference_reuses_one_compiled_kernel():
     launches = [h for h in history if h["hash"] == paths["hash"]]
     assert len(launches) == len(a.stderr["history"]) + 1
     assert all(h["cache_hit"] for h in launches[1:])
-    # Nothing else comes near the path kernel's size: it is the one being reused.
-    assert max(h["operation_count"] for h in history if h["hash"] != paths["hash"]) < paths["operation_count"] / 3
+    # The other large kernel (the first hits' direct light) runs once per reference.
+    others = Counter(h["hash"] for h in history if h["hash"] != paths["hash"] and h["operation_count"] > 200)
+    assert others and max(others.values()) <= 2, others
 
 
 def test_references_of_one_scene_share_its_hits_and_mitsuba_scene_and_are_the_same_for_it():

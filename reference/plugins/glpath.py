@@ -12,9 +12,11 @@ weights, with multiple importance sampling against the BSDF); the environment is
 by BSDF sampling alone.
 
 Importing this module registers the plugin (``mi.load_dict({"type": "glpath", ...})``);
-``mi.render`` works with it as with any integrator. :meth:`GLPathIntegrator.sample_hit`
-starts paths from a given first hit, so that a caller tracing many paths along the same
-camera rays intersects them once.
+``mi.render`` works with it as with any integrator. A caller tracing many paths along the
+same camera rays intersects them once and splits the radiance in two:
+:meth:`GLPathIntegrator.first_direct` (what is the same for every path: the emission seen
+at the first hit and its direct light from every delta light, with its shadow rays), once
+per ray, and :meth:`GLPathIntegrator.sample_beyond` (the rest, random), once per path.
 
 Conventions
 -----------
@@ -113,75 +115,120 @@ class GLPathIntegrator(mi.SamplingIntegrator):
 
     def sample_hit(self, scene, sampler, ray, pi, active=True):
         """Radiance (``mi.Spectrum``) along ``ray``, whose first intersection with ``scene``
-        is ``pi`` (a ``PreliminaryIntersection3f``, e.g. computed once for many paths)."""
-        lights = [e for e in scene.emitters()
-                  if mi.has_flag(e.flags(), mi.EmitterFlags.DeltaPosition)
-                  or mi.has_flag(e.flags(), mi.EmitterFlags.DeltaDirection)]
-        sample_area = any(mi.has_flag(e.flags(), mi.EmitterFlags.Surface) and e.sampling_weight() > 0
-                          for e in scene.emitters())
-        hit_emitters = any(not mi.has_flag(e.flags(), mi.EmitterFlags.Delta) for e in scene.emitters())
-        ctx = mi.BSDFContext()
-        max_depth, rr_depth = self.max_depth, self.rr_depth
+        is ``pi`` (a ``PreliminaryIntersection3f``)."""
+        si = pi.compute_surface_interaction(ray, mi.RayFlags.All, mi.Bool(active))
+        return self.first_direct(scene, ray, si, active) + self.sample_beyond(scene, sampler, ray, si, active)
+
+    def first_direct(self, scene, ray, si, active=True):
+        """The deterministic part of the radiance along ``ray`` whose first hit is ``si``:
+        the emission seen there and the direct light of every delta light (with its
+        shadow ray). The same for every path of the ray, so a caller tracing many paths
+        along one ray computes it once and adds :meth:`sample_beyond`'s mean."""
+        L = mi.Spectrum(0.0)
+        if self._emitters(scene)[2]:
+            L = L + si.emitter(scene, mi.Bool(active)).eval(si, mi.Bool(active))
+        if self.max_depth > 1:
+            bsdf = si.bsdf(ray)
+            active_em = mi.Bool(active) & si.is_valid() & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+            L = L + self._delta_lights(scene, si, bsdf, mi.Spectrum(1.0), active_em)
+        return L
+
+    def sample_beyond(self, scene, sampler, ray, si, active=True):
+        """The random part of the radiance along ``ray`` whose first hit is ``si``: area
+        emitters sampled from ``si``, and everything the path from the BSDF sample at
+        ``si`` on brings back (one path; ``sampler`` seeded)."""
+        _lights, sample_area, hit_emitters = self._emitters(scene)
+        state = (mi.Ray3f(ray), dr.zeros(mi.PreliminaryIntersection3f), mi.Spectrum(1.0), mi.Spectrum(0.0),
+                 mi.UInt32(0), dr.zeros(mi.Interaction3f), mi.Float(1.0), mi.Bool(True),
+                 mi.Bool(active) & si.is_valid(), sampler)
+        # ---- The first vertex: no emission, no delta lights (first_direct has them) ----
+        state = self._vertex(scene, si, state, first=True)
 
         def cond(ray, pi, β, L, depth, prev_si, prev_bsdf_pdf, prev_bsdf_delta, active, sampler):
             return active
 
-        def body(ray, pi, β, L, depth, prev_si, prev_bsdf_pdf, prev_bsdf_delta, active, sampler):
-            si = pi.compute_surface_interaction(ray, mi.RayFlags.All)
+        def body(*state):
+            ray, pi = state[0], state[1]
+            return self._vertex(scene, pi.compute_surface_interaction(ray, mi.RayFlags.All), state, first=False)
 
-            # ---- Emission met by the previous direction (area emitter, environment) ----
-            if hit_emitters:
-                ds = mi.DirectionSample3f(scene, si, prev_si)
-                em_pdf = mi.Float(0.0)
-                if sample_area:
-                    em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta)
-                mis_bsdf = _mis_weight(prev_bsdf_pdf, em_pdf)
-                L = L + β * ds.emitter.eval(si, prev_bsdf_pdf > 0.0) * mis_bsdf
+        return dr.while_loop(state, cond, body, label="glpath")[3]
 
-            active_next = (depth + 1 < max_depth) & si.is_valid()
-            bsdf = si.bsdf(ray)
-            active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+    # ---- one vertex ----
 
-            # ---- Next-event estimation: every delta light ----
-            for light in lights:
-                ds, weight = light.sample_direction(si, mi.Point2f(0.5), active_em)
-                visible = active_em & (ds.pdf != 0.0)
-                visible &= ~scene.ray_test(si.spawn_ray_to(ds.p), visible)
-                f = bsdf.eval(ctx, si, si.to_local(ds.d), visible)
-                L = L + dr.select(visible, β * f * weight, 0.0)
+    def _emitters(self, scene):
+        """(delta lights, whether the scene samples area emitters, whether a path can meet
+        an emitter: an area emitter or the environment)."""
+        emitters = scene.emitters()
+        lights = [e for e in emitters if mi.has_flag(e.flags(), mi.EmitterFlags.DeltaPosition)
+                  or mi.has_flag(e.flags(), mi.EmitterFlags.DeltaDirection)]
+        sample_area = any(mi.has_flag(e.flags(), mi.EmitterFlags.Surface) and e.sampling_weight() > 0
+                          for e in emitters)
+        hit_emitters = any(not mi.has_flag(e.flags(), mi.EmitterFlags.Delta) for e in emitters)
+        return lights, sample_area, hit_emitters
 
-            # ---- Next-event estimation: one area emitter, with MIS ----
+    def _delta_lights(self, scene, si, bsdf, β, active):
+        """β · Σ_k f·cosθ·(I_k/d_k² or E_k) · visibility over every delta light k."""
+        ctx = mi.BSDFContext()
+        L = mi.Spectrum(0.0)
+        for light in self._emitters(scene)[0]:
+            ds, weight = light.sample_direction(si, mi.Point2f(0.5), active)
+            visible = active & (ds.pdf != 0.0)
+            visible &= ~scene.ray_test(si.spawn_ray_to(ds.p), visible)
+            f = bsdf.eval(ctx, si, si.to_local(ds.d), visible)
+            L = L + dr.select(visible, β * f * weight, 0.0)
+        return L
+
+    def _vertex(self, scene, si, state, first: bool):
+        """One step of Mitsuba's ``path`` loop at ``si``, with every delta light sampled
+        (skipped, with the emission, at the ``first`` vertex: :meth:`first_direct`)."""
+        ray, pi, β, L, depth, prev_si, prev_bsdf_pdf, prev_bsdf_delta, active, sampler = state
+        _lights, sample_area, hit_emitters = self._emitters(scene)
+        ctx = mi.BSDFContext()
+
+        # ---- Emission met by the previous direction (area emitter, environment) ----
+        if hit_emitters and not first:
+            ds = mi.DirectionSample3f(scene, si, prev_si)
+            em_pdf = mi.Float(0.0)
             if sample_area:
-                ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
-                sampled = active_em & (ds.pdf != 0.0)
-                f, f_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), sampled)
-                mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, f_pdf))
-                L = L + dr.select(sampled, β * f * em_weight * mis_em, 0.0)
+                em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta)
+            mis_bsdf = _mis_weight(prev_bsdf_pdf, em_pdf)
+            L = L + β * ds.emitter.eval(si, prev_bsdf_pdf > 0.0) * mis_bsdf
 
-            # ---- BSDF sampling ----
-            bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
-            ray = si.spawn_ray(si.to_world(bs.wo))
-            β = β * bsdf_weight
-            prev_si = mi.Interaction3f(si)
-            prev_bsdf_pdf = bs.pdf
-            prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+        active_next = active & (depth + 1 < self.max_depth) & si.is_valid()
+        bsdf = si.bsdf(ray)
+        active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
 
-            # ---- Russian roulette ----
-            depth = dr.select(si.is_valid(), depth + 1, depth)
-            β_max = dr.max(β)
-            rr_prob = dr.minimum(β_max, 0.95)
-            rr_active = depth >= rr_depth
-            rr_continue = sampler.next_1d() < rr_prob
-            β = dr.select(rr_active, β * dr.rcp(rr_prob), β)
-            active = active_next & (~rr_active | rr_continue) & (β_max != 0.0)
+        # ---- Next-event estimation: every delta light ----
+        if not first:
+            L = L + self._delta_lights(scene, si, bsdf, β, active_em)
 
-            pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active)
-            return ray, pi, β, L, depth, prev_si, prev_bsdf_pdf, prev_bsdf_delta, active, sampler
+        # ---- Next-event estimation: one area emitter, with MIS ----
+        if sample_area:
+            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
+            sampled = active_em & (ds.pdf != 0.0)
+            f, f_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), sampled)
+            mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, f_pdf))
+            L = L + dr.select(sampled, β * f * em_weight * mis_em, 0.0)
 
-        state = (mi.Ray3f(ray), pi, mi.Spectrum(1.0), mi.Spectrum(0.0), mi.UInt32(0), dr.zeros(mi.Interaction3f),
-                 mi.Float(1.0), mi.Bool(True), mi.Bool(active), sampler)
-        state = dr.while_loop(state, cond, body, label="glpath")
-        return state[3]
+        # ---- BSDF sampling ----
+        bs, bsdf_weight = bsdf.sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
+        ray = si.spawn_ray(si.to_world(bs.wo))
+        β = β * bsdf_weight
+        prev_si = mi.Interaction3f(si)
+        prev_bsdf_pdf = bs.pdf
+        prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+
+        # ---- Russian roulette ----
+        depth = dr.select(si.is_valid(), depth + 1, depth)
+        β_max = dr.max(β)
+        rr_prob = dr.minimum(β_max, 0.95)
+        rr_active = depth >= self.rr_depth
+        rr_continue = sampler.next_1d() < rr_prob
+        β = dr.select(rr_active, β * dr.rcp(rr_prob), β)
+        active = active_next & (~rr_active | rr_continue) & (β_max != 0.0)
+
+        pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active)
+        return ray, pi, β, L, depth, prev_si, prev_bsdf_pdf, prev_bsdf_delta, active, sampler
 
 
 mi.register_integrator("glpath", lambda props: GLPathIntegrator(props))
