@@ -123,7 +123,8 @@ def worker() -> None:
         kind = task["kind"]
         if kind == "physical":
             scene = load(task["scene"])
-            kw = {k: task[k] for k in ("spp", "stderr", "min_spp", "max_spp", "seed") if task.get(k) is not None}
+            kw = {k: task[k] for k in ("spp", "stderr", "min_spp", "max_spp", "seed", "samples")
+                  if task.get(k) is not None}
             if task.get("forget") and hasattr(reference, "forget"):
                 reference.forget()
             t = time.perf_counter()
@@ -232,24 +233,33 @@ def part_spp(workers, reps, tmp):
               + ", ".join(f"{n} {t[n] / t[base]:.2f}×" for n in names[1:]))
     print(f"(medians of {reps}; mi.render's scene construction, not in its times: {build:.3f} s)")
 
-    # Agreement within the noise, over fully covered pixels away from edges (mi.render
-    # averages the pixel area, the physical tier samples pixel centres). mi.render's
-    # variance comes from k renders, so z follows Student's t with k − 1 degrees of freedom.
+    # Agreement within the noise, over fully covered pixels away from edges. mi.render
+    # averages the pixel area (box filter, random positions); the physical tier here too,
+    # with 4×4 strata per pixel (samples=4) and 16 paths each. mi.render's variance comes
+    # from k renders, so z follows Student's t with k − 1 degrees of freedom.
     k = 8
     for rep in range(k):
         new(kind="mi.render", scene=spec, spp=64, seed=100 + rep, save=os.path.join(tmp, f"mi{rep}.npy"))
-    new(kind="physical", scene=spec, spp=256, seed=7, save=os.path.join(tmp, "phys.npz"))
+    new(kind="physical", scene=spec, spp=16, samples=4, seed=7, save=os.path.join(tmp, "phys.npz"))
     mis = np.stack([np.load(os.path.join(tmp, f"mi{rep}.npy")) for rep in range(k)])
     phys = np.load(os.path.join(tmp, "phys.npz"))
-    inner = interior(phys["coverage"])
+    # Away from shadow edges too: there 16 strata and random positions cover a hard edge
+    # differently, pixel by pixel (up to 1/16 of the contrast).
+    grey = phys["image"].mean(axis=2)
+    smooth = np.ones_like(grey, bool)
+    for axis in (0, 1):
+        step = np.abs(np.roll(grey, 1, axis=axis) - np.roll(grey, -1, axis=axis))
+        smooth &= step < 0.02 * max(float(grey.max()), 1e-9)
+    inner = interior(phys["coverage"]) & smooth
     v = mis.var(axis=0, ddof=1) / k + phys["variance"]
     keep = inner[..., None] & (v > 0)
     z = (mis.mean(axis=0) - phys["image"])[keep] / np.sqrt(v[keep])
     d = (mis.mean(axis=0) - phys["image"])[keep]
-    print(f"agreement over {inner.sum()} interior pixels, physical (256 spp) against the mean of {k} mi.render "
-          f"(64 spp each): z mean {z.mean():+.3f}, s.d. {z.std():.3f} (t with {k - 1} d.o.f.: "
+    print(f"agreement over {inner.sum()} interior pixels off shadow edges, physical (4×4 strata × 16 spp) against the mean of "
+          f"{k} mi.render (64 spp each): z mean {z.mean():+.3f}, s.d. {z.std():.3f} (t with {k - 1} d.o.f.: "
           f"{math.sqrt((k - 1) / (k - 3)):.3f}), |z| > 5: {np.mean(np.abs(z) > 5):.2%} (t: 0.16 %); "
-          f"mean difference {d.mean():+.2e} ± {math.sqrt(v[keep].sum()) / keep.sum():.1e}")
+          f"mean difference {d.mean():+.2e} ± {math.sqrt(v[keep].sum()) / keep.sum():.1e} "
+          f"(mean value {phys['image'][keep].mean():.3f})")
 
 
 def interior(coverage):
@@ -290,7 +300,8 @@ def part_error(workers, reps, tmp, target):
     imgs = np.stack([np.load(os.path.join(tmp, f"e{rep}.npy")) for rep in range(k)])
     e_mi0 = math.sqrt(np.mean(imgs.var(axis=0, ddof=1).max(axis=2)[inner]))
     spp_mi = int(math.ceil(s0 * (e_mi0 / e_phys) ** 2))
-    mi_times = [new(kind="mi.render", scene=spec, spp=spp_mi, seed=rep)["seconds"] for rep in range(reps)]
+    mi_reps = reps if spp_mi <= 4096 else 1          # minutes per render: once
+    mi_times = [new(kind="mi.render", scene=spec, spp=spp_mi, seed=rep)["seconds"] for rep in range(mi_reps)]
     t_mi = median(mi_times)
     print(f"physical (this tree): {info['this tree']['spp']} spp, standard error {info['this tree']['rms']:.4f} "
           f"over lit pixels, {e_phys:.4f} over the {inner.sum()} interior pixels")
@@ -301,7 +312,7 @@ def part_error(workers, reps, tmp, target):
         t = median(phys[name])
         print(f"{'physical, ' + name:28s} {t:8.2f} {info[name]['spp']:6d}  {t / t_mi:.2f}×  "
               f"(reached {info[name]['rms']:.4f}; {info[name]['per_component']})")
-    print(f"(medians of {reps})")
+    print(f"(medians of {reps}; mi.render: of {mi_reps})")
 
 
 def part_builtins(workers, tmp):
@@ -315,11 +326,13 @@ def part_builtins(workers, tmp):
         order = list(workers.items())
         for wname, w in (order if k % 2 == 0 else order[::-1]):      # alternate who goes first
             out[wname] = w(kind="physical", scene=name, stderr=target, min_spp=256, max_spp=1024, seed=0)
+        # The same, with nothing kept from the pilot (first hits, Mitsuba scene built again).
+        cold = new(kind="physical", scene=name, stderr=target, min_spp=256, max_spp=1024, seed=0, forget=True)
         cells = " ".join(f"{out[n]['seconds']:16.1f} {out[n]['spp']:5d} {out[n]['rms']:8.4f}" for n in workers)
         ratio = ""
         if "baseline" in out:
             ratio = f"{out['baseline']['seconds'] / out['this tree']['seconds']:.2f}× faster"
-        print(f"{name:18s} {target:8.4f} {cells}   {ratio}", flush=True)
+        print(f"{name:18s} {target:8.4f} {cells}   {ratio}; this tree cold {cold['seconds']:.1f} s", flush=True)
 
 
 def part_report(trees, tmp):

@@ -33,7 +33,7 @@ References
 ----------
 - E. Veach, *Robust Monte Carlo Methods for Light Transport Simulation*, PhD thesis,
   Stanford University, 1997, chapter 9 (multiple importance sampling, the power heuristic
-  and its balance special case used here).
+  used here).
 - W. Jakob et al., Mitsuba 3 renderer, ``src/integrators/path.cpp``.
 """
 
@@ -47,7 +47,7 @@ __all__ = ["GLPathIntegrator"]
 
 
 def _mis_weight(pdf_a, pdf_b):
-    """Balance heuristic pdf_a / (pdf_a + pdf_b) with the square (Mitsuba's ``mis_weight``)."""
+    """The power heuristic pdf_a² / (pdf_a² + pdf_b²) (Veach's β = 2; Mitsuba's ``mis_weight``)."""
     a2 = dr.square(pdf_a)
     w = a2 / (a2 + dr.square(pdf_b))
     return dr.select(dr.isfinite(w), w, 0.0)
