@@ -3,11 +3,12 @@
 :func:`physical_mapping` translates the OpenGL scene into physical quantities
 (DESIGN.md section 4) as plain data, so that the report can print what was assumed:
 
-- material → :class:`~reference.plugins.GLPhongBSDF`: Lambertian ρd = diffuse plus a
+- material → :class:`~reference.plugins.glphong.GLPhongBSDF`: Lambertian ρd = diffuse plus a
   normalised Phong (ρs·(s+2)/(2π)·(R·ωo)ˢ) or Blinn (ρs·(s+8)/(8π)·(n·h)ˢ) lobe,
   ρs = specular; both scaled down together when ρd + ρs > 1 in some channel (energy
-  conservation), which the mapping records;
-- positional light → Mitsuba ``point`` (or :class:`~reference.plugins.GLSpotEmitter` with
+  conservation), which the mapping records; Mitsuba's own ``diffuse`` where ρs = 0
+  (:func:`material_bsdf`);
+- positional light → Mitsuba ``point`` (or :class:`~reference.plugins.glspot.GLSpotEmitter` with
   OpenGL's cosᵉ profile) of intensity π·d_i·D0²·att(D0), D0 the distance from the light to
   the centre of the lit objects' bounds, so that OpenGL's diffuse term is matched at D0;
   directional light → ``directional`` of irradiance π·d_i;
@@ -19,14 +20,22 @@ nor reflect light; a sample whose first hit is one shows its colour, as in OpenG
 
 Rays are the exact tier's: GL's pixel centres (or k×k strata), unit directions, eye
 space; so the physical and exact images differ only by the model and by Monte Carlo
-noise, never by pixel sampling. Each ray's radiance comes from Mitsuba's own integrator
-(``integrator.sample``); the integrator is ``direct`` when no light can travel from one
-surface to another (one convex object) and ``path`` (unbounded depth, Russian roulette)
-otherwise. Radiance is linear RGB (Mitsuba's ``rgb`` variants), not clamped.
+noise, never by pixel sampling. Each ray's radiance comes from
+:class:`~reference.plugins.glpath.GLPathIntegrator`, Mitsuba's path tracer with next-event
+estimation to every light at every vertex, in one Mitsuba scene (:func:`mitsuba_scene`):
+``direct`` (one bounce) when no light can travel from one surface to another (one convex
+object), ``path`` (unbounded depth, Russian roulette) otherwise. Radiance is linear RGB
+(Mitsuba's ``rgb`` variants), not clamped.
+
+Where the time goes (seed-example-1 at the report's 256 spp, a 1.6 M-triangle torus proxy):
+the paths' ray casting against the proxy; one launch per round is one kernel over a lane per
+traced ray, the first hits are cast once, and the scene is built once per process
+(:data:`_LAST`).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass
@@ -36,14 +45,16 @@ import numpy as np
 from localmodel import Scene
 from localmodel._platform import dr, mi, to_jit, jit
 
-from . import plugins
+from . import plugins  # noqa: F401  (registers glphong, glspot and glpath)
 from .exact import Hits, unit_rays
+from .plugins.glphong import clamp_energy
 from .surfaces import Surface, eye_mesh, mitsuba_shape
 
-__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "LANES_PER_BATCH"]
+__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH"]
 
-LANES_PER_BATCH = 1 << 22
-"""Most ray samples traced in one Mitsuba kernel launch (memory bound, ~4 M)."""
+PATHS_PER_LAUNCH = 1 << 22
+"""Most paths traced in one kernel launch (~4 M): the progress bar's step. Memory does not
+bound it: a launch is one lane per ray looping over its paths."""
 
 CONVEX = ("sphere", "planar")
 
@@ -132,7 +143,7 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
         if not obj.lit:
             continue
         m = obj.material
-        d, sp, factor = plugins.clamp_energy(m.diffuse[:3], m.specular[:3])
+        d, sp, factor = clamp_energy(m.diffuse[:3], m.specular[:3])
         entry = {"object": s.index, "diffuse": _rgb(d), "specular": _rgb(sp), "shininess": float(m.shininess),
                  "lobe": scene.options.specular, "energy_factor": float(factor),
                  "emission": _rgb(m.emission)}
@@ -183,49 +194,91 @@ def _light_emitter(li: dict):
             "cutoff": li["cutoff"], "exponent": li["exponent"], "intensity": li["intensity"]}
 
 
-def components(scene: Scene, surfs: list[Surface], mapping: dict) -> list[tuple[str, object]]:
-    """One Mitsuba scene (eye space) per emitter group: each light alone, then the
-    environment with the emissive objects. Light transport is linear in the emitters, so
-    the sum of the components is the whole scene; rendering them apart removes the noise
-    of choosing an emitter per path, and leaves a delta light under ``direct`` noiseless.
-    The shapes (and their acceleration structures' inputs) are shared between components.
+def material_bsdf(material: dict, two_sided: bool) -> dict:
+    """The Mitsuba BSDF of one mapped material (an entry of ``mapping["materials"]``).
+
+    Mitsuba's built-in ``diffuse`` where the material has no specular lobe (ρs = 0: then
+    ``glphong`` is exactly the Lambertian ρd/π, and the built-in is the same BSDF with
+    fewer instructions and a zero-variance cosine sampling weight ρd), wrapped in
+    ``twosided`` for two-sided lighting as ``glphong``'s ``two_sided`` does; ``glphong``
+    otherwise.
     """
+    if not any(material["specular"]):
+        bsdf = {"type": "diffuse", "reflectance": _spectrum(material["diffuse"])}
+        return {"type": "twosided", "bsdf": bsdf} if two_sided else bsdf
+    return {"type": "glphong", "diffuse": material["diffuse"], "specular": material["specular"],
+            "shininess": material["shininess"], "lobe": material["lobe"], "two_sided": two_sided}
+
+
+LABEL = "lights, environment and emission"
+"""The one estimate's name in ``stderr["spp_per_component"]``: ``glpath`` samples every
+light at every vertex, so the lights are not rendered apart."""
+
+_LAST: dict = {}
+"""The last Mitsuba scene built, by its surfaces and mapping: the references of one scene
+(a pilot, the reference, the path tracer's curve) share one Mitsuba scene, its
+acceleration structure and its kernel."""
+
+
+def forget() -> None:
+    """Drop the Mitsuba scene kept by :func:`mitsuba_scene` (and its plugins' instances)."""
+    _LAST.clear()
+
+
+def mitsuba_scene(surfs: list[Surface], mapping: dict):
+    """The physical scene in Mitsuba (eye space), or None when it has no emitter.
+
+    Lit objects with their BSDFs (:func:`material_bsdf`) and, where the material emits,
+    an ``area`` emitter; every light as its emitter; the ambient light as a ``constant``
+    environment of sampling weight 0: for a uniform environment the BSDF's importance
+    sampling is near perfect, while light sampling (uniform on the sphere) wastes half its
+    samples below the horizon and is noisy on glossy lobes. ``glpath`` samples every delta
+    light itself; where there are area emitters the lights get sampling weight 0, so that
+    the scene's emitter sampling picks among the area emitters alone.
+
+    The same object again for the same surfaces and mapping as the last call
+    (:data:`_LAST`).
+    """
+    key = (tuple(id(s) for s in surfs), json.dumps(mapping, sort_keys=True))
+    if _LAST.get("key") == key:
+        return _LAST["scene"]
+    _LAST.clear()
     mats = {m["object"]: m for m in mapping["materials"]}
-    plain, glowing = {}, {}
+    shapes, glowing = {}, False
     for s in surfs:
         if s.index not in mats:
             continue
         m = mats[s.index]
-        bsdf = mi.load_dict({"type": "glphong", "diffuse": m["diffuse"], "specular": m["specular"],
-                             "shininess": m["shininess"], "lobe": m["lobe"], "two_sided": mapping["two_sided"]})
-        plain[f"object{s.index}"] = mitsuba_shape(s, bsdf=bsdf)
+        bsdf = mi.load_dict(material_bsdf(m, mapping["two_sided"]))
+        emitter = None
         if any(x != 0.0 for x in m["emission"]):
             emitter = mi.load_dict({"type": "area", "radiance": _spectrum(m["emission"])})
-            glowing[f"object{s.index}"] = mitsuba_shape(s, bsdf=bsdf, emitter=emitter)
-    out = []
+            glowing = True
+        shapes[f"object{s.index}"] = mitsuba_shape(s, bsdf=bsdf, emitter=emitter)
+    emitters = {}
     for li in mapping["lights"]:
         emitter = _light_emitter(li)
         if emitter is not None:
-            out.append((f"light {li['index']}", mi.load_dict({"type": "scene", **plain, "light": emitter})))
-    ambient = {**plain, **glowing}
+            emitters[f"light{li['index']}"] = emitter | {"sampling_weight": 0.0 if glowing else 1.0}
     if any(mapping["environment"]):
-        # Reached by BSDF sampling alone: for a uniform environment the BSDF's importance
-        # sampling is near perfect, while light sampling (uniform on the sphere) wastes half
-        # its samples below the horizon and is noisy on glossy lobes.
-        ambient["environment"] = {"type": "constant", "radiance": _spectrum(mapping["environment"]),
-                                  "sampling_weight": 0.0}
-        if not glowing:
-            # Mitsuba needs some emitter to sample; a black one contributes nothing.
-            ambient["black"] = {"type": "point", "position": [0.0, 0.0, 0.0], "intensity": _spectrum([0, 0, 0])}
-    if glowing or any(mapping["environment"]):
-        out.append(("ambient and emission", mi.load_dict({"type": "scene", **ambient})))
-    return out
+        # Mitsuba's emitter sampling needs some positive weight: with nothing else, the
+        # environment's (glpath then samples no emitter through the scene at all).
+        emitters["environment"] = {"type": "constant", "radiance": _spectrum(mapping["environment"]),
+                                   "sampling_weight": 0.0 if emitters or glowing else 1.0}
+    mscene = None
+    if emitters or glowing:
+        mscene = mi.load_dict({"type": "scene", **shapes, **emitters})
+    _LAST.update(key=key, scene=mscene, surfaces=surfs)   # the surfaces keep the ids above alive
+    return mscene
 
 
 def make_integrator(mapping: dict):
+    """``glpath`` (every light at every vertex): unbounded with Russian roulette for
+    ``path``; one bounce (direct light, and the emitters met by one BSDF sample) for
+    ``direct``, the estimator of Mitsuba's ``direct``."""
     if mapping["integrator"] == "path":
-        return mi.load_dict({"type": "path", "max_depth": -1, "hide_emitters": False})
-    return mi.load_dict({"type": "direct", "hide_emitters": False})
+        return mi.load_dict({"type": "glpath", "max_depth": -1})
+    return mi.load_dict({"type": "glpath", "max_depth": 2})
 
 
 @dataclass(eq=False)
@@ -258,45 +311,133 @@ def stderr_summary(px: np.ndarray, quantile: float | None = None) -> float:
     return float(np.sqrt(np.mean(px * px))) if quantile is None else float(np.quantile(px, quantile))
 
 
+PILOT_SPP = 16
+"""Paths per ray of the first round under a standard-error target: enough to see whether
+the estimate is deterministic and to measure its variance."""
+
+MAX_GROWTH = 8
+"""Largest factor by which one round multiplies the paths (a variance measured from few
+paths may be low, e.g. before a rare bright path is seen: the next round corrects it,
+rather than overshooting)."""
+
+MARGIN = 1.05
+"""Paths planned beyond the variance's estimate of what the target needs, so that the
+estimate's own noise seldom costs one more round."""
+
+_Float64, _Array3f64 = jit.Float64, jit.Array3f64
+
+
+def _divide(v, n: int):
+    """``v / n`` per channel, correctly rounded (as numpy divides). Dr.Jit turns a division
+    by a literal, or of a 3-vector by one number, into a multiplication by its reciprocal,
+    which rounds differently; a channel divided by an opaque number is a true division."""
+    d = dr.opaque(_Float64, n)
+    return _Array3f64(v.x / d, v.y / d, v.z / d)
+
+
 class _Estimate:
-    """Running sums of one component's radiance per traced ray (float64)."""
+    """Running float64 sums of the radiance along every traced ray, on the device.
 
-    def __init__(self, label: str, mscene, rays: int):
-        self.label, self.scene = label, mscene
+    ``total`` and ``total_sq`` (Σx, Σx², float64) and the range ``lo``/``hi`` (float32)
+    of every ray's paths. A launch (:meth:`trace`) is one kernel with a lane per ray that
+    loops over ``m`` paths (a symbolic ``dr.while_loop`` around ``glpath``), adding each
+    path's radiance to the sums in registers: a sum in path order, deterministic (no
+    atomics), and no per-path array in memory. The camera rays' first hits are computed
+    once, before the first launch. ``m`` and the seed are opaque, so every launch reuses
+    one compiled kernel.
+    """
+
+    def __init__(self, rays: int, fixed=None):
         self.n = 0
-        self.total = np.zeros((rays, 3))
-        self.total_sq = np.zeros((rays, 3))
-        self.lo = np.full((rays, 3), np.inf)
-        self.hi = np.full((rays, 3), -np.inf)
+        self.fixed = fixed             # the part that is the same for every path (Array3f64)
+        # Opaque (in memory, not literals that the first launch would fold away), so that
+        # the first launch compiles the same kernel as the later ones.
+        self.total = dr.opaque(_Array3f64, 0.0, rays)
+        self.total_sq = dr.opaque(_Array3f64, 0.0, rays)
+        self.lo = dr.opaque(mi.Color3f, math.inf, rays)
+        self.hi = dr.opaque(mi.Color3f, -math.inf, rays)
+        self._deterministic = None     # unknown until paths are in
 
-    def add(self, x: np.ndarray) -> None:   # x: (rays, m, 3)
-        self.total += x.sum(axis=1)
-        self.total_sq += (x * x).sum(axis=1)
-        self.lo = np.minimum(self.lo, x.min(axis=1))
-        self.hi = np.maximum(self.hi, x.max(axis=1))
-        self.n += x.shape[1]
+    def trace(self, integrator, mscene, sampler, ray, si, m: int) -> None:
+        """Add ``m`` paths per ray along ``ray`` (first hits ``si``; ``sampler`` seeded):
+        their random part, ``glpath``'s ``sample_beyond``."""
+
+        def cond(i, total, total_sq, lo, hi, sampler):
+            return i < dr.opaque(jit.UInt32, m)
+
+        def body(i, total, total_sq, lo, hi, sampler):
+            L = integrator.sample_beyond(mscene, sampler, ray, si)
+            sampler.advance()
+            x = _Array3f64(L)   # float32 radiance: x·x is exact in float64
+            return i + 1, total + x, total_sq + x * x, dr.minimum(lo, L), dr.maximum(hi, L), sampler
+
+        state = (dr.zeros(jit.UInt32, dr.width(ray.o)), self.total, self.total_sq, self.lo, self.hi, sampler)
+        _, self.total, self.total_sq, self.lo, self.hi, _ = dr.while_loop(state, cond, body,
+                                                                          label="physical reference paths")
+        dr.eval(self.total, self.total_sq, self.lo, self.hi)
+        self.n += m
+        self._deterministic = None
 
     @property
     def deterministic(self) -> bool:
         """Every path of every ray gave the same value to float32 rounding: delta lights
-        under ``direct``, or a Lambertian surface under a uniform environment, whose
+        under ``direct``, with a Lambertian surface under a uniform environment, whose
         cosine sampling is a zero-variance estimator."""
-        return self.n > 1 and bool(np.all(self.hi - self.lo <= FLOAT_FLOOR * np.maximum(-self.lo, self.hi)))
+        if self.n < 2:
+            return False
+        if self._deterministic is None:
+            lo, hi = self.lo, self.hi
+            same = (hi - lo) <= FLOAT_FLOOR * dr.maximum(-lo, hi)
+            self._deterministic = bool(dr.all(same.x & same.y & same.z, axis=None)[0])
+        return self._deterministic
 
     @property
-    def mean(self) -> np.ndarray:
-        return self.total / max(self.n, 1)
+    def mean(self):
+        """Mean radiance per ray: the fixed part plus the paths' mean."""
+        m = _divide(self.total, max(self.n, 1))
+        return m if self.fixed is None else self.fixed + m
 
     @property
-    def variance(self) -> np.ndarray:
-        """Variance of the mean: the unbiased sample variance / n, at least the float32
-        rounding floor (FLOAT_FLOOR·|mean|)², so that a zero-variance estimator does not
-        claim more precision than its arithmetic has."""
-        m = self.mean
-        floor = (FLOAT_FLOOR * m) ** 2
+    def variance(self):
+        """Variance of the mean (``Array3f64``): the unbiased sample variance / n, at least
+        the float32 rounding floor (FLOAT_FLOOR·|mean|)², so that a zero-variance estimator
+        does not claim more precision than its arithmetic has."""
+        floor = dr.square(FLOAT_FLOOR * self.mean)
         if self.deterministic or self.n < 2:
             return floor
-        return np.maximum(np.maximum(self.total_sq / self.n - m * m, 0.0) / (self.n - 1), floor)
+        m = _divide(self.total, self.n)
+        sample_var = _divide(dr.maximum(_divide(self.total_sq, self.n) - m * m, 0.0), self.n - 1)
+        return dr.maximum(sample_var, floor)
+
+
+class _PixelError:
+    """The stopping measure on the device: per-pixel standard error of the box-filtered
+    mean (largest channel), over the lit pixels, summarised by its RMS or a quantile
+    (the quantile is taken on the host, from one value per lit pixel)."""
+
+    def __init__(self, hits: Hits, traced: np.ndarray, lit_px: np.ndarray, quantile: float | None):
+        self.n_rays, self.k2 = len(hits.valid), hits.samples ** 2
+        self.traced = to_jit(jit.UInt32, traced)
+        self.lit = to_jit(jit.UInt32, np.flatnonzero(lit_px.ravel()))
+        self.quantile = quantile
+
+    def __call__(self, variance) -> float:
+        if dr.width(self.lit) == 0:
+            return 0.0
+        full = dr.zeros(_Array3f64, self.n_rays)
+        dr.scatter(full, variance, self.traced)
+        v = dr.block_reduce(dr.ReduceOp.Add, full, self.k2) / (self.k2 * self.k2) if self.k2 > 1 else full
+        px = dr.gather(_Float64, dr.maximum(dr.maximum(v.x, v.y), v.z), self.lit)
+        if self.quantile is None:
+            return math.sqrt(dr.mean(px, axis=None)[0])
+        return float(np.quantile(np.sqrt(np.array(px)), self.quantile))
+
+
+def paths_needed(n: int, reached: float, target: float) -> int:
+    """Paths per ray that bring the standard error from ``reached`` (at ``n`` paths) to
+    ``target``: the variance of a mean falls as 1/n, so n·(reached/target)², times
+    :data:`MARGIN`."""
+    return int(math.ceil(n * (reached / target) ** 2 * MARGIN))
 
 
 def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, *,
@@ -305,18 +446,23 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                     progress: bool | None = None) -> PhysicalResult:
     """Trace paths along the exact tier's rays until a fixed ``spp`` or a standard error.
 
-    Each emitter group (:func:`components`) is estimated on its own. With ``stderr``,
-    rendering goes in rounds: every component that is still noisy doubles its paths
-    (each launch with its own seed), until the standard error over the lit pixels is at
-    most ``stderr`` (:func:`stderr_summary`: the RMS, or a ``quantile`` if given), or ``max_spp`` is reached
-    (``capped``). A ray's variance comes from its own paths; a pixel's is the sum over
-    its k² rays divided by k⁴, and the components' variances add.
+    ``glpath`` (:func:`make_integrator`) samples every light at every vertex, so one
+    estimate covers all emitters; its moments are kept per ray in float64 on the device
+    and the images come to the host once, at the end.
+
+    With ``spp``, exactly ``spp`` paths per ray. With ``stderr``, rendering goes in
+    rounds: the first traces :data:`PILOT_SPP` paths (``min_spp`` if fewer), and a
+    deterministic estimate stops there; each further round traces the paths the measured
+    variance says the target needs (:func:`paths_needed`; at least ``min_spp``, at most
+    ``max_spp`` and :data:`MAX_GROWTH` times the paths so far), until the standard error
+    over the lit pixels (:func:`stderr_summary`: the RMS, or a ``quantile`` if given) is at
+    most ``stderr``, or ``max_spp`` is reached (``capped``). Each launch has its own seed.
+    A ray's variance comes from its own paths; a pixel's is the sum over its k² rays
+    divided by k⁴.
     """
     from tqdm.auto import tqdm
 
     t0 = time.perf_counter()
-    comps = components(scene, surfs, mapping)
-    integrator = make_integrator(mapping)
     n_rays = len(hits.valid)
     lit_obj = np.array([o.lit for o in scene.objects] + [False])
     is_traced = hits.valid & lit_obj[np.where(hits.valid, hits.object, -1)]
@@ -324,65 +470,77 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
     lit_px = is_traced.reshape(hits.height, hits.width, -1).any(axis=2)
     adaptive = spp is None and stderr is not None
     target = spp if spp is not None else max_spp
-    estimates = [_Estimate(label, ms, len(traced)) for label, ms in comps] if len(traced) else []
+    mscene = mitsuba_scene(surfs, mapping) if len(traced) else None
     history = []
+    e = None
 
-    def combined_variance():
-        full = np.zeros((n_rays, 3))
-        for e in estimates:
-            full[traced] += e.variance
-        return full
-
-    if estimates:
+    if mscene is not None:
+        integrator = make_integrator(mapping)
+        error = _PixelError(hits, traced, lit_px, quantile)
         o_j, d_j, tmax = unit_rays(scene.camera, hits.samples)
         idx_j = to_jit(jit.UInt32, traced)
-        o_t, d_t = dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j)
-        tmax_t = dr.gather(mi.Float, tmax, idx_j)
+        ray = mi.Ray3f(dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j),
+                       dr.gather(mi.Float, tmax, idx_j))
+        # ---- The camera rays' first hits and their direct light, once for every path ----
+        si = mscene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
+        fixed = _Array3f64(integrator.first_direct(mscene, ray, si))
+        dr.eval(ray, si, fixed)
         sampler = mi.load_dict({"type": "independent"})
+        e = _Estimate(len(traced), fixed)
         launch = 0
-        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']}, "
-                   f"{len(estimates)} component{'s' if len(estimates) > 1 else ''})",
+        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']})",
                    disable=None if progress is None else not progress, leave=False)
+
+        def render(paths: int) -> None:
+            """``paths`` more paths per ray, in launches of at most PATHS_PER_LAUNCH paths,
+            each with its own seed."""
+            nonlocal launch
+            done = 0
+            while done < paths:
+                m = max(1, min(paths - done, PATHS_PER_LAUNCH // len(traced)))
+                sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, len(traced))
+                launch += 1
+                e.trace(integrator, mscene, sampler, ray, si, m)
+                done += m
+                bar.update(e.n - bar.n)
+
+        def measure() -> float:
+            reached = error(e.variance)
+            history.append({"spp": {LABEL: e.n}, "stderr": reached, "seconds": time.perf_counter() - t0})
+            bar.set_postfix(stderr=f"{reached:.2g}")
+            return reached
+
         try:
-            active = list(estimates)
-            while active:
-                for e in active:
-                    # Adaptive: the component's total doubles every round.
-                    want = min(target - e.n, max(min_spp, e.n) if adaptive else target - e.n)
-                    done = 0
-                    while done < want:
-                        m = max(1, min(want - done, LANES_PER_BATCH // len(traced)))
-                        lanes = len(traced) * m
-                        sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, lanes)
-                        launch += 1
-                        ray_idx = dr.arange(jit.UInt32, lanes) // m
-                        ray = mi.RayDifferential3f(mi.Ray3f(dr.gather(mi.Point3f, o_t, ray_idx),
-                                                            dr.gather(mi.Vector3f, d_t, ray_idx),
-                                                            dr.gather(mi.Float, tmax_t, ray_idx)))
-                        L, _valid, _aov = integrator.sample(e.scene, sampler, ray, None, True)
-                        x = np.array(dr.ravel(L), dtype=np.float64)   # one interleaved transfer
-                        e.add(x.reshape(len(traced), m, 3))
-                        done += m
-                    bar.update(max(est.n for est in estimates) - bar.n)
-                reached = stderr_summary(pixel_stderr(combined_variance(), hits)[lit_px], quantile)
-                history.append({"spp": {e.label: e.n for e in estimates}, "stderr": reached,
-                                "seconds": time.perf_counter() - t0})
-                bar.set_postfix(stderr=f"{reached:.2g}")
-                if not adaptive or reached <= stderr:
-                    break
-                active = [e for e in estimates if not e.deterministic and e.n < target]
+            if not adaptive:
+                render(target)
+                measure()
+            else:
+                render(min(PILOT_SPP, min_spp))
+                while True:
+                    reached = measure()
+                    if e.deterministic or e.n >= target or (reached <= stderr and e.n >= min_spp):
+                        break
+                    want = max(paths_needed(e.n, reached, stderr) if reached > stderr else e.n, min_spp)
+                    more = min(want, max(MAX_GROWTH * e.n, min_spp), target) - e.n
+                    if more <= 0:
+                        # The estimate says the target is met, the measure says not (by a
+                        # hair): a quarter more paths.
+                        more = min(target, max(e.n + 1, e.n * 5 // 4)) - e.n
+                    render(more)
         finally:
             bar.close()
     capped = adaptive and bool(history) and history[-1]["stderr"] > stderr
     mean_all = np.zeros((n_rays, 3))
-    for e in estimates:
-        mean_all[traced] += e.mean
-    var_all = combined_variance()
+    var_all = np.zeros((n_rays, 3))
+    if e is not None:
+        # The images come to the host once, here.
+        mean_all[traced] = np.array(e.mean).T
+        var_all[traced] = np.array(e.variance).T
     # Unlit objects show their colour (clamped as OpenGL does), uncovered samples are 0.
     unlit = hits.valid & ~is_traced
     if unlit.any():
         colours = np.array([o.color[:3] for o in scene.objects], dtype=np.float64)
         c = colours[hits.object[unlit]]
         mean_all[unlit] = np.clip(c, 0.0, 1.0) if scene.options.clamp else c
-    return PhysicalResult(mean_all, var_all, lit_px, {e.label: e.n for e in estimates}, capped,
+    return PhysicalResult(mean_all, var_all, lit_px, {LABEL: e.n} if e is not None else {}, capped,
                           time.perf_counter() - t0, history)

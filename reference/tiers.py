@@ -12,20 +12,23 @@ Both use GL's sample rays: pixel centres (``samples = 1``) or the k×k strata of
 
 from __future__ import annotations
 
+import json
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from localmodel import Scene, load_scene
-from localmodel.visibility import pixel_objects
+from localmodel.visibility import geometry_key, pixel_objects
 
 from . import cache as _cache
 from .exact import shade_exact, trace
 from .physical import physical_mapping, pixel_stderr, render_physical, stderr_summary
 from .surfaces import surfaces
 
-__all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP"]
+__all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP", "forget"]
 
 TIERS = ("exact", "physical")
 
@@ -67,7 +70,10 @@ class Reference:
     stderr : dict
         Physical: ``target``, ``measure`` ("rms" or "p99" etc.), ``reached`` (by that
         measure), ``rms``, ``p99`` and ``max`` of the per-pixel standard error over lit
-        pixels (largest channel), ``capped``, ``spp_per_component``, ``history``.
+        pixels (largest channel), ``capped``, ``spp_per_component`` (paths per ray of each
+        separately rendered group of emitters: one, :data:`reference.physical.LABEL`, as
+        ``glpath`` samples every emitter along each path), ``history`` (per round: spp,
+        standard error reached, seconds).
     """
 
     image: np.ndarray
@@ -102,6 +108,49 @@ class Reference:
         """Everything but the arrays, as plain data."""
         return {k: getattr(self, k) for k in ("tier", "integrator", "spp", "samples", "seed", "seconds",
                                                "mapping", "stderr", "key")} | {"notes": list(self.notes)}
+
+
+_TRACED: "OrderedDict[str, tuple]" = OrderedDict()
+"""The surfaces and first hits of the last scenes rendered in this process, by geometry:
+the exact tier, a physical pilot, the reference and the path tracer's curve of one scene
+all see the same rays meet the same surfaces, so they trace them once."""
+
+_TRACED_SIZE = 2
+_TRACED_LOCK = threading.Lock()
+_TRACED_MAX_RAYS = 1 << 22      # larger ray sets are not kept (memory)
+
+
+def _surfaces_and_hits(scene: Scene, samples: int):
+    """(surfaces, hits) of ``scene`` at ``samples``, from :data:`_TRACED` when its geometry
+    (camera, shapes, transforms, meshes and their reference meshes) was traced before."""
+    key = json.dumps([geometry_key(scene), samples,
+                      [(o.reference, o.vertex_normals) for o in scene.objects]])
+    with _TRACED_LOCK:
+        if key in _TRACED:
+            _TRACED.move_to_end(key)
+            return _TRACED[key]
+    surfs = surfaces(scene)
+    hits = trace(scene, samples, surfs)
+    for a in vars(hits).values():
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)       # shared between references: read only
+    if len(hits.valid) <= _TRACED_MAX_RAYS:
+        with _TRACED_LOCK:
+            _TRACED[key] = (surfs, hits)
+            while len(_TRACED) > _TRACED_SIZE:
+                _TRACED.popitem(last=False)
+    return surfs, hits
+
+
+def forget() -> None:
+    """Drop what this process keeps between references of the same scene: traced first
+    hits (:data:`_TRACED`) and the physical tier's Mitsuba scene
+    (:func:`reference.physical.components`). Later references rebuild them."""
+    from . import physical
+
+    with _TRACED_LOCK:
+        _TRACED.clear()
+    physical.forget()
 
 
 def _resolve(per_sample: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
@@ -182,8 +231,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
             return hit
 
     t0 = time.perf_counter()
-    surfs = surfaces(scene)
-    hits = trace(scene, samples, surfs)
+    surfs, hits = _surfaces_and_hits(scene, samples)
     W, H = scene.camera.width, scene.camera.height
     coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
     objects = pixel_objects(hits.valid, hits.object, W, H, samples)
@@ -209,7 +257,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         spp_used, integrator = max(res.spp.values(), default=0), mapping["integrator"]
         stderr_info = {"target": stderr if spp is None else None,
                        "measure": "rms" if quantile is None else f"p{100 * quantile:g}",
-                       "reached": res.history[-1]["stderr"] if res.history else 0.0,
+                       "reached": stderr_summary(px[lit], quantile),
                        "rms": stderr_summary(px[lit]), "p99": stderr_summary(px[lit], 0.99),
                        "max": float(px[lit].max()) if lit.any() else 0.0,
                        "capped": res.capped, "spp_per_component": res.spp, "history": res.history}

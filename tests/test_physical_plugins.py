@@ -1,4 +1,4 @@
-"""Tests of the physical tier's Mitsuba plugins (``reference/plugins.py``).
+"""Tests of the physical tier's Mitsuba plugins (``reference/plugins/``: glphong.py, glspot.py).
 
 - ``glphong``: Mitsuba's chi-square test of ``sample`` against ``pdf`` (and a check that
   the same harness rejects wrong densities), white-furnace albedos from ``sample()``
@@ -22,7 +22,9 @@ import numpy as np
 import pytest
 
 from localmodel._platform import dr, mi
-from reference import plugins as P
+from localmodel.lighting import cos_cutoff
+from reference.plugins.glphong import clamp_energy
+from reference.plugins.glspot import gl_spot_profile
 
 chi2 = mi.chi2  # Mitsuba's chi-square harness (mitsuba/python/chi2.py); needs the variant set
 
@@ -414,23 +416,23 @@ def test_white_furnace_pure_diffuse(theta):
 # --------------------------------------------------------------------------------------
 
 def test_clamp_energy():
-    d, s, k = P.clamp_energy([0.2, 0.3, 0.4], [0.1, 0.1, 0.1])
+    d, s, k = clamp_energy([0.2, 0.3, 0.4], [0.1, 0.1, 0.1])
     assert k == 1.0
     np.testing.assert_array_equal(d, [0.2, 0.3, 0.4])
     np.testing.assert_array_equal(s, [0.1, 0.1, 0.1])
 
-    d, s, k = P.clamp_energy([0.8, 0.8, 0.8], [1.0, 0.5, 0.2])
+    d, s, k = clamp_energy([0.8, 0.8, 0.8], [1.0, 0.5, 0.2])
     assert k == pytest.approx(1.8)
     np.testing.assert_allclose(d + s, [1.0, 1.3 / 1.8, 1.0 / 1.8])
     np.testing.assert_allclose(d / s, np.array([0.8, 0.8, 0.8]) / [1.0, 0.5, 0.2])  # ratio kept
     assert np.max(d + s) == pytest.approx(1.0)
 
-    d, s, k = P.clamp_energy([1.0, 1.0, 1.0], [0.0, 0.0, 0.0])  # exactly 1: unchanged
+    d, s, k = clamp_energy([1.0, 1.0, 1.0], [0.0, 0.0, 0.0])  # exactly 1: unchanged
     assert k == 1.0 and np.all(d == 1.0)
-    d, s, k = P.clamp_energy([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    d, s, k = clamp_energy([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     assert k == 1.0 and np.all(d == 0) and np.all(s == 0)
     with pytest.raises(ValueError):
-        P.clamp_energy([-0.1, 0, 0], [0, 0, 0])
+        clamp_energy([-0.1, 0, 0], [0, 0, 0])
 
 
 # --------------------------------------------------------------------------------------
@@ -443,22 +445,27 @@ def glspot(**props):
 
 def test_gl_spot_profile_numpy():
     c = np.array([1.0, 0.9, 0.5, 0.1, 0.0, -0.5])
-    np.testing.assert_allclose(P.gl_spot_profile(c, 90.0, 2.0), [1.0, 0.81, 0.25, 0.01, 0.0, 0.0])
-    # exponent 0: hard cone, 0⁰ = 1 never reached (cos(90°) = 6e-17 > 0 keeps cosα = 0 out)
-    np.testing.assert_array_equal(P.gl_spot_profile(c, 90.0, 0.0), [1, 1, 1, 1, 0, 0])
+    np.testing.assert_allclose(gl_spot_profile(c, 90.0, 2.0), [1.0, 0.81, 0.25, 0.01, 0.0, 0.0])
+    # Exponent 0: a hard cone. GL 2.1 §2.14.1 lights the boundary (cosα ≥ cos(cutoff)), and
+    # cos(90°) is exactly 0 (localmodel.lighting.cos_cutoff), so cosα = 0 is lit with 0⁰ = 1.
+    np.testing.assert_array_equal(gl_spot_profile(c, 90.0, 0.0), [1, 1, 1, 1, 1, 0])
     # The test is cosα ≥ cos(cutoff), inclusive (an exact edge: test_spot_sample_direction's
-    # edge-e128 case). Note cos(radians(60)) is 0.5000000000000001 in double, so cosα = 0.5
-    # itself is just outside a 60° cone: probe either side instead.
-    np.testing.assert_array_equal(P.gl_spot_profile([0.5 + 1e-9, 0.5 - 1e-9], 60.0, 0.0), [1, 0])
-    assert P.gl_spot_profile(0.8, EDGE_DEG, 0.0) == 1.0
-    np.testing.assert_array_equal(P.gl_spot_profile(c, 0.0, 3.0), [1, 0, 0, 0, 0, 0])
-    np.testing.assert_allclose(P.gl_spot_profile(0.8, math.degrees(math.acos(0.8)), 128.0), 0.8 ** 128)
+    # edge-e128 case); either side of a 60° cone's edge.
+    np.testing.assert_array_equal(gl_spot_profile([0.5 + 1e-9, 0.5 - 1e-9], 60.0, 0.0), [1, 0])
+    # Narrower than 1°: the same test on 1 − cosα; a 0.5° cone holds 0.4° and not 0.6°.
+    np.testing.assert_array_equal(gl_spot_profile(np.cos(np.radians([0.4, 0.6])), 0.5, 0.0), [1, 0])
+    assert gl_spot_profile(0.8, EDGE_DEG, 0.0) == 1.0
+    np.testing.assert_array_equal(gl_spot_profile(c, 0.0, 3.0), [1, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(gl_spot_profile(0.8, EDGE_DEG, 128.0), 0.8 ** 128)
 
 
 # A point x lit from p: x − p = (1.5, 0, −2) is exact in float32, |x − p| = 2.5, and
-# cosα = 0.8 exactly in both float32 and float64 against the axis (0, 0, −1); the cone of
-# half-angle acos(0.8) has cos(cutoff) = 0.8 in both precisions: x is exactly on the edge.
-EDGE_DEG = math.degrees(math.acos(0.8))
+# cosα = 0.8 exactly in both float32 and float64 against the axis (0, 0, −1). The cone's
+# cos(cutoff) is localmodel.lighting.cos_cutoff's sin(90° − cutoff): for the double just
+# above degrees(acos(0.8)) it is 0.8 − 1 ulp, which rounds to float32's 0.8, so x is
+# exactly on the edge in float32 and 1 ulp inside in float64: lit in both.
+EDGE_DEG = float(np.nextafter(math.degrees(math.acos(0.8)), math.inf))
+assert cos_cutoff(EDGE_DEG) < 0.8 and np.float32(cos_cutoff(EDGE_DEG)) == np.float32(0.8)
 
 SPOT_CASES = [
     # (id, position, direction, cutoff, exponent, points x)
@@ -470,10 +477,14 @@ SPOT_CASES = [
      [(1.5, 0.0, 0.0), (0.0, 3.0, 1.0), (0.0, 0.0, 5.0), (0.3, 0.0, 0.0)]),
     ("cutoff90", (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), 90.0, 1.0,
      [(3.0, 0.0, 0.9), (3.0, 0.0, 1.0), (3.0, 0.0, 1.1), (0.0, 0.0, -2.0), (0.5, 0.5, 0.0)]),
+    # (3, 0, 1) is on the cone's boundary, cosα = 0 exactly: lit (GL 2.1 §2.14.1, 0⁰ = 1).
     ("cutoff90-e0", (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), 90.0, 0.0,
      [(3.0, 0.0, 0.9), (3.0, 0.0, 1.0), (3.0, 0.0, 1.1), (0.0, 0.0, -2.0)]),
+    # 1e-4 rad off the axis: float32's cosα rounds to 1, the narrow-cone test still sees it.
     ("cutoff0", (0.0, 0.0, 2.0), (0.0, 0.0, -1.0), 0.0, 10.0,
-     [(0.0, 0.0, 0.0), (0.0, 0.0, -3.0), (0.01, 0.0, 0.0)]),
+     [(0.0, 0.0, 0.0), (0.0, 0.0, -3.0), (0.01, 0.0, 0.0), (2e-4, 0.0, 0.0)]),
+    ("cutoff0.5", (0.0, 0.0, 2.0), (0.0, 0.0, -1.0), 0.5, 2.0,
+     [(0.0, 0.0, 0.0), (2.0 * math.tan(math.radians(0.4)), 0.0, 0.0), (2.0 * math.tan(math.radians(0.6)), 0.0, 0.0)]),
     ("exponent0", (0.3, 0.3, 2.0), (0.0, 0.0, -1.0), 45.0, 0.0,
      [(0.3, 0.3, 0.0), (1.0, 0.3, 0.0), (2.5, 0.3, 0.0)]),
 ]
@@ -498,7 +509,7 @@ def test_spot_sample_direction(position, direction, cutoff, exponent, points):
     dist = np.linalg.norm(to_light, axis=1)
     d = to_light / dist[:, None]
     cos_alpha = np.sum(-d * sdir, axis=1)
-    spot = P.gl_spot_profile(cos_alpha, cutoff, exponent)
+    spot = gl_spot_profile(cos_alpha, cutoff, exponent)
     ref_w = intensity[None, :] * (spot / dist ** 2)[:, None]
 
     # Geometry in float32 against float64: a few ulp (rtol 1e-6, atol 1e-6 for the zero
@@ -520,11 +531,13 @@ def test_spot_sample_direction(position, direction, cutoff, exponent, points):
 
 def test_spot_cases_cover_the_edges():
     """The cases above hit each branch: on-edge lit (tiny but non-zero), on-axis at cutoff 0, ..."""
-    assert P.gl_spot_profile(0.8, EDGE_DEG, 128.0) == pytest.approx(0.8 ** 128, rel=1e-12)
+    assert gl_spot_profile(0.8, EDGE_DEG, 128.0) == pytest.approx(0.8 ** 128, rel=1e-12)
     assert 0.8 ** 128 > 1e-13  # well inside float32's normal range: not flushed to zero
-    assert P.gl_spot_profile(1.0, 0.0, 10.0) == 1.0
-    assert P.gl_spot_profile(math.cos(math.radians(89.0)), 90.0, 0.0) == 1.0
-    assert P.gl_spot_profile(0.0, 90.0, 0.0) == 0.0
+    assert gl_spot_profile(1.0, 0.0, 10.0) == 1.0
+    assert gl_spot_profile(math.cos(math.radians(89.0)), 90.0, 0.0) == 1.0
+    assert gl_spot_profile(0.0, 90.0, 0.0) == 1.0     # the boundary of a 90° cone is lit (0⁰ = 1)...
+    assert gl_spot_profile(0.0, 90.0, 1.0) == 0.0     # ...with 0^e = 0 for e > 0
+    assert gl_spot_profile(-1e-12, 90.0, 0.0) == 0.0  # and just behind it is dark
 
 
 def test_spot_interface_and_validation():
@@ -576,7 +589,7 @@ def test_spot_sample_ray(cutoff, exponent):
     np.testing.assert_allclose(to_np(ray.o)[0], [0.1, 0.2, 0.3], rtol=1e-6)
     # Flux of the spot: ∫ I·spot dω over the sphere, by a fine midpoint rule in α (numpy).
     alpha = (np.arange(200_000) + 0.5) * (math.pi / 200_000)
-    flux = TWO_PI * np.sum(P.gl_spot_profile(np.cos(alpha), cutoff, e) * np.sin(alpha)) * (math.pi / 200_000)
+    flux = TWO_PI * np.sum(gl_spot_profile(np.cos(alpha), cutoff, e) * np.sin(alpha)) * (math.pi / 200_000)
     # 1e-4: the midpoint rule's error at the cone's discontinuous edge (≈ step/2 · spot·sin).
     np.testing.assert_allclose(to_np(w)[0], np.array(intensity) * flux, rtol=1e-4)
 
@@ -618,7 +631,7 @@ def analytic_radiance(x, diffuse, specular=0.0, shininess=0.0, lobe="phong", spo
     dist = np.linalg.norm(to_light, axis=1)
     L = to_light / dist[:, None]
     cos_alpha = np.sum(-L * sdir, axis=1)
-    profile = P.gl_spot_profile(cos_alpha, spot["cutoff"], spot["exponent"])
+    profile = gl_spot_profile(cos_alpha, spot["cutoff"], spot["exponent"])
     E = (profile * L[:, 2] / dist ** 2)[:, None] * np.array(spot["intensity"])[None, :]  # irradiance
     V = np.broadcast_to([0.0, 0.0, 1.0], x.shape)
     f_cos, _ = np_glphong(L, V, diffuse, specular, shininess, lobe)  # f·cosθo with θo = 0
@@ -691,3 +704,81 @@ def test_render_after_parameter_update():
         assert np.count_nonzero(ref[keep, 0] > 0) > width, k
         # Same float32 rounding budget as test_render_direct_plane.
         np.testing.assert_allclose(img[keep], ref[keep], rtol=1e-4, atol=1e-7)
+
+
+# --------------------------------------------------------------------------------------
+# glpath: the same light transport as Mitsuba's own path and direct integrators
+# --------------------------------------------------------------------------------------
+
+def glpath_test_scene(integrator, for_glpath, width=24):
+    """A glossy sphere on a diffuse floor (interreflection), beside a small emissive panel,
+    under a point light, a glspot and a directional light, in a uniform environment
+    reached by BSDF sampling alone. ``glpath`` samples the delta lights itself, so in its
+    scene they have sampling weight 0 and the scene's emitter sampling picks the panel."""
+    w = 0.0 if for_glpath else 1.0
+    T = mi.ScalarTransform4f
+    return mi.load_dict({
+        "type": "scene",
+        "integrator": integrator,
+        "sensor": {"type": "perspective", "fov": 40.0,
+                   "to_world": T().look_at(origin=[0, 1.2, 4.5], target=[0, 0.2, 0], up=[0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": width, "height": width, "pixel_format": "rgb",
+                            "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent"}},
+        "ball": {"type": "sphere", "center": [0.0, 0.5, 0.0], "radius": 0.5,
+                 "bsdf": {"type": "glphong", "diffuse": [0.5, 0.3, 0.2], "specular": 0.4, "shininess": 20.0}},
+        "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90) @ T().scale(3.0),
+                  "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.6, 0.6, 0.6]}}},
+        "panel": {"type": "rectangle", "to_world": T().translate([-1.2, 0.6, -0.5]) @ T().rotate([0, 1, 0], 40)
+                  @ T().scale(0.3),
+                  "bsdf": {"type": "diffuse"},
+                  "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [3.0, 2.0, 1.0]}}},
+        "point": {"type": "point", "position": [1.0, 2.0, 1.0], "intensity": {"type": "rgb", "value": [4.0, 4.0, 3.0]},
+                  "sampling_weight": w},
+        "spot": {"type": "glspot", "position": [-0.5, 2.0, 1.5], "direction": [0.2, -1.0, -0.6], "cutoff": 35.0,
+                 "exponent": 4.0, "intensity": [3.0, 3.0, 5.0], "sampling_weight": w},
+        "sun": {"type": "directional", "direction": [-0.3, -1.0, -0.4], "irradiance": {"type": "rgb", "value": 0.8},
+                "sampling_weight": w},
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.2, 0.25, 0.3]}, "sampling_weight": 0.0},
+    })
+
+
+def repeated_renders(scene, spp, k=8):
+    """Per-pixel mean of k independent renders and the variance of that mean (numpy)."""
+    imgs = np.stack([np.array(mi.render(scene, spp=spp, seed=s), dtype=np.float64) for s in range(k)])
+    return imgs.mean(axis=0), imgs.var(axis=0, ddof=1) / k
+
+
+@pytest.mark.parametrize("glpath, mitsuba", [
+    ({"max_depth": -1}, {"type": "path", "max_depth": -1}),
+    ({"max_depth": -1, "rr_depth": 1}, {"type": "path", "max_depth": -1}),   # Russian roulette at every vertex
+    ({"max_depth": 2}, {"type": "direct"}),
+], ids=["path", "path-rr1", "direct"])
+def test_glpath_is_mitsubas_light_transport_with_less_noise(glpath, mitsuba):
+    ours = glpath_test_scene({"type": "glpath", **glpath}, for_glpath=True)
+    theirs = glpath_test_scene(mitsuba, for_glpath=False)
+    spp = 64
+    m_ours, v_ours = repeated_renders(ours, spp)
+    m_theirs, v_theirs = repeated_renders(theirs, spp)
+    # Same expectation: the difference of the two means is N(0, v_ours + v_theirs) per pixel
+    # if both are unbiased for the same light transport. 24²·3 z-values from 8 renders each
+    # (Student's t with 7 degrees of freedom per side): |z| > 5 has probability ~1e-3, so at
+    # most 1 % of them; and the image means agree within 4 of their standard errors.
+    v = v_ours + v_theirs
+    lit = v > 0
+    z = (m_ours - m_theirs)[lit] / np.sqrt(v[lit])
+    assert lit.sum() > 1000
+    assert np.mean(np.abs(z) > 5) < 0.01, np.sort(np.abs(z))[-10:]
+    diff = m_ours.mean() - m_theirs.mean()
+    assert abs(diff) < 4 * math.sqrt(v.sum()) / v.size, (diff, m_ours.mean())
+    assert m_ours.mean() > 0.05                      # lit, not trivially equal
+    # Every light sampled at every vertex: no noise of choosing one (3 delta lights and the
+    # panel), so glpath's variance at equal spp is well below Mitsuba's.
+    assert v_ours.mean() < 0.5 * v_theirs.mean(), (v_ours.mean(), v_theirs.mean())
+
+
+def test_glpath_validation():
+    for bad, word in (({"max_depth": 0}, "max_depth"), ({"rr_depth": 0}, "rr_depth"),
+                      ({"hide_emitters": True}, "hide_emitters")):
+        with pytest.raises(RuntimeError, match=word):
+            mi.load_dict({"type": "glpath", **bad})

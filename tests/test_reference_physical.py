@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 
 import localmodel as lm
 import reference
+from reference.physical import LABEL
 
 from numpy_model import sphere_hits, view_matrix
 
@@ -86,9 +89,11 @@ def test_stderr_target_is_met_or_the_cap_is_reported():
     assert ok.stderr["p99"] > ok.stderr["rms"]        # the stricter per-pixel measure is not met
     strict = reference.render(scene, "physical", stderr=0.01, quantile=0.99, cache=False, progress=False)
     assert strict.stderr["measure"] == "p99" and strict.stderr["p99"] <= 0.01 and strict.spp > ok.spp
-    # The delta light is noiseless after the first round; only the ambient part goes on.
-    assert ok.stderr["spp_per_component"] == {"light 0": 16, "ambient and emission": ok.spp}
-    assert ok.spp > 16
+    # One estimate for every emitter (glpath samples each light at each vertex), its paths
+    # planned from the pilot's variance: the target is met in few rounds and without the
+    # overshoot of doubling (up to √2 below the target).
+    assert list(ok.stderr["spp_per_component"]) == [LABEL] and ok.spp > 16
+    assert len(ok.stderr["history"]) <= 3 and ok.stderr["reached"] > 0.9 * 0.01, ok.stderr["history"]
     capped = reference.render(scene, "physical", stderr=1e-5, max_spp=32, cache=False, progress=False)
     assert capped.stderr["capped"] and capped.spp == 32
     assert any("cap of 32 spp" in n for n in capped.notes)
@@ -119,6 +124,30 @@ def test_point_and_spot_lights_are_calibrated_at_D0(kind):
         # Outside the cone both are dark; the cone's edge is where exact turns dark.
         dark = (exact.coverage == 1) & (exact.image.max(axis=2) == 0)
         assert dark.sum() > 100 and np.all(phys.image[dark] == 0)
+
+
+def test_both_tiers_light_the_boundary_of_a_90_degree_cone_alike():
+    # GL 2.1 §2.14.1: spot = (−L·ŝ)^e where −L·ŝ ≥ cos(cutoff), so the cone's boundary is lit.
+    # A spot at x = 0 pointing along +x with cutoff 90 lights the half-space x ≥ 0; with an
+    # odd width the centre column's rays have x = 0 exactly (float32 and float64), so every
+    # point they hit lies on the boundary, −L·ŝ = 0 exactly, in both tiers. Attenuation
+    # 1/d² is the physical falloff, so there the two tiers agree to float32 rounding.
+    size = 33
+    light = {"position": [0.0, 2.0, -2.5, 1.0], "diffuse": [1.0, 1.0, 1.0], "specular": [0, 0, 0],
+             "spot_direction": [1.0, 0.0, 0.0], "spot_cutoff": 90.0, "spot_exponent": 0.0,
+             "attenuation": [0.0, 0.0, 1.0]}
+    scene = scene_of([light], [ball(diffuse=[0.8, 0.8, 0.8])], size=size)
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    assert phys.integrator == "direct" and phys.mapping["lights"][0]["type"] == "spot"
+    centre = size // 2
+    lit = lit_interior(phys, exact)
+    edge = lit[:, centre]
+    assert edge.sum() > 5                               # the boundary is lit in the exact tier...
+    np.testing.assert_allclose(phys.image[edge, centre], exact.image[edge, centre], rtol=2e-5)   # ...and alike
+    assert np.all(exact.image[:, centre - 1] == 0) and np.all(phys.image[:, centre - 1] == 0)   # x < 0: dark
+    right = lit[:, centre + 1]
+    np.testing.assert_allclose(phys.image[right, centre + 1], exact.image[right, centre + 1], rtol=2e-5)
 
 
 def floor_scene():
@@ -185,3 +214,49 @@ def test_mapping_reports_energy_clamp_and_the_integrators_reason():
     m = reference.physical_mapping(torus, reference.surfaces(torus))
     assert m["integrator"] == "path" and "non-convex" in m["why"]
     assert m["tessellation"][0]["sagitta_px"] <= 0.0101
+
+
+def test_every_launch_of_a_reference_reuses_one_compiled_kernel():
+    # The seed and the paths per launch are opaque: launches differ in data, not in code.
+    from localmodel._platform import dr
+
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.5, 0.5, 0.5]}],
+                     [ball(diffuse=[0.6, 0.6, 0.6], specular=[0.3, 0.3, 0.3], shininess=20.0)],
+                     ambient=(0.4, 0.4, 0.4), size=32)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        a = reference.render(scene, "physical", stderr=0.004, seed=3, cache=False, progress=False)
+        b = reference.render(scene, "physical", spp=24, seed=4, cache=False, progress=False)
+        history = [h for h in dr.kernel_history() if h["type"] == dr.KernelType.JIT]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert len(a.stderr["history"]) >= 2            # several rounds, so several launches
+    paths = max(history, key=lambda h: h["operation_count"])
+    launches = [h for h in history if h["hash"] == paths["hash"]]
+    assert len(launches) == len(a.stderr["history"]) + 1
+    assert all(h["cache_hit"] for h in launches[1:])
+    # The other large kernel (the first hits' direct light) runs once per reference.
+    others = Counter(h["hash"] for h in history if h["hash"] != paths["hash"] and h["operation_count"] > 200)
+    assert others and max(others.values()) <= 2, others
+
+
+def test_references_of_one_scene_share_its_hits_and_mitsuba_scene_and_are_the_same_for_it():
+    from reference import physical, tiers
+
+    scene = floor_scene()
+    reference.forget()
+    a = reference.render(scene, "physical", spp=8, seed=5, cache=False, progress=False)
+    kept = physical._LAST["scene"]
+    assert len(tiers._TRACED) == 1
+    reference.render(scene, "exact", cache=False)                      # same rays, same surfaces
+    b = reference.render(scene, "physical", spp=8, seed=5, cache=False, progress=False)
+    assert physical._LAST["scene"] is kept and len(tiers._TRACED) == 1
+    reference.forget()
+    assert not physical._LAST and not tiers._TRACED
+    c = reference.render(scene, "physical", spp=8, seed=5, cache=False, progress=False)
+    assert physical._LAST["scene"] is not kept
+    # Kept or rebuilt, the same seed gives the same image.
+    np.testing.assert_array_equal(a.image, b.image)
+    np.testing.assert_array_equal(a.image, c.image)
+    np.testing.assert_array_equal(a.variance, c.variance)
