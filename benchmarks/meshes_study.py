@@ -1,4 +1,4 @@
-"""Measurements behind README's "Meshes and the teapot": the exact teapot's residuals and
+"""Measurements behind docs/scene-format.md's "Meshes and the teapot": the exact teapot's residuals and
 proxy, Phong/Gouraud/flat convergence on it as the grid refines (whole teapot, spout and
 handle highlights), and the finest-mesh truth of a mesh file (Loop displacement; how far
 the teapot read from PLY and refined lies from the Bézier truth).

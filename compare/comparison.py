@@ -156,8 +156,10 @@ class SceneComparison:
         In memory only: image key → (H, W, 3) variance of that image's per-pixel estimate
         (``"physical"``: the physical reference's, linear RGB squared).
 
-    The arrays are also in a report folder's ``images.exr`` (float32):
-    :meth:`load` reads them back when it is there.
+    Notes
+    -----
+    The arrays are also in a report folder's ``images.exr`` (images float32, maps half
+    float): :meth:`load` reads them back when it is there.
     """
 
     scene: dict

@@ -1,7 +1,7 @@
 """Files shadecmp writes: the one home of whole-or-nothing writes, folder replacement,
 names made from data, JSON and content keys.
 
-The rules (the README's "Safety" section says them to users):
+The rules (docs/design.md, "Safety", says them to users):
 
 - **Names from data are names, never paths.** A path component derived from file content
   (a scene's or a study's ``name``, a label, a parameter value) goes through

@@ -354,6 +354,8 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     subpixel_bits : int
         ``GL_SUBPIXEL_BITS`` of the rasterizer (llvmpipe: 8).
 
+    Notes
+    -----
     ``seconds`` of the result is the visibility pass (vertex processing and rasterization,
     or ray casting); ``setup_seconds`` the transform to eye space and, for ray casting, the
     acceleration structure's build (0 when they were kept).

@@ -1,4 +1,4 @@
-"""Safety (issue 19, README "Safety"): a scene or study file from someone else never makes
+"""Safety (issue 19, docs/design.md "Safety"): a scene or study file from someone else never makes
 shadecmp write, replace or delete outside its ``-o`` folder (or the reference cache); OS
 faults are one line with a documented exit status; killed runs leave no litter behind
 the next run; a live concurrent run is never disturbed.

@@ -1,6 +1,4 @@
-"""
-Regression diffs: the comparison behind ``shadecmp diff`` and :mod:`compare.regression.testing`
-=============================================================================================
+"""Regression diffs: the comparison behind ``shadecmp diff`` and :mod:`compare.regression.testing`.
 
 Compares a test image with a reference image the way OpenImageIO's ``idiff`` does, so
 that a CI job can use it as a regression test (DESIGN.md section 5, "Regression use"):

@@ -1,6 +1,4 @@
-"""
-The z-test of ``shadecmp diff``: is an image within the noise of its reference?
-=============================================================================
+"""The z-test of ``shadecmp diff``: is an image within the noise of its reference?
 
 For a physical reference (``shadecmp reference --tier physical`` writes
 ``ref.variance.exr`` beside ``ref.exr``; :attr:`reference.Reference.variance`) the
