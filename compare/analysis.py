@@ -317,14 +317,21 @@ def _interval(row: dict, cost: str) -> list[float]:
     return list(ci) if ci else [row[cost], row[cost]]
 
 
+def _tied(a: dict, b: dict, cost: str) -> bool:
+    """:func:`compare.timing.tied` for two rows: measured times (with their intervals) within
+    the tie margin; values without an interval only when equal."""
+    measured = bool(a.get(f"{cost}_ci")) and bool(b.get(f"{cost}_ci"))
+    return tied(_interval(a, cost), _interval(b, cost), None if measured else 0.0)
+
+
 def cost_order(a: dict, b: dict, cost: str = COST, work: Sequence[str] = WORK) -> int:
     """−1 when ``a`` is cheaper than ``b``, 1 when ``b`` is, 0 when they cost the same.
 
-    By the median of ``cost`` when the two intervals (``<cost>_ci``) do not overlap; when
-    they do, the times are tied and the work decides (``work``, in order: flops per frame,
+    By the median of ``cost`` when the two times are not tied (:func:`compare.timing.tied`:
+    their intervals ``<cost>_ci`` within the tie margin); when they are, the work decides (``work``, in order: flops per frame,
     then triangles); 0 when that is equal too.
     """
-    if not tied(_interval(a, cost), _interval(b, cost)):
+    if not _tied(a, b, cost):
         return -1 if a[cost] < b[cost] else 1
     for w in work:
         x, y = a.get(w), b.get(w)
@@ -340,7 +347,7 @@ def _label(r: dict) -> str:
 def pareto_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_mean",
                  work: Sequence[str] = WORK) -> list[dict]:
     """The rows no other row dominates, cheapest first: copies, each with ``tied_with``
-    (the other front rows whose time interval overlaps its own).
+    (the other front rows whose time is tied with its own, :func:`compare.timing.tied`).
 
     ``a`` dominates ``b`` when it is at most as costly (:func:`cost_order` ≤ 0) and at
     most as wrong, and better in one of the two: a difference of times inside their
@@ -352,8 +359,7 @@ def pareto_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_me
 
     front = [r for r in rows if not any(dominates(o, r) for o in rows if o is not r)]
     front = sorted(front, key=lambda r: (r[cost], r[error]))
-    return [{**r, "tied_with": [_label(o) for o in front if o is not r and tied(_interval(r, cost), _interval(o, cost))]}
-            for r in front]
+    return [{**r, "tied_with": [_label(o) for o in front if o is not r and _tied(r, o, cost)]} for r in front]
 
 
 def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3), error: str = "de2000_mean",
@@ -361,7 +367,7 @@ def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3)
     """For each mode and threshold, the cheapest row with ``error`` at most the threshold
     (``None`` fields where no level reaches it).
 
-    Cheapest: of the rows whose time interval overlaps the fastest one's (tied with it),
+    Cheapest: of the rows whose time is tied with the fastest one's (:func:`compare.timing.tied`),
     the one with the least work (flops per frame, then triangles). ``tied_with`` lists the
     other levels tied in time with the fastest.
     """
@@ -372,7 +378,7 @@ def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3)
             best, tied_with = None, []
             if ok:
                 fastest = min(ok, key=lambda r: r[cost])
-                tied_rows = [r for r in ok if tied(_interval(r, cost), _interval(fastest, cost))]
+                tied_rows = [r for r in ok if _tied(r, fastest, cost)]
                 best = min(tied_rows, key=lambda r: (*(r.get(w) or 0 for w in work), r[cost]))
                 tied_with = sorted(r["level"] for r in tied_rows if r is not best and r["level"] is not None)
             out.append({"mode": mode, "threshold": t, "error": error, "level": best and best["level"],

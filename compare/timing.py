@@ -4,8 +4,10 @@ Every time is the **median of repeated warm measurements with a 95 % confidence
 interval** (:func:`median_ci`: order statistics, distribution-free). A measurement is
 repeated until the interval's half-width is at most :data:`TARGET_HALF_WIDTH` of the
 median (5 %), or until :data:`MAX_RUNS` runs or :data:`MAX_SECONDS` of measuring, which the
-row records (``capped``). Two times whose intervals overlap are **tied**
-(:func:`tied`).
+row records (``capped``). Two times are **tied** (:func:`tied`) when their intervals come
+within :data:`TIE_MARGIN` of each other: an interval says how well one run pins a median,
+not how well the next run repeats it, and on a shared machine the next run's medians move
+by more than the interval (below).
 
 A mode's shading, on a kept visibility buffer (:func:`time_modes`), is split in two:
 
@@ -35,8 +37,8 @@ import localmodel as lm
 from localmodel._platform import VARIANT, dr
 
 __all__ = ["CONFIDENCE", "MAX_RUNS", "MAX_SECONDS", "MIN_RUNS", "TARGET_HALF_WIDTH", "cpu_count", "cpu_name",
-           "budget", "environment", "first_shade", "median_ci", "tied", "time_mode", "time_modes",
-           "time_opengl", "TIMING_NOTE"]
+           "budget", "environment", "first_shade", "median_ci", "tie_margin", "tied", "time_mode", "time_modes",
+           "time_opengl", "TIE_MARGIN", "TIMING_NOTE"]
 
 CONFIDENCE = 0.95
 TARGET_HALF_WIDTH = 0.05
@@ -45,6 +47,15 @@ MIN_RUNS = 10
 MAX_RUNS = 400
 MAX_SECONDS = 3.0
 """The cap of one measurement: at most this many runs, or this many seconds measuring."""
+TIE_MARGIN = 0.25
+"""Times within this share of each other's interval are tied (``SHADECMP_TIE_MARGIN``
+overrides it): the run-to-run reproducibility of a median on this class of machine.
+Measured on a 2-core shared machine, three consecutive ``shadecmp report seed-example-2``
+runs: a configuration's kernel-time median moved by a median 24 % between runs (12 % after
+dividing each run by its own geometric mean, up to 55 %), while each run's 95 % intervals
+were ±5 %. With intervals alone, the Pareto front's membership changed from run to run;
+with this margin it did not (``python benchmarks/reproducibility.py`` measures a machine's
+own)."""
 GL_FRAMES, GL_MAX_FRAMES, GL_MAX_SECONDS = 6, 30, 1.5
 """OpenGL's frames are dearer (a software rasteriser's frame of 319k triangles takes a
 tenth of a second): at least 6 (the fewest a 95 % interval of a median needs), at most 30
@@ -59,8 +70,9 @@ TIMING_NOTE = (f"Times: the median of warm runs with its {CONFIDENCE:.0%} confid
                "(Python tracing, uploads, launching); shade ms: the whole warm call; first run: tracing and "
                "compiling (or Dr.Jit's kernel cache); frame = visibility + warm shading, setup (eye-space transform, "
                "acceleration structure) kept between frames as GL keeps its vertex buffers. Rows whose intervals "
-               "overlap are tied; the cheapest of tied rows is the one with the least work (flops per frame, then "
-               "triangles).")
+               f"come within {TIE_MARGIN:.0%} of each other are tied (the run-to-run reproducibility of a median "
+               "measured on a shared machine; SHADECMP_TIE_MARGIN overrides it); the cheapest of tied rows is the "
+               "one with the least work (flops per frame, then triangles).")
 
 
 # ---- Statistics --------------------------------------------------------------------------------
@@ -111,11 +123,29 @@ def budget(default: float = MAX_SECONDS) -> float:
         return default
 
 
-def tied(a: Sequence[float] | None, b: Sequence[float] | None) -> bool:
-    """Whether two intervals ``[low, high]`` overlap (a difference inside the noise)."""
+def tie_margin() -> float:
+    """:data:`TIE_MARGIN`, or ``$SHADECMP_TIE_MARGIN`` when set (a share ≥ 0; 0: intervals
+    that overlap, nothing more)."""
+    value = os.environ.get("SHADECMP_TIE_MARGIN", "").strip()
+    if value:
+        try:
+            margin = float(value)
+        except ValueError:
+            margin = -1.0
+        if not margin >= 0.0:
+            raise ValueError(f"SHADECMP_TIE_MARGIN must be a number ≥ 0 (got {value!r})")
+        return margin
+    return TIE_MARGIN
+
+
+def tied(a: Sequence[float] | None, b: Sequence[float] | None, margin: float | None = None) -> bool:
+    """Whether two times ``[low, high]`` are a difference inside the noise: the higher low
+    end is at most ``1 + margin`` times the lower high end (``margin`` 0: the intervals
+    overlap; default :func:`tie_margin`). A missing interval ties with anything."""
     if a is None or b is None:
         return True
-    return a[0] <= b[1] and b[0] <= a[1]
+    margin = tie_margin() if margin is None else margin
+    return max(a[0], b[0]) <= min(a[1], b[1]) * (1.0 + margin)
 
 
 def _summary(prefix: str, values: Sequence[float]) -> dict:

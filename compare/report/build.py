@@ -23,7 +23,7 @@ import numpy as np
 
 from ..comparison import SceneComparison, StudyComparison
 from ..metrics import JND_CIEDE2000, METRICS, metric_label
-from ..timing import TIMING_NOTE, tied
+from ..timing import TIMING_NOTE, tie_margin, tied
 from .html import format_cell
 
 __all__ = ["MODE_LABELS", "TIER_LABELS", "Column", "table", "mode_label", "level_label", "image_label",
@@ -175,8 +175,8 @@ def _equal_quality_table(eq: Sequence[dict], title: str, error: str = "de2000_me
                          _time(cost.replace("_ms", " ms").replace("kernel", "kernel"), cost),
                          Column("tied in time with levels", lambda e: ", ".join(map(str, e["tied_with"])) or "—"),
                          Column(metric_label(error), "value")], eq, mark_best=False,
-                 note="Cheapest: of the levels whose time interval overlaps the fastest one's, the one with the least "
-                      "work (flops per frame, then triangles).")
+                 note=f"Cheapest: of the levels whose time is tied with the fastest one's (intervals within "
+                      f"{tie_margin():.0%} of each other), the one with the least work (flops per frame, then triangles).")
 
 
 def _pareto_table(front: Sequence[dict], title: str, cost: str = "kernel_ms", error: str = "de2000_mean") -> dict:
@@ -186,7 +186,8 @@ def _pareto_table(front: Sequence[dict], title: str, cost: str = "kernel_ms", er
                          Column("tied in time with", lambda r: ", ".join(r.get("tied_with", [])) or "—"),
                          Column(metric_label(error), error)], front, mark_best=False,
                  note="A row is on the front when no other row is at most as costly and at most as wrong, better in "
-                      "one: times whose intervals overlap are no difference, and their tie is broken by work.")
+                      f"one: times whose intervals come within {tie_margin():.0%} of each other (the run-to-run "
+                      "reproducibility of a median) are no difference, and their tie is broken by work.")
 
 
 # ---- Sentences -------------------------------------------------------------------------------
@@ -235,7 +236,7 @@ def _ms(row: dict, key: str = "kernel_ms") -> str:
 
 
 def _ties(rows: Sequence[dict], name: str, key: str = "kernel_ms") -> list[str]:
-    """Pairs of rows whose intervals overlap, as "A and B" texts."""
+    """Pairs of rows whose times are tied (:func:`compare.timing.tied`), as "A and B" texts."""
     out = []
     for i, a in enumerate(rows):
         for b in rows[i + 1:]:
@@ -264,7 +265,8 @@ def summary(c: SceneComparison) -> list[str]:
         text = "Kernel time per frame (median [95 % CI]): " + ", ".join(
             f"{mode_label(r['mode'])} {_ms(r)}" for r in c.modes)
         ties = _ties(c.modes, c.level_name)
-        text += ("; tied within their intervals: " + "; ".join(ties)) if ties else "; no two are tied"
+        text += (f"; tied (intervals within {tie_margin():.0%} of each other): " + "; ".join(ties)) if ties \
+            else "; no two are tied"
         s.append(text + ".")
     cheapest = {e["mode"]: e for e in c.equal_quality if e["threshold"] == 1.0 and e["level"] is not None}
     if cheapest:
