@@ -363,7 +363,7 @@ def main() -> None:
     sys.stdout.reconfigure(line_buffering=True)
     trees = {"this tree": TREE} | ({"baseline": os.path.abspath(args.baseline)} if args.baseline else {})
     parts = args.parts.split(",")
-    print(f"trees: " + ", ".join(f"{k} = {v}" for k, v in trees.items()))
+    print("trees: " + ", ".join(f"{k} = {v}" for k, v in trees.items()))
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
     with tempfile.TemporaryDirectory(prefix="shadecmp-bench-") as tmp:
         workers = {name: Worker(name, tree) for name, tree in trees.items()}

@@ -227,7 +227,8 @@ def test_every_launch_of_a_reference_reuses_one_compiled_kernel():
     try:
         dr.kernel_history()
         a = reference.render(scene, "physical", stderr=0.004, seed=3, cache=False, progress=False)
-        b = reference.render(scene, "physical", spp=24, seed=4, cache=False, progress=False)
+        # the next reference: one more launch of the same kernel
+        reference.render(scene, "physical", spp=24, seed=4, cache=False, progress=False)
         history = [h for h in dr.kernel_history() if h["type"] == dr.KernelType.JIT]
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
