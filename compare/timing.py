@@ -27,6 +27,7 @@ visibility + warm shading. The LLVM backend is asynchronous: every measurement e
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import statistics
@@ -91,20 +92,29 @@ def median_ci(samples: Sequence[float], confidence: float = CONFIDENCE) -> tuple
     >>> median_ci([5.0, 1.0, 3.0, 2.0, 4.0, 6.0, 7.0, 8.0, 9.0, 10.0])
     (5.5, 2.0, 9.0)
     """
-    from scipy.stats import binom
-
     xs = sorted(float(x) for x in samples)
     n = len(xs)
     if n == 0:
         raise ValueError("median_ci: no samples")
     med = statistics.median(xs)
+    k = _order_statistic(n, confidence)
+    if k == 0:
+        return med, xs[0], xs[-1]
+    return med, xs[k - 1], xs[n - k]
+
+
+@functools.lru_cache(maxsize=4096)
+def _order_statistic(n: int, confidence: float) -> int:
+    """The k of :func:`median_ci` for n samples (0: none reaches ``confidence``); it depends
+    on n alone, so it is computed once per n (a sweep's convergence test asks thousands of
+    times)."""
+    from scipy.stats import binom
+
     alpha = (1.0 - confidence) / 2.0
     k = 0
     while k + 1 <= n // 2 and binom.cdf(k, n, 0.5) <= alpha:     # P(B <= k) = P(B <= (k+1) - 1)
         k += 1
-    if k == 0:
-        return med, xs[0], xs[-1]
-    return med, xs[k - 1], xs[n - k]
+    return k
 
 
 def _converged(samples: Sequence[float], min_runs: int = MIN_RUNS) -> bool:
@@ -259,18 +269,33 @@ def time_opengl(scene: lm.Scene, mode: str) -> dict | None:
     software = "llvmpipe" in opengl.info()["renderer"].lower() or "softpipe" in opengl.info()["renderer"].lower()
     method = "glFinish wall time" if software else "auto"
     t0 = time.perf_counter()
+    samples: list[float] = []
+    converged = lambda: _converged(samples, GL_FRAMES)  # noqa: E731
+    more = lambda: (not converged() and len(samples) < GL_MAX_FRAMES  # noqa: E731
+                    and time.perf_counter() - t0 < budget(GL_MAX_SECONDS))
     try:
-        frames, about = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=1, method=method)
+        if software:
+            # Wall time: set up once, then frames until the interval is tight (a set-up per
+            # batch of frames uploaded every vertex buffer again).
+            from .opengl.timing import frames_of
+
+            with frames_of(scene, mode) as frame:
+                frame()                                                 # warm-up
+                while len(samples) < GL_FRAMES or more():
+                    samples.append(frame() * 1e3)
+            clock = method
+        else:
+            frames, about = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=1, method=method)
+            samples += [s * 1e3 for s in frames]
+            while more():
+                frames, _ = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=0, method=method)
+                samples += [s * 1e3 for s in frames]
+            clock = about["method"]
     except (ValueError, RuntimeError):        # a configuration GL cannot draw (e.g. beyond GL_MAX_LIGHTS)
         return None
-    samples = [s * 1e3 for s in frames]
-    converged = lambda: _converged(samples, GL_FRAMES)  # noqa: E731
-    while not converged() and len(samples) < GL_MAX_FRAMES and time.perf_counter() - t0 < budget(GL_MAX_SECONDS):
-        more, _ = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=0, method=method)
-        samples += [s * 1e3 for s in more]
     med, lo, hi = median_ci(samples)
     return {"opengl_ms": med, "opengl_ms_ci": [lo, hi], "opengl_runs": len(samples),
-            "opengl_capped": not converged(), "opengl_clock": about["method"]}
+            "opengl_capped": not converged(), "opengl_clock": clock}
 
 
 _GL_STATUS: list = []

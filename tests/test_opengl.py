@@ -215,3 +215,25 @@ def test_time_frames_refuses_what_it_cannot_time():
     with pytest.raises(ValueError):
         opengl.time_frames(scene.edited({**scene.document, "options": {"specular": "phong"}}), "gouraud")
     assert timing.METHODS == ("auto", "GL_TIME_ELAPSED", "glFinish wall time")
+
+
+@needs_gl
+@pytest.mark.parametrize("mode", ["gouraud", "phong"])
+def test_the_reports_opengl_time_is_a_median_with_its_interval(mode):
+    """compare.timing.time_opengl: at least GL_FRAMES frames, at most GL_MAX_FRAMES, a
+    median inside its 95 % interval, the clock named; None for what GL cannot draw."""
+    from compare import timing as ours
+
+    scene = localmodel.load_scene("seed-example-2", slices=12, stacks=12)
+    t = ours.time_opengl(scene, mode)
+    assert ours.GL_FRAMES <= t["opengl_runs"] <= ours.GL_MAX_FRAMES
+    lo, hi = t["opengl_ms_ci"]
+    assert 0 < lo <= t["opengl_ms"] <= hi
+    software = "llvmpipe" in opengl.info()["renderer"].lower()
+    assert t["opengl_clock"] == ("glFinish wall time" if software else
+                                 ("GL_TIME_ELAPSED" if opengl.info()["timer_query"] else "glFinish wall time"))
+    assert isinstance(t["opengl_capped"], bool)
+    lights = [{"position": [0.0, 0.0, 1.0, 0.0], "diffuse": [0.1, 0.1, 0.1]}] * 9     # beyond GL_MAX_LIGHTS
+    nine = localmodel.load_scene({"options": {"extended": True, "max_lights": 9}, "lights": lights,
+                                  "objects": [{"shape": "sphere", "transform": [{"translate": [0, 0, -4]}]}]})
+    assert ours.time_opengl(nine, mode) is None

@@ -84,13 +84,15 @@ def error_map(path: str, values, *, title: str, label: str, cmap: str | None = N
     above = bool(finite.size and finite.max() > vmax)
     extend = {(False, False): "neither", (True, False): "min", (False, True): "max", (True, True): "both"}[(below, above)]
     colormap = colormaps[cmap or ("RdBu_r" if symmetric else "magma")].with_extremes(bad=(0.5, 0.5, 0.5, 1.0))
-    fig = Figure(figsize=(5.6, 4.2), dpi=DPI, layout="constrained")
-    ax = fig.add_subplot()
+    # Fixed axes rather than a layout engine: a report draws a map per mode, level and kind,
+    # and constrained layout's passes took most of each figure's time.
+    fig = Figure(figsize=(5.6, 4.2), dpi=DPI)
+    ax = fig.add_axes((0.02, 0.03, 0.74, 0.87))
     shown = ax.imshow(v, cmap=colormap, vmin=vmin, vmax=vmax, interpolation="nearest")
     ax.set_title(title)
     ax.set_xticks([])
     ax.set_yticks([])
-    fig.colorbar(shown, ax=ax, label=label, extend=extend)
+    fig.colorbar(shown, cax=fig.add_axes((0.80, 0.08, 0.035, 0.78)), label=label, extend=extend)
     return _save(fig, path)
 
 
