@@ -342,10 +342,12 @@ class LightingSetup:
         :meth:`constants`, a Float array), and ``extra`` (material arrays, lists of them)
         with their slots read from it too: ``(setup, *extra)`` when ``extra`` is given."""
         T = self.T
+        made = []
 
         def value(x):
             if isinstance(x, _Slot):
                 v = [dr.gather(T.Float, buf, x.index + k) for k in range(x.size)]
+                made.extend(v)
                 return v[0] if x.size == 1 else T.Array3(*v)
             if isinstance(x, list):
                 return [value(v) for v in x]
@@ -360,7 +362,11 @@ class LightingSetup:
         new = copy.copy(self)
         new.__dict__ = {k: value(v) for k, v in vars(self).items()}
         new.buf, new._packed = buf, None
-        return (new, *(value(x) for x in extra)) if extra else new
+        bound_extra = [value(x) for x in extra]
+        # The constants as evaluated scalars, in one kernel of one lane: a kernel reads an
+        # evaluated scalar once, where an unevaluated gather would be repeated in every lane.
+        dr.eval(*made)
+        return (new, *bound_extra) if extra else new
 
     def signature(self, *extra) -> tuple:
         """Everything the traced kernel depends on, as a hashable tuple: every flag, the
