@@ -469,9 +469,9 @@ def _figures(c: SceneComparison) -> list[dict]:
 
         totals = [{**r, "rmse_debiased": debiased_rmse(r["rmse"], r.get("noise_rmse"))} for r in c.totals]
         figs.append({"file": "equal-time.png", "title": "Equal time against physics",
-                     "caption": "Local modes: their frame time (ray casting + warm shading) and total error; path "
+                     "caption": "Local modes: their frame time (visibility + warm shading) and total error; path "
                                 "tracer: its own error at increasing spp, each an independent render, timed end to "
-                                "end.",
+                                "end once (no interval: a point can sit off the curve's trend by the machine's load).",
                      "plot": "error_vs_time",
                      "args": {"rows": totals, "metric": "rmse_debiased", "cost": "frame_ms", "curve": c.path_tracer,
                               "title": "error against the converged physical reference (its noise removed); "
