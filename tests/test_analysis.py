@@ -191,6 +191,19 @@ def test_a_comparison_round_trips_through_results_json(tmp_path):
     assert build_summary(back) == build_summary(comparison)
 
 
+def test_the_summary_says_in_one_line_why_opengls_time_is_missing(tmp_path):
+    import dataclasses
+
+    comparison = compare_scene(ball_scene(8, size=24), ComparisonSettings(tiers=("exact",), levels=[8]), progress=False)
+    plain = [{k: v for k, v in r.items() if not k.startswith("opengl")} for r in comparison.modes]
+    why = "no OpenGL time: No module named 'OpenGL' (pip install \"shadecmp[gl]\")"
+    without = dataclasses.replace(comparison, modes=plain, environment={**comparison.environment, "opengl": why})
+    lines = [t for t in build_summary(without) if "OpenGL" in t]
+    assert lines == ["OpenGL's own time is left out: No module named 'OpenGL' (pip install \"shadecmp[gl]\")."]
+    off = dataclasses.replace(without, settings=dataclasses.replace(comparison.settings, opengl=False))
+    assert [t for t in build_summary(off) if "OpenGL" in t] == ["OpenGL's own time was not measured (--no-opengl)."]
+
+
 def build_summary(comparison):
     from compare.report.build import summary
 

@@ -285,7 +285,14 @@ def summary(c: SceneComparison) -> list[str]:
         text += "".join(f"; {mode_label(r['mode'])} never does in the levels tried" for r in c.modes
                         if r["mode"] not in cheapest)
         s.append(text + ".")
-    if any(r.get("opengl_ms") is not None for r in c.modes):
+    gl_line = c.environment.get("opengl", "")
+    if not any(r.get("opengl_ms") is not None for r in c.modes):
+        wanted = c.settings.get("opengl", True) if isinstance(c.settings, dict) else getattr(c.settings, "opengl", True)
+        if not wanted:
+            s.append("OpenGL's own time was not measured (--no-opengl).")
+        elif gl_line.startswith("no OpenGL time"):
+            s.append(f"OpenGL's own time is left out: {gl_line[len('no OpenGL time: '):]}.")
+    else:
         s.append("In real OpenGL the same frames take " + ", ".join(
             f"{mode_label(r['mode'])} {_ms(r, 'opengl_ms')}" for r in c.modes if r.get("opengl_ms") is not None)
             + f" ({c.environment.get('opengl', 'OpenGL')}; {c.modes[0].get('opengl_clock', 'wall time')}).")
