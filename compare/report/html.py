@@ -383,6 +383,7 @@ def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "
     environment = report.get("environment") or {}
     if any(environment.get(k) for k in ("hardware", "backend", "versions")):
         sections["environment"] = {"hardware": environment.get("hardware"), "backend": environment.get("backend"),
+                                   "opengl": environment.get("opengl"),
                                    "versions": dict(environment.get("versions") or {})}
 
     _copy_assets(folder)
