@@ -30,12 +30,16 @@ DPI = 90
 
 
 def _figure(width: float, height: float) -> tuple[Figure, object]:
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
-    return fig, fig.add_subplot()
+    """A figure with one axes at fixed margins (in inches: room for tick labels like 10⁻⁴,
+    an axis label and a title). A layout engine would fit them tighter, at most of a
+    figure's drawing time."""
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    left, right, bottom, top = 0.85, 0.15, 0.6, 0.35
+    return fig, fig.add_axes((left / width, bottom / height, 1 - (left + right) / width, 1 - (bottom + top) / height))
 
 
 def _save(fig: Figure, path: str) -> str:
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", pil_kwargs={"compress_level": 9}))
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", pil_kwargs={"compress_level": 6}))
 
 
 def _modes(rows):
