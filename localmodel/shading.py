@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import gc
+import threading
 import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -158,13 +159,14 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
     if not frozen:
         return _shade_body(plan, inputs)
     key = (signature, cov.count, len(cov.geometry.positions), len(cov.geometry.faces))
-    body = _FROZEN.get(key)
-    if body is None:
-        body = _FROZEN[key] = _freeze(plan)
-        while len(_FROZEN) > KEEP_FROZEN:
-            _FROZEN.popitem(last=False)
-    _FROZEN.move_to_end(key)
-    return _without_gc(body, inputs)
+    with _FROZEN_LOCK:                    # one recording or replay at a time, from any thread
+        body = _FROZEN.get(key)
+        if body is None:
+            body = _FROZEN[key] = _freeze(plan)
+            while len(_FROZEN) > KEEP_FROZEN:
+                _FROZEN.popitem(last=False)
+        _FROZEN.move_to_end(key)
+        return _without_gc(body, inputs)
 
 
 def _without_gc(body, inputs):
@@ -212,6 +214,7 @@ def _freeze(plan: "_Plan"):
 KEEP_FROZEN = 64
 """Frozen frames kept (most recently used last), one per frame structure and size."""
 _FROZEN: OrderedDict = OrderedDict()
+_FROZEN_LOCK = threading.Lock()
 
 _GEOMETRY = {"phong": ("positions", "normals", "faces"),
              "centroid": ("face_centroids", "face_normals", "face_object"),

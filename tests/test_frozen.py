@@ -9,6 +9,7 @@ from the upload would show as a difference after the values change.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -138,3 +139,40 @@ def test_a_collection_while_a_frame_records_does_not_abort():
     """)
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-2000:]
+
+
+def test_frames_shaded_from_several_threads_are_the_traced_frames():
+    """A frozen frame is one object for every thread: without shade's lock, two threads
+    replaying it at once crashed or hung the interpreter. In a subprocess, so that a crash
+    fails this test, not the session."""
+    script = textwrap.dedent("""
+        import sys, threading
+        import numpy as np
+        sys.path.insert(0, %r)
+        import localmodel as lm
+        from test_frozen import scene_of
+        scenes = [scene_of(light_colour=(0.1 * k, 0.5, 0.9 - 0.1 * k)) for k in range(4)]
+        bufs = [lm.visibility(s) for s in scenes]
+        for mode in lm.MODES:                     # recorded here: the threads replay one object
+            lm.shade(scenes[0], bufs[0], mode)
+        out = {}
+        def work(k):
+            for mode in lm.MODES:
+                out[k, mode] = np.asarray(lm.resolve(bufs[k], lm.shade(scenes[k], bufs[k], mode)))
+        threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        for k, s in enumerate(scenes):
+            for mode in lm.MODES:
+                traced = np.asarray(lm.resolve(bufs[k], lm.shade(s, bufs[k], mode, frozen=False)))
+                assert np.array_equal(out[k, mode], traced), (k, mode)
+        print("ok")
+    """ % os.path.dirname(os.path.abspath(__file__)))
+    for _ in range(3):
+        try:
+            r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+        except subprocess.TimeoutExpired:
+            pytest.fail("threads replaying one frozen frame hung")
+        assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-2000:]
