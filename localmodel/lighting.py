@@ -365,7 +365,8 @@ class LightingSetup:
         bound_extra = [value(x) for x in extra]
         # The constants as evaluated scalars, in one kernel of one lane: a kernel reads an
         # evaluated scalar once, where an unevaluated gather would be repeated in every lane.
-        dr.eval(*made)
+        if made:
+            dr.eval(*made)
         return (new, *bound_extra) if extra else new
 
     def signature(self, *extra) -> tuple:
