@@ -6,7 +6,7 @@
 :func:`write_scene` draws the figures and error maps :mod:`compare.report.build` asks for
 (:mod:`compare.report.plots`), writes the page (:mod:`compare.report.html`),
 ``images.exr`` (every image, variance and error map as one multi-layer float32 OpenEXR,
-layers named by :func:`compare.report.build.exr_layers`) and ``results.json``
+layers named by :func:`compare.report.exr.exr_layers`) and ``results.json``
 (:meth:`SceneComparison.save`) into a folder built beside its destination
 and swapped in at the end (:func:`localmodel._files.build_folder`): an interrupted run
 leaves the previous report or none, never half of one, and a folder shadecmp did not make
@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from localmodel._files import build_folder, ensure_folder
 
 from ..comparison import SceneComparison, StudyComparison
-from . import build, html, plots
+from . import build, exr, html, plots, study_page
 
 __all__ = ["write_scene", "write_study", "write_index", "draw", "build", "html", "plots"]
 
@@ -46,7 +46,7 @@ def write_scene(comparison: SceneComparison, folder: str | os.PathLike) -> str:
     with build_folder(folder, "report") as tmp:
         draw(tmp, figures, maps, comparison.maps)
         html.write_report(tmp, page)
-        layers, metadata = build.exr_layers(comparison)
+        layers, metadata = exr.exr_layers(comparison)
         if layers:
             from localmodel.imageio import write_exr_layers
 
@@ -59,7 +59,7 @@ def write_study(study: StudyComparison, folder: str | os.PathLike) -> str:
     """Write a study's page into ``folder`` (an existing folder of shadecmp's, the study's
     output folder, which also holds its results and task store); return its path."""
     folder = os.fspath(folder)
-    page, figures = build.study_page(study)
+    page, figures = study_page.study_page(study)
     draw(folder, figures)
     return html.write_report(folder, page)
 

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from localmodel._files import atomic_write
 
 from ..metrics import JND_CIEDE2000, metric_label
+from .build import parameter_text
 
 __all__ = ["error_map", "error_vs_tessellation", "error_vs_time", "parameter_plot", "grid_plot", "COLOURS", "MARKERS"]
 
@@ -181,12 +182,6 @@ def _hashable(v):
     return tuple(v) if isinstance(v, list) else v
 
 
-def _show(v) -> str:
-    if isinstance(v, (list, tuple)):
-        return "(" + ", ".join(_show(x) for x in v) + ")"
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
 def grid_plot(rows: Sequence[dict], path: str, name: str, metric: str, title: str = "") -> str:
     """A study's metric against one grid parameter (``param:<name>`` of its rows): a line
     per (mode, level), each point the mean over the other grid parameters."""
@@ -210,7 +205,7 @@ def grid_plot(rows: Sequence[dict], path: str, name: str, metric: str, title: st
                         label=f"{mode}" + (f" {level}" if level is not None else ""))
     if not numeric:
         ax.set_xticks(range(len(xs)))
-        ax.set_xticklabels([_show(v) for v in xs], rotation=30, fontsize=7, ha="right")
+        ax.set_xticklabels([parameter_text(v) for v in xs], rotation=30, fontsize=7, ha="right")
     ys = [r[metric] for r in rows if r.get(metric) is not None and r[metric] > 0]
     if ys and max(ys) / min(ys) > 30:
         ax.set_yscale("log")
