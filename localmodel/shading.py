@@ -132,9 +132,10 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
         Replay the frame's recorded kernels (``dr.freeze``) when a frame of the same
         structure was shaded before: the same mode, precision, sample counts and
         lighting terms (:meth:`~localmodel.lighting.LightingSetup.signature`), whatever
-        the colours, positions and other values. Every number is uploaded in one array per
-        call, so a repeat traces nothing. ``False`` traces the frame as it goes (the
-        kernel history then has each kernel's IR).
+        the colours, positions and other values. Every number of the scene is uploaded in
+        one array, once per scene, so a repeat traces nothing. Frozen calls from several
+        threads run one at a time. ``False`` traces the frame as it goes (the kernel
+        history then has each kernel's IR).
 
     Returns
     -------
