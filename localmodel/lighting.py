@@ -719,17 +719,7 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
 
         # ---- Spotlight: (−L·ŝ)^e inside the cone, 0 outside ----
         if t.spot:
-            cos_angle = -_dot(L, t.s_hat)
-            if t.narrow:
-                inside = _delta(-L, t.s_hat, True, True) <= t.delta_cutoff
-            else:
-                inside = cos_angle >= t.cos_cutoff
-            if t.spot_exp is None:
-                spot = dr.select(inside, 1.0, 0.0)
-            elif t.precise_spot:
-                spot = dr.select(inside, _power_near_one(_delta(-L, t.s_hat, True, True), t.spot_exp, T), 0.0)
-            else:
-                spot = dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True, T), 0.0)
+            spot = _spot_factor(t, L, T)
             att = spot if att is None else att * spot
 
         # ---- Ambient + diffuse: scalar factors first, so an exact 0 stays 0 ----
@@ -789,6 +779,22 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
     return c, secondary
 
 
+def _spot_factor(t: _LightTerms, L, T):
+    """OpenGL's spotlight factor (−L·ŝ)^e inside the cone, 0 outside (GL 2.1 §2.14.1),
+    with the cone test of :func:`spot_cone` and, for exponents beyond 128, the power from
+    1 − cos (``precise_spot``)."""
+    cos_angle = -_dot(L, t.s_hat)
+    if t.narrow:
+        inside = _delta(-L, t.s_hat, True, True) <= t.delta_cutoff
+    else:
+        inside = cos_angle >= t.cos_cutoff
+    if t.spot_exp is None:
+        return dr.select(inside, 1.0, 0.0)
+    if t.precise_spot:
+        return dr.select(inside, _power_near_one(_delta(-L, t.s_hat, True, True), t.spot_exp, T), 0.0)
+    return dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True, T), 0.0)
+
+
 def _light_term(t: _LightTerms, V, n, m: MaterialArrays, setup: LightingSetup, c, spec_sum, E, nE,
                 precise: bool, check_n: bool):
     """One light's att_i · spot_i · [a_m·a_i + (n⊙L_i)·d_m·d_i + f_i·(n⊙h_i)^s·s_m·s_i],
@@ -819,17 +825,7 @@ def _light_term(t: _LightTerms, V, n, m: MaterialArrays, setup: LightingSetup, c
 
     # ---- Spotlight: (−L·ŝ)^e inside the cone, 0 outside ----
     if t.spot:
-        cos_angle = -_dot(L, t.s_hat)
-        if t.narrow:
-            inside = _delta(-L, t.s_hat, True, True) <= t.delta_cutoff
-        else:
-            inside = cos_angle >= t.cos_cutoff
-        if t.spot_exp is None:
-            spot = dr.select(inside, 1.0, 0.0)
-        elif t.precise_spot:
-            spot = dr.select(inside, _power_near_one(_delta(-L, t.s_hat, True, True), t.spot_exp, T), 0.0)
-        else:
-            spot = dr.select(inside, _power(dr.maximum(cos_angle, 0.0), t.spot_exp, True, T), 0.0)
+        spot = _spot_factor(t, L, T)
         att = spot if att is None else att * spot
 
     # ---- The bracket, scalar factors times constant colours ----
