@@ -138,10 +138,10 @@ def shadecmp_reshade(scene, mode, runs):
 def mesa_frames(scene, modes, runs, ours: dict | None = None):
     """Median llvmpipe frame per mode (clear, camera and lights from the scene file through
     GL/GLU, draw from vertex buffers uploaded once, glReadPixels, glFinish:
-    :func:`compare.opengl.timing.frames_of`), each run interleaved with a call of
+    :func:`compare.opengl.frames.frames_of`), each run interleaved with a call of
     ``ours[mode]`` when given (whose median comes back too)."""
     from compare import opengl
-    from compare.opengl.timing import frames_of
+    from compare.opengl.frames import frames_of
 
     ok, why = opengl.available()
     if not ok:

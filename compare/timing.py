@@ -277,7 +277,7 @@ def time_opengl(scene: lm.Scene, mode: str) -> dict | None:
         if software:
             # Wall time: set up once, then frames until the interval is tight (a set-up per
             # batch of frames uploaded every vertex buffer again).
-            from .opengl.timing import frames_of
+            from .opengl.frames import frames_of
 
             with frames_of(scene, mode) as frame:
                 frame()                                                 # warm-up

@@ -4,7 +4,8 @@ GL calls made by :func:`render_gl`, in order (each step's calls are listed in th
 named):
 
 1. :func:`~compare.opengl.framebuffer.framebuffer` — RGBA32F FBO of ``width x height``,
-   cleared, ``GL_DEPTH_TEST``/``GL_LESS``, colour clamps from ``options.clamp``;
+   cleared, ``GL_DEPTH_TEST``/``GL_LESS``, colour clamps from ``options.clamp``; the
+   frame's own ``glClear`` (:func:`compare.opengl.frames.frames_of` draws it);
 2. :func:`~compare.opengl.state.set_projection` — ``gluPerspective`` on
    ``GL_PROJECTION``;
 3. ``glShadeModel(GL_FLAT | GL_SMOOTH)``; :func:`~compare.opengl.state.set_light_model`;
@@ -66,25 +67,14 @@ def render_gl(scene, mode: str) -> tuple[np.ndarray, np.ndarray]:
     RuntimeError
         When no GL context can be created, the framebuffer is incomplete or GL reports an error.
     """
-    check_fixed_function(scene, mode)
-    data = state.scene_data(scene)
-    cam = data["camera"]
+    from .frames import frames_of           # frames imports this module's check
+
+    check_fixed_function(scene, mode)       # frames_of would draw "phong" with the GLSL program
+    cam = state.scene_data(scene)["camera"]
     W, H = cam["width"], cam["height"]
-    from OpenGL import GL
-    with context.current():
-        bufs = [buffers.upload_mesh(o.mesh) for o in scene.objects]
-        try:
-            with framebuffer.framebuffer(W, H, data["options"]["clamp"]):
-                state.set_projection(cam)
-                GL.glShadeModel(GL.GL_FLAT if mode == "flat" else GL.GL_SMOOTH)
-                state.set_light_model(data["light_model"], data["options"])
-                state.set_view_and_lights(data)
-                state.draw_objects(data, [b.draw for b in bufs])
-                GL.glFinish()
-                img = framebuffer.read_rgba(W, H)
-        finally:
-            for b in bufs:
-                b.delete()
+    with frames_of(scene, mode) as frame:
+        frame()
+        img = framebuffer.read_rgba(W, H)
     return img[:, :, :3], img[:, :, 3] > 0.0
 
 

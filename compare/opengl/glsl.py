@@ -29,13 +29,14 @@ Per fragment, exactly DESIGN.md section 3 (OpenGL 2.1 section 2.14.1 evaluated p
   ``GL_CLAMP_FRAGMENT_COLOR`` clamps once more (a no-op then);
 - alpha: the material's diffuse alpha (lit), ``gl_Color``'s alpha (unlit).
 
-GL calls made by :func:`render_glsl`, in order: the vertex buffers
-(:func:`~compare.opengl.buffers.upload_mesh`), the framebuffer
-(:func:`~compare.opengl.framebuffer.framebuffer`), ``gluPerspective``
+GL calls made by :func:`render_glsl` (one frame of :func:`compare.opengl.frames.frames_of`),
+in order: the vertex buffers (:func:`~compare.opengl.buffers.upload_mesh`), the
+framebuffer (:func:`~compare.opengl.framebuffer.framebuffer`), the program compiled,
+``glClear``, ``gluPerspective``
 (:func:`~compare.opengl.state.set_projection`), ``glShadeModel(GL_SMOOTH)``, the light
 model, eye-frame lights, ``gluLookAt``, world-frame lights
 (:func:`~compare.opengl.state.set_view_and_lights`), ``glUseProgram`` + ``glUniform1i`` of
-the scene-wide uniforms (:func:`use_program`; the program compiled on first use), per object
+the scene-wide uniforms (:func:`use_program`), per object
 push, transforms, materials, ``glUniform1i(lit)``, the draw, pop
 (:func:`~compare.opengl.state.draw_objects`); ``glUseProgram(0)``, ``glFinish``,
 ``glReadPixels`` (:func:`~compare.opengl.framebuffer.read_rgba`).
@@ -45,7 +46,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import buffers, context, framebuffer, state
+from . import context, framebuffer, state
 
 __all__ = ["VERTEX_SHADER", "FRAGMENT_SHADER", "program", "use_program", "render_glsl", "check_glsl"]
 
@@ -258,27 +259,11 @@ def render_glsl(scene) -> tuple[np.ndarray, np.ndarray]:
     RuntimeError
         No GL context, a GLSL compile/link error, an incomplete framebuffer or a GL error.
     """
-    check_glsl(scene)
-    data = state.scene_data(scene)
-    cam = data["camera"]
+    from .frames import frames_of           # frames imports this module
+
+    cam = state.scene_data(scene)["camera"]
     W, H = cam["width"], cam["height"]
-    from OpenGL import GL
-    with context.current():
-        bufs = [buffers.upload_mesh(o.mesh) for o in scene.objects]
-        try:
-            with framebuffer.framebuffer(W, H, data["options"]["clamp"]):
-                state.set_projection(cam)
-                GL.glShadeModel(GL.GL_SMOOTH)
-                state.set_light_model(data["light_model"], data["options"])
-                state.set_view_and_lights(data)
-                before_draw = use_program(data)
-                try:
-                    state.draw_objects(data, [b.draw for b in bufs], before_draw)
-                finally:
-                    GL.glUseProgram(0)
-                GL.glFinish()
-                img = framebuffer.read_rgba(W, H)
-        finally:
-            for b in bufs:
-                b.delete()
+    with frames_of(scene, "phong") as frame:
+        frame()
+        img = framebuffer.read_rgba(W, H)
     return img[:, :, :3], img[:, :, 3] > 0.0

@@ -36,64 +36,15 @@ Clocks:
 
 from __future__ import annotations
 
-import contextlib
 import time
 
-from . import buffers, context, framebuffer, glsl, state
+from . import context, framebuffer, glsl, state
 from .fixed import check_fixed_function
+from .frames import frames_of
 
-__all__ = ["time_frames", "frames_of", "METHODS"]
+__all__ = ["time_frames", "METHODS"]
 
 METHODS = ("auto", "GL_TIME_ELAPSED", "glFinish wall time")
-
-
-@contextlib.contextmanager
-def frames_of(scene, mode: str, readback: bool = False):
-    """Set up once (framebuffer, vertex buffers, the GLSL program; the context current) and
-    yield ``frame(finish=True)``, which draws one frame of ``scene`` in ``mode`` (clear,
-    camera and light state, every object; ``glReadPixels`` with ``readback``) and, with
-    ``finish``, ends it with ``glFinish`` and returns its wall seconds. For callers that
-    interleave GL frames with other work (``benchmarks/performance.py``)."""
-    if mode == "phong":
-        glsl.check_glsl(scene)
-    else:
-        check_fixed_function(scene, mode)
-    data = state.scene_data(scene)
-    cam = data["camera"]
-    W, H = cam["width"], cam["height"]
-    from OpenGL import GL
-    with context.current():
-        bufs = [buffers.upload_mesh(o.mesh) for o in scene.objects]
-        try:
-            with framebuffer.framebuffer(W, H, data["options"]["clamp"]):
-                if mode == "phong":
-                    glsl.program(len(data["lights"]))          # compiled before the first frame
-                draws = [b.draw for b in bufs]
-
-                def frame(finish: bool = True):
-                    t0 = time.perf_counter()
-                    framebuffer.clear()
-                    state.set_projection(cam)
-                    GL.glShadeModel(GL.GL_FLAT if mode == "flat" else GL.GL_SMOOTH)
-                    state.set_light_model(data["light_model"], data["options"])
-                    state.set_view_and_lights(data)
-                    if mode == "phong":
-                        before_draw = glsl.use_program(data)
-                        state.draw_objects(data, draws, before_draw)
-                        GL.glUseProgram(0)
-                    else:
-                        state.draw_objects(data, draws)
-                    if readback:
-                        framebuffer.read_rgba(W, H)
-                    if finish:
-                        GL.glFinish()
-                        return time.perf_counter() - t0
-                    return None
-
-                yield frame
-        finally:
-            for b in bufs:
-                b.delete()
 
 
 def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
