@@ -737,18 +737,7 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
         # ---- Specular: f_i · (n⊙h)^s (Blinn) or f_i · (R⊙E)^s (Phong) ----
         spec = None
         if t.has_specular and setup.any_specular:
-            if setup.model == "blinn":
-                h = _unit(L + E)
-                if precise:
-                    delta = _delta(n, h, check_n, True)
-                else:
-                    cos_s = _dot(n, h)
-            else:
-                R = 2.0 * nL * n - L
-                if precise:
-                    delta = _delta(R, E, True, setup.local_viewer)
-                else:
-                    cos_s = _dot(R, E)
+            cos_s, delta = _specular_cosine(n, L, E, nL, setup, precise, check_n)
             if setup.shininess_zero:
                 power = T.Float(1.0)
             elif precise:
@@ -777,6 +766,17 @@ def light(V, n, m: MaterialArrays, setup: LightingSetup, unit_normals: bool = Fa
         if secondary is not None:
             secondary = dr.clip(secondary, 0.0, 1.0)
     return c, secondary
+
+
+def _specular_cosine(n, L, E, nL, setup: "LightingSetup", precise: bool, check_n: bool):
+    """``(cos, delta)`` of the specular term: n·h (Blinn, h = (L + E)/|L + E|) or R·E
+    (Phong, R = 2(n·L)n − L); with ``precise`` only δ = 1 − cos, without cancellation
+    (:func:`_delta`), and ``cos`` None."""
+    if setup.model == "blinn":
+        h = _unit(L + E)
+        return (None, _delta(n, h, check_n, True)) if precise else (_dot(n, h), None)
+    R = 2.0 * nL * n - L
+    return (None, _delta(R, E, True, setup.local_viewer)) if precise else (_dot(R, E), None)
 
 
 def _spot_factor(t: _LightTerms, L, T):
@@ -844,19 +844,9 @@ def _light_term(t: _LightTerms, V, n, m: MaterialArrays, setup: LightingSetup, c
         if nE is not None:
             H = L + E
             sq = dr.squared_norm(H)
-            cos_s = (nL + nE) * dr.select(sq > 0.0, dr.rsqrt(sq), 0.0)
-        elif setup.model == "blinn":
-            h = _unit(L + E)
-            if precise:
-                delta = _delta(n, h, check_n, True)
-            else:
-                cos_s = _dot(n, h)
+            cos_s, delta = (nL + nE) * dr.select(sq > 0.0, dr.rsqrt(sq), 0.0), None
         else:
-            R = 2.0 * nL * n - L
-            if precise:
-                delta = _delta(R, E, True, setup.local_viewer)
-            else:
-                cos_s = _dot(R, E)
+            cos_s, delta = _specular_cosine(n, L, E, nL, setup, precise, check_n)
         if setup.shininess_zero:
             power = T.Float(1.0)
         elif precise:
