@@ -15,7 +15,9 @@ packages (only meshoptimizer is a dependency of shadecmp):
 
 from __future__ import annotations
 
+import os
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -23,32 +25,9 @@ from scipy.spatial import cKDTree
 
 from localmodel import geometry, lod
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from meshes import bumpy  # noqa: E402  (the tests' small meshes: one icosphere for both)
 
-def icosphere(level: int) -> tuple[np.ndarray, np.ndarray]:
-    t = (1 + 5 ** 0.5) / 2
-    P = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
-                  [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
-    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
-                  [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
-                  [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
-    for _ in range(level):
-        e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-        uniq, inv = np.unique(e, axis=0, return_inverse=True)
-        mid = len(P) + inv.reshape(3, -1).T
-        P = np.concatenate([P, (P[uniq[:, 0]] + P[uniq[:, 1]]) / 2])
-        a, b, c = F.T
-        ab, bc, ca = mid.T
-        F = np.concatenate([np.stack(x, 1) for x in ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
-    return P / np.linalg.norm(P, axis=1, keepdims=True), F
-
-
-def bumpy(level: int = 6) -> tuple[np.ndarray, np.ndarray]:
-    P, F = icosphere(level)
-    r = 1 + 0.08 * np.sin(5 * P[:, 0]) * np.sin(4 * P[:, 1]) * np.sin(6 * P[:, 2])
-    return P * r[:, None], F
-
-
-# ---- Simplifiers: (points, faces, target) -> (points, faces) ----
 
 def fast_simplification_(P, F, n):
     import fast_simplification
