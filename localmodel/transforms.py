@@ -93,8 +93,3 @@ def compose(ops: Iterable[Mapping[str, tuple]]) -> np.ndarray:
         (kind, args), = op.items()
         m = m @ {"translate": translate, "rotate": rotate, "scale": scale}[kind](*args)
     return m
-
-
-def normal_matrix(modelview: np.ndarray) -> np.ndarray:
-    """Inverse transpose of the upper 3x3 of ``modelview`` (how GL transforms normals)."""
-    return np.linalg.inv(modelview[:3, :3]).T
