@@ -1,7 +1,7 @@
 """An independent float64 numpy evaluation of DESIGN.md section 3, for the tests.
 
 Written from the specification (OpenGL 2.1 section 2.14.1), not from
-``localmodel/lighting.py``: one point at a time in vectorised numpy, no term left out.
+``localmodel/lighting/``: one point at a time in vectorised numpy, no term left out.
 It reads the scene as plain data (:meth:`Scene.to_dict`: the light's ``position``,
 ``frame``, ``transform`` and ``spot_direction``, the camera's eye, center and up) and
 builds the matrices itself, from the GL/GLU man pages, with none of

@@ -129,10 +129,11 @@ def copy_code(folder):
     return tuple(str(folder / p) for p in reference.cache.CODE_PACKAGES)
 
 
-@pytest.mark.parametrize("edited", ["reference/physical.py", "reference/exact.py", "localmodel/lighting.py",
+@pytest.mark.parametrize("edited", ["reference/physical.py", "reference/exact.py", "localmodel/lighting/kernel.py",
                                     "localmodel/scene.py", "localmodel/transforms.py"])
 def test_the_code_hash_covers_the_code_that_makes_a_reference(tmp_path, edited):
     folders = copy_code(tmp_path)
+    assert (tmp_path / edited).is_file(), f"{edited} is not in the copied code: a renamed module?"
     assert reference.cache.code_hash(folders) == reference.cache.code_hash()     # content, not location
     assert reference.cache.versions()["code"] == reference.cache.code_hash()
     with open(tmp_path / edited, "a") as f:

@@ -48,7 +48,7 @@ def spot_cone(cutoff_degrees: float) -> tuple[bool, float]:
 
     - ``narrow`` False: test the cosine, −L·ŝ ≥ ``threshold`` = :func:`cos_cutoff`
       (exactly 0 at 90°, so the points perpendicular to the axis are lit);
-    - ``narrow`` True (cutoff below :data:`NARROW_CUTOFF`): test 1 − cos(angle),
+    - ``narrow`` True (cutoff below :data:`~localmodel.lighting.cone.NARROW_CUTOFF`): test 1 − cos(angle),
       computed without cancellation as |L + ŝ|²/2, against ``threshold`` =
       1 − cos(cutoff) = 2 sin²(cutoff/2). −L·ŝ rounds to 1 within 3.4e-4 rad in float32,
       so the cosine test would make a 0° cone light a finite one.

@@ -68,7 +68,7 @@ def _row_lanes(source: Callable, owner, row, grid: _Grid) -> dict:
     """
     (x, y, z), prim = source(owner)
     st = _setup(x, y, z, grid)
-    g = jit.UInt32(st.y0) + row                      # sample row, GL frame (y up)
+    g = jit.UInt32(st.y0) + row                         # sample row, GL frame (y up)
     u, v = grid.column_affine()                         # sample_fixed(c) = u·c + v
     Sy = jit.Float64(g) * u + v
     lo = jit.Float64(st.x0)
