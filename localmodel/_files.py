@@ -39,6 +39,7 @@ import time
 import unicodedata
 from collections.abc import Callable, Iterable, Iterator, Mapping
 
+from ._version import VERSION
 from .errors import FileError, NotOurs
 
 __all__ = [
@@ -288,9 +289,7 @@ def clean_stale(folder: str | os.PathLike, name: str | None = None) -> list[str]
 # ---- Folders shadecmp made -------------------------------------------------------------------
 
 def _marker_text(kind: str) -> str:
-    from . import __version__
-
-    return json.dumps({"made_by": "shadecmp", "version": __version__, "kind": kind,
+    return json.dumps({"made_by": "shadecmp", "version": VERSION, "kind": kind,
                        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=1) + "\n"
 
 

@@ -7,12 +7,14 @@ them with "Cannot select: fminimum". :mod:`localmodel._llvm` points
 shadecmp's start-up hook ``shadecmp-llvm.pth`` does the same when Python starts, so that
 the order of ``import drjit``/``import mitsuba``/``import localmodel`` does not matter.
 Where Dr.Jit nevertheless loaded an LLVM older than 17 (it was imported first, without the
-hook), importing localmodel raises an :class:`ImportError` that says how to fix it,
-instead of letting the first kernel abort the interpreter.
+hook), loading the renderer (this module: imported by ``reference``, and by localmodel on
+the first use of ``render``, ``shade``, ``visibility`` and the other renderer names) raises an
+:class:`ImportError` that says how to fix it, instead of letting the first kernel abort the
+interpreter. ``import localmodel`` alone loads neither Dr.Jit nor Mitsuba.
 
 Importing this module imports Dr.Jit and Mitsuba and selects the Mitsuba variant:
 ``llvm_ad_rgb`` by default, or ``$SHADECMP_VARIANT`` when set (``cuda_ad_rgb`` on a
-machine with a CUDA device). A variant the user selected before importing localmodel is
+machine with a CUDA device). A variant the user selected before the renderer was loaded is
 kept when it is one of :data:`VARIANTS`; any other (``scalar_rgb``, spectral, mono) gives an
 :class:`ImportError`: localmodel's arrays are Dr.Jit JIT arrays and its references are RGB.
 Selecting another variant after importing localmodel (``mi.set_variant``) changes what
@@ -42,9 +44,9 @@ VARIANT = _chosen or os.environ.get("SHADECMP_VARIANT", "llvm_ad_rgb")
 if VARIANT not in VARIANTS:
     raise ImportError(
         f"localmodel runs in Mitsuba's {' or '.join(VARIANTS)} variant, but "
-        + (f"mitsuba's variant is {VARIANT!r}, selected before localmodel was imported: call "
-           "mi.set_variant('llvm_ad_rgb') before importing localmodel (or import localmodel first), and use "
-           "mi.variant_context(...) for code of your own that needs another variant."
+        + (f"mitsuba's variant is {VARIANT!r}, selected before localmodel's renderer was loaded: call "
+           "mi.set_variant('llvm_ad_rgb') before using localmodel (or load its renderer first: import "
+           "localmodel.shading), and use mi.variant_context(...) for code of your own that needs another variant."
            if _chosen else f"SHADECMP_VARIANT={VARIANT!r}: set it to one of them or unset it."))
 if VARIANT.startswith("llvm"):
     _version = tuple(dr.detail.llvm_version())

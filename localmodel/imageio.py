@@ -3,27 +3,31 @@ and ``.npy`` (numpy, values as they are) — the one home of image reading, writ
 sRGB encoding.
 
 Every image is *linear* RGB with the sRGB primaries and D65 white (IEC 61966-2-1), row 0
-at the top. Mitsuba's ``Bitmap`` reads and writes the files (and decodes PNG to linear);
-colour-science's IEC 61966-2-1 transfer function encodes sRGB (:func:`srgb8`; the
-viewer's JavaScript applies the same formula). Writes are whole or nothing
-(:func:`localmodel._files.atomic_write`); problems with files raise
-:class:`~localmodel.errors.FileError`.
+at the top. OpenEXR files are read and written by the OpenEXR library (PyPI ``OpenEXR``),
+8-bit PNG files are written by Pillow, PNG files of any bit depth are read by pypng, and
+colour-science's IEC 61966-2-1 transfer function encodes and decodes sRGB (:func:`srgb8`;
+the viewer's JavaScript applies the same formula). Nothing here imports Dr.Jit or
+Mitsuba. Writes are whole or nothing (:func:`localmodel._files.atomic_write`); problems
+with files raise :class:`~localmodel.errors.FileError`.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 
 import numpy as np
 
 from ._files import atomic_write, os_error
-from ._platform import mi
 from .errors import FileError
 
 __all__ = ["IMAGE_EXTENSIONS", "png_bytes", "read_exr_layers", "read_image", "srgb8", "write_exr_layers", "write_image"]
 
 IMAGE_EXTENSIONS = (".exr", ".png", ".npy")
+
+PNG_COMPRESS_LEVEL = 6
+"""zlib level of the PNG files written (6: zlib's default, the usual size/time balance)."""
 
 
 def srgb8(linear: np.ndarray) -> np.ndarray:
@@ -40,6 +44,14 @@ def srgb8(linear: np.ndarray) -> np.ndarray:
     return np.floor(colour.cctf_encoding(c, function="sRGB") * 255.0 + 0.5).astype(np.uint8)
 
 
+def _srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] → linear (IEC 61966-2-1, colour-science's
+    ``cctf_decoding``, float64)."""
+    import colour
+
+    return np.asarray(colour.cctf_decoding(encoded, function="sRGB"), dtype=np.float64)
+
+
 def _as_image(path: str, image) -> np.ndarray:
     a = np.asarray(image)
     if a.ndim == 2:
@@ -49,12 +61,31 @@ def _as_image(path: str, image) -> np.ndarray:
     return a
 
 
+def _rgb(path: str, image) -> np.ndarray:
+    """(H, W, 3) float32 from (H, W), (H, W, 1) grey or (H, W, 3) RGB."""
+    a = _as_image(path, image).astype(np.float32)
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    if a.shape[2] != 3:
+        ext = os.path.splitext(path)[1].lower() or "the image"
+        raise FileError(path, "write", f"{ext} holds RGB (3 channels) or grey (1), got {a.shape[2]}")
+    return a
+
+
+def _png_encode(a: np.ndarray, stream) -> None:
+    from PIL import Image
+
+    Image.fromarray(srgb8(a), mode="RGB").save(stream, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+
+
 def write_image(path: str | os.PathLike, image) -> str:
     """Write an image by its extension, whole or not at all; return ``path``.
 
-    ``.exr``: linear float32 RGB. ``.png``: sRGB-encoded 8-bit (:func:`srgb8`). Both take
-    (H, W, 3), or one channel written as grey. ``.npy``: float32, of the shape given. Raises :class:`FileError` for another extension, a shape the format cannot
-    hold, or an OS fault (the path, the operation, the reason).
+    ``.exr``: linear float32 RGB (channels R, G, B; ZIP compression). ``.png``:
+    sRGB-encoded 8-bit (:func:`srgb8`). Both take (H, W, 3), or one channel written as
+    grey. ``.npy``: float32, of the shape given. Raises :class:`FileError` for another
+    extension, a shape the format cannot hold, or an OS fault (the path, the operation,
+    the reason).
     """
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
@@ -63,39 +94,69 @@ def write_image(path: str | os.PathLike, image) -> str:
     if ext == ".npy":
         values = np.ascontiguousarray(np.asarray(image, dtype=np.float32))
         return atomic_write(path, lambda tmp: np.save(tmp, values))
-    a = _as_image(path, image).astype(np.float32)
-    if a.shape[2] == 1:
-        a = np.repeat(a, 3, axis=2)
-    if a.shape[2] != 3:
-        raise FileError(path, "write", f"{ext} holds RGB (3 channels) or grey (1), got {a.shape[2]}")
+    a = _rgb(path, image)
     if ext == ".exr":
-        bmp = mi.Bitmap(np.ascontiguousarray(a), mi.Bitmap.PixelFormat.RGB)
-    else:
-        bmp = mi.Bitmap(srgb8(a), mi.Bitmap.PixelFormat.RGB)
-    return atomic_write(path, lambda tmp: bmp.write(tmp))
+        return _write_exr(path, {"R": a[..., 0], "G": a[..., 1], "B": a[..., 2]}, {})
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as fh:
+            _png_encode(a, fh)
+
+    return atomic_write(path, write)
 
 
 def png_bytes(image) -> bytes:
     """The PNG file of a linear RGB image (H, W, 3) or grey (H, W), as bytes:
     sRGB-encoded 8-bit (:func:`srgb8`, exposure 0), what :func:`write_image` writes to a
     ``.png`` (for notebooks' ``_repr_png_`` and data: URLs)."""
-    a = _as_image("<png>", image).astype(np.float32)
-    if a.shape[2] == 1:
-        a = np.repeat(a, 3, axis=2)
-    if a.shape[2] != 3:
-        raise FileError("<png>", "write", f"PNG holds RGB (3 channels) or grey (1), got {a.shape[2]}")
-    stream = mi.MemoryStream()
-    mi.Bitmap(srgb8(a), mi.Bitmap.PixelFormat.RGB).write(stream, mi.Bitmap.FileFormat.PNG)
-    stream.seek(0)
-    return stream.read(stream.size())
+    stream = io.BytesIO()
+    _png_encode(_rgb("<png>", image), stream)
+    return stream.getvalue()
+
+
+def _read_npy(path: str) -> np.ndarray:
+    try:
+        a = np.load(path, allow_pickle=False)
+    except OSError as e:
+        raise os_error(e, "read", path) from None
+    except (ValueError, EOFError) as e:
+        raise FileError(path, "read", f"not a numpy .npy array ({e})") from None
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating) or a.dtype == np.bool_):
+        raise FileError(path, "read", f"expected a real-valued array, found dtype {a.dtype}")
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3 or min(a.shape) < 1:
+        raise FileError(path, "read", f"expected an (H, W) or (H, W, C) image array, found shape {a.shape}")
+    return a.astype(np.float64)
+
+
+def _read_png(path: str) -> np.ndarray:
+    """A PNG of any bit depth and colour type (pypng): sRGB-decoded to linear, grey
+    replicated to RGB, alpha dropped."""
+    import png
+
+    try:
+        width, height, rows, info = png.Reader(filename=path).asDirect()
+        codes = np.vstack([np.asarray(row, dtype=np.float64) for row in rows])
+    except OSError as e:
+        raise os_error(e, "read", path) from None
+    except (png.Error, ValueError) as e:
+        raise FileError(path, "read", f"not a PNG image ({str(e).strip() or type(e).__name__})") from None
+    planes = info["planes"]
+    codes = codes.reshape(height, width, planes)
+    colour_planes = 3 if planes >= 3 else 1
+    codes = codes[..., :colour_planes]
+    if colour_planes == 1:
+        codes = np.repeat(codes, 3, axis=2)
+    return _srgb_decode(codes / float(2 ** info["bitdepth"] - 1))
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image file as linear float64 (H, W, C), row 0 at the top; NaN and Inf kept.
 
-    ``.npy``: a real-valued (H, W) or (H, W, C) array as it is (C = 1 for 2-D). Anything
-    else through Mitsuba's ``Bitmap``: OpenEXR (linear), PNG 8- or 16-bit (sRGB-decoded to
-    linear; grey replicated, alpha dropped); these come back with C = 3. Raises
+    ``.npy``: a real-valued (H, W) or (H, W, C) array as it is (C = 1 for 2-D). ``.exr``:
+    its R, G, B channels (or Y, replicated), linear. ``.png``: 8- or 16-bit, sRGB-decoded
+    to linear (grey replicated, alpha dropped). EXR and PNG come back with C = 3. Raises
     :class:`FileError` when the file is missing, unreadable or not an image.
     """
     path = os.fspath(path)
@@ -103,34 +164,35 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise FileError(path, "read", "no such file")
     if os.path.isdir(path):
         raise FileError(path, "read", "it is a folder, not an image file")
+    with open(path, "rb") as fh:
+        magic = fh.read(8)
     if path.lower().endswith(".npy"):
-        try:
-            a = np.load(path, allow_pickle=False)
-        except OSError as e:
-            raise os_error(e, "read", path) from None
-        except (ValueError, EOFError) as e:
-            raise FileError(path, "read", f"not a numpy .npy array ({e})") from None
-        if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating) or a.dtype == np.bool_):
-            raise FileError(path, "read", f"expected a real-valued array, found dtype {a.dtype}")
-        if a.ndim == 2:
-            a = a[..., None]
-        if a.ndim != 3 or min(a.shape) < 1:
-            raise FileError(path, "read", f"expected an (H, W) or (H, W, C) image array, found shape {a.shape}")
-        return a.astype(np.float64)
-    try:
-        bmp = mi.Bitmap(path)
-        linear = bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32, srgb_gamma=False)
-    except OSError as e:
-        raise os_error(e, "read", path) from None
-    except (RuntimeError, ValueError) as e:
-        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise FileError(path, "read", f"not an image ({reason})") from None
-    return np.array(linear, dtype=np.float64)
+        return _read_npy(path)
+    if magic.startswith(b"\x89PNG\r\n\x1a\n"):
+        return _read_png(path)
+    if magic.startswith(b"\x76\x2f\x31\x01"):
+        return _exr_channels(path)
+    raise FileError(path, "read", "not an image (expected an OpenEXR or PNG file, or a .npy array)")
+
+
+def _exr_channels(path: str) -> np.ndarray:
+    """(H, W, 3) float64 of an OpenEXR file's R, G, B channels (or its Y channel as grey):
+    the unnamed layer first, else the only layer that has them."""
+    layers, _ = read_exr_layers(path)
+    if all(c in layers and layers[c].ndim == 2 for c in "RGB"):
+        return np.stack([layers[c] for c in "RGB"], axis=-1).astype(np.float64)
+    rgb = [n for n in sorted(layers) if layers[n].ndim == 3]
+    if len(rgb) == 1:
+        return layers[rgb[0]].astype(np.float64)
+    grey = [n for n in sorted(layers) if layers[n].ndim == 2 and n.rpartition(".")[2] == "Y"]
+    if len(grey) == 1 or "Y" in layers:
+        return np.repeat(layers["Y" if "Y" in layers else grey[0]][..., None], 3, axis=2).astype(np.float64)
+    raise FileError(path, "read", f"no R, G, B or Y channels (found {', '.join(sorted(layers)) or 'none'})")
 
 
 # ---- Multi-layer OpenEXR ----------------------------------------------------------------------
-# Written by the OpenEXR library's Python binding (Mitsuba's Bitmap writes only PIZ and one
-# layer); read back through Mitsuba's Bitmap, an independent implementation of the format.
+# Read and written by the OpenEXR library's Python binding; the tests read them back with
+# Mitsuba's Bitmap, an independent implementation of the format.
 
 
 def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | None = None) -> str:
@@ -146,8 +208,6 @@ def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | Non
     are written as JSON text). Written by the OpenEXR library (PyPI ``OpenEXR``). Raises
     :class:`FileError` for a bad shape or name.
     """
-    import OpenEXR
-
     path = os.fspath(path)
     channels, shape = {}, None
     for name, values in layers.items():
@@ -166,9 +226,18 @@ def write_exr_layers(path: str | os.PathLike, layers: dict, metadata: dict | Non
             channels[f"{name}.{ch}"] = np.ascontiguousarray(a[..., c] if a.ndim == 3 else a)
     if not channels:
         raise FileError(path, "write", "no layer to write")
+    return _write_exr(path, channels, metadata or {})
+
+
+def _write_exr(path: str, channels: dict, metadata: dict) -> str:
+    """One OpenEXR file of ``channels`` (name → (H, W) float16/float32), ZIP compression,
+    scan lines top first, ``metadata`` as string attributes (JSON for other values)."""
+    import OpenEXR
+
+    channels = {k: np.ascontiguousarray(v) for k, v in channels.items()}
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
               "lineOrder": OpenEXR.INCREASING_Y}
-    for key, value in (metadata or {}).items():
+    for key, value in metadata.items():
         header[key] = value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
 
     def write(tmp: str) -> None:

@@ -159,18 +159,19 @@ def test_without_the_hook_localmodel_first_still_works_and_drjit_first_is_refuse
 
 
 def test_a_variant_chosen_before_is_kept_when_supported_and_refused_in_one_sentence_otherwise(tmp_path):
-    keep = "import mitsuba as mi; mi.set_variant('llvm_ad_rgb'); import localmodel; print(mi.variant())"
+    keep = "import mitsuba as mi; mi.set_variant('llvm_ad_rgb'); import localmodel; localmodel.render; print(mi.variant())"
     r = subprocess.run([sys.executable, "-c", keep], env=clean_env(), cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == "llvm_ad_rgb", r.stderr[-2000:]
     for other in ("scalar_rgb", "llvm_ad_spectral"):
-        code = f"import mitsuba as mi; mi.set_variant('{other}'); import localmodel"
+        code = f"import mitsuba as mi; mi.set_variant('{other}'); import localmodel; localmodel.render"
         r = subprocess.run([sys.executable, "-c", code], env=clean_env(), cwd=tmp_path, capture_output=True, text=True)
         assert r.returncode == 1
         last = r.stderr.strip().splitlines()[-1]
         assert last == (f"ImportError: localmodel runs in Mitsuba's llvm_ad_rgb or cuda_ad_rgb variant, but mitsuba's "
-                        f"variant is '{other}', selected before localmodel was imported: call "
-                        "mi.set_variant('llvm_ad_rgb') before importing localmodel (or import localmodel first), and "
-                        "use mi.variant_context(...) for code of your own that needs another variant.")
+                        f"variant is '{other}', selected before localmodel's renderer was loaded: call "
+                        "mi.set_variant('llvm_ad_rgb') before using localmodel (or load its renderer first: import "
+                        "localmodel.shading), and use mi.variant_context(...) for code of your own that needs another "
+                        "variant.")
 
 
 # ---- Fresh environments: pip install . and pip install -e . ---------------------------------

@@ -59,7 +59,7 @@ import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
-import tomllib
+from localmodel.scene.toml import tomllib
 
 from ..analysis import TESSELLATION, level_kind, parse_range, tessellated_objects
 from ..comparison import MODES, TIERS

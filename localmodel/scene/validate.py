@@ -1,43 +1,31 @@
-"""Scenes: OpenGL's vocabulary, loaded and validated once (DESIGN.md section 2).
+"""Validation: a scene document (plain nested data) becomes a typed :class:`Scene`.
 
-A scene comes from a TOML file, a Python dict or a built-in name. Every omitted field
-takes OpenGL's default (GL 2.1 tables 2.10/2.11), any numeric field may say
-``"$name"`` to use a named parameter, and the result is an immutable, typed
-:class:`Scene`. Every rule broken raises :class:`~localmodel.errors.SceneError` naming
-the source, the field and the rule; nothing is returned half-built.
-
-Frames: the camera is ``gluLookAt(eye, center, up)`` + ``gluPerspective(fovy,
-width/height, near, far)``. An object's modelview is ``view @ T0 @ T1 @ ...`` (its
-transform list in call order). A light's position and spot direction are multiplied by
-``view @ T...`` (``frame = "world"``: set after gluLookAt, fixed in the world) or by
-``T...`` alone (``frame = "eye"``: set before gluLookAt, moves with the viewer).
+Every omitted field takes OpenGL's default (GL 2.1 tables 2.10/2.11), any numeric field may
+say ``"$name"`` to use a named parameter, and every rule broken raises
+:class:`~localmodel.errors.SceneError` naming the source, the field and the rule; nothing
+is returned half-built. Every reader of a file format (:mod:`localmodel.scene.toml`,
+:mod:`~localmodel.scene.builders`, ...) produces such a document and hands it to
+:func:`build`.
 """
 
 from __future__ import annotations
 
-import copy
 import difflib
-import hashlib
 import math
 import os
-import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import fields
 from types import MappingProxyType
-from dataclasses import dataclass, field, fields
-from functools import cached_property
-from importlib import resources
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
-from . import geometry, lod, teapot as teapot_data, transforms
-from .errors import SceneError
+from .. import geometry, lod, teapot as teapot_data, transforms
+from ..errors import SceneError
+from .model import GL_MAX_LIGHTS, Camera, Light, LightModel, Material, Object, Options, Origin, Scene, Vec
 
-__all__ = [
-    "Camera", "LightModel", "Options", "Light", "Material", "Object", "Scene",
-    "load_scene", "builtin_scenes", "mesh_scene_document", "GL_MAX_LIGHTS",
-]
+__all__ = ["build", "MAX_IMAGE_SIZE", "MAX_MESH_VERTICES", "MAX_EXTENT"]
 
-GL_MAX_LIGHTS = 8
 MAX_IMAGE_SIZE = 16384
 MAX_MESH_VERTICES = 2 ** 28
 """Largest GLUT solid (vertices): 3·faces indices must fit 32 bits (faces ≈ 2·vertices)."""
@@ -45,356 +33,6 @@ MAX_EXTENT = 2.0 ** 60
 """Largest eye-space distance (and transform scale, and its inverse) an object may reach:
 squared lengths must stay within float32's range (|x|² < 3.4e38 needs |x| < 1.8e19)."""
 
-Vec = tuple[float, ...]
-
-
-# ---- Typed scene ------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Camera:
-    """``gluLookAt`` + ``gluPerspective``. Lengths in scene units, ``fovy`` in degrees.
-
-    Pixel (i, j) has its centre at (i + 0.5, j + 0.5), row 0 at the top.
-    """
-
-    eye: Vec = (0.0, 0.0, 0.0)
-    center: Vec = (0.0, 0.0, -1.0)
-    up: Vec = (0.0, 1.0, 0.0)
-    fovy: float = 45.0
-    near: float = 0.1
-    far: float = 100.0
-    width: int = 512
-    height: int = 512
-
-    @cached_property
-    def view(self) -> np.ndarray:
-        """World-to-eye matrix (float64 4x4, read-only; computed once)."""
-        m = transforms.look_at(self.eye, self.center, self.up)
-        m.flags.writeable = False
-        return m
-
-    @cached_property
-    def projection(self) -> np.ndarray:
-        """Eye-to-clip matrix (float64 4x4, read-only; computed once)."""
-        m = transforms.perspective(self.fovy, self.width / self.height, self.near, self.far)
-        m.flags.writeable = False
-        return m
-
-
-@dataclass(frozen=True)
-class LightModel:
-    """``glLightModel*``: global ambient (linear RGBA), local viewer, two-sided, separate specular."""
-
-    ambient: Vec = (0.2, 0.2, 0.2, 1.0)
-    local_viewer: bool = False
-    two_side: bool = False
-    separate_specular: bool = False
-
-
-@dataclass(frozen=True)
-class Options:
-    """Choices outside OpenGL's state, and ``glEnable(GL_NORMALIZE)``.
-
-    ``specular``: ``"blinn"`` (OpenGL's half vector) or ``"phong"`` (the seed's R·V).
-    ``flat``: ``"provoking"`` (OpenGL, last vertex of each face) or ``"centroid"`` (the
-    seed: lighting at the face centroid with the geometric face normal).
-    ``clamp``: clamp colours to [0, 1] where GL does; ``False`` keeps HDR values.
-    ``extended``: lift OpenGL's ranges (shininess and spot exponent above 128, more than
-    8 lights). ``max_lights``: the GL_MAX_LIGHTS the scene is checked against.
-    """
-
-    specular: str = "blinn"
-    flat: str = "provoking"
-    normalize: bool = False
-    clamp: bool = True
-    extended: bool = False
-    max_lights: int = GL_MAX_LIGHTS
-
-
-@dataclass(frozen=True)
-class Light:
-    """One ``GL_LIGHTi``. Colours linear RGBA; ``position`` homogeneous (w = 0: directional).
-
-    ``transform`` is the modelview pushed before ``glLightfv(GL_POSITION)``, in call order.
-    ``spot_cutoff`` in degrees ([0, 90] or 180), ``attenuation`` = (k0, k1, k2).
-    """
-
-    position: Vec = (0.0, 0.0, 1.0, 0.0)
-    frame: str = "world"
-    transform: tuple = ()
-    ambient: Vec = (0.0, 0.0, 0.0, 1.0)
-    diffuse: Vec = (0.0, 0.0, 0.0, 1.0)
-    specular: Vec = (0.0, 0.0, 0.0, 1.0)
-    spot_direction: Vec = (0.0, 0.0, -1.0)
-    spot_cutoff: float = 180.0
-    spot_exponent: float = 0.0
-    attenuation: Vec = (1.0, 0.0, 0.0)
-
-    def modelview(self, view: np.ndarray) -> np.ndarray:
-        """The modelview current at ``glLightfv``: ``view @ T`` (world) or ``T`` (eye)."""
-        m = transforms.compose(self.transform)
-        return view @ m if self.frame == "world" else m
-
-    def eye_position(self, view: np.ndarray) -> np.ndarray:
-        """Position in eye space, homogeneous (4,), float64, not divided by w."""
-        return self.modelview(view) @ np.asarray(self.position, dtype=np.float64)
-
-    def eye_spot_direction(self, view: np.ndarray) -> np.ndarray:
-        """Spot direction times the upper 3x3 of the modelview (not its inverse transpose)."""
-        return self.modelview(view)[:3, :3] @ np.asarray(self.spot_direction, dtype=np.float64)
-
-    @property
-    def is_spot(self) -> bool:
-        return self.spot_cutoff != 180.0
-
-
-@dataclass(frozen=True)
-class Material:
-    """``glMaterialfv``: linear RGBA reflectances, emission, and the shininess exponent."""
-
-    ambient: Vec = (0.2, 0.2, 0.2, 1.0)
-    diffuse: Vec = (0.8, 0.8, 0.8, 1.0)
-    specular: Vec = (0.0, 0.0, 0.0, 1.0)
-    emission: Vec = (0.0, 0.0, 0.0, 1.0)
-    shininess: float = 0.0
-
-
-@dataclass(frozen=True, eq=False)
-class Object:
-    """One drawn object: a GLUT solid or a mesh, its transform and its materials.
-
-    ``params`` holds the shape's arguments (``radius``, ``slices``, ...; for a mesh drawn
-    simplified, ``triangles``); ``mesh_data`` the loaded mesh of a ``mesh`` object, as
-    given (the references refine that one). ``color`` (linear RGBA) is used when ``lit``
-    is false.
-    """
-
-    shape: str
-    params: tuple = ()
-    transform: tuple = ()
-    lit: bool = True
-    color: Vec = (1.0, 1.0, 1.0, 1.0)
-    material: Material = Material()
-    back: Material | None = None
-    vertex_normals: str = "average"
-    reference: str | None = None
-    mesh_data: geometry.Mesh | None = None
-
-    @property
-    def back_material(self) -> Material:
-        return self.back if self.back is not None else self.material
-
-    def modelview(self, view: np.ndarray) -> np.ndarray:
-        return view @ transforms.compose(self.transform)
-
-    @cached_property
-    def mesh(self) -> geometry.Mesh:
-        """The triangles in object space (generated once per object)."""
-        p = dict(self.params)
-        if self.shape == "sphere":
-            return geometry.sphere(p["radius"], p["slices"], p["stacks"])
-        if self.shape == "torus":
-            return geometry.torus(p["inner"], p["outer"], p["sides"], p["rings"])
-        if self.shape == "cube":
-            return geometry.cube(p["size"])
-        if self.shape == "teapot":
-            return geometry.teapot(p["size"], int(p["grid"]))
-        if "triangles" in p:
-            return lod.simplify(self.mesh_data, int(p["triangles"]), self.vertex_normals)
-        return self.mesh_data
-
-
-@dataclass(frozen=True, eq=False)
-class Scene:
-    """A validated scene. Build it with :func:`load_scene`; change it with
-    :meth:`with_parameters` (a new Scene, validated again).
-    """
-
-    name: str
-    source: str
-    parameters: Mapping[str, float]
-    camera: Camera
-    light_model: LightModel
-    options: Options
-    lights: tuple[Light, ...]
-    objects: tuple[Object, ...]
-    _doc: Mapping[str, Any] = field(repr=False, default_factory=dict)
-    base_dir: str | None = field(repr=False, default=None)
-
-    @property
-    def document(self) -> dict:
-        """A copy of the scene as plain data, ``$parameters`` unresolved (edit it and load it again)."""
-        return copy.deepcopy(dict(self._doc))
-
-    def with_parameters(self, **values: float) -> "Scene":
-        """The same scene with some ``$parameters`` set to new values."""
-        params = {**self.parameters, **values}
-        return _build(self.document, self.source, params, self.base_dir)
-
-    def edited(self, document: Mapping[str, Any], **values: float) -> "Scene":
-        """A scene from an edited :attr:`document`, with this one's source, mesh folder and
-        parameter values (``values`` override them), validated again."""
-        return _build(copy.deepcopy(dict(document)), self.source, {**self.parameters, **values}, self.base_dir)
-
-    def to_dict(self) -> dict:
-        """Every resolved field as plain JSON-able data (meshes as content hashes)."""
-        def conv(v):
-            if isinstance(v, geometry.Mesh):
-                h = hashlib.sha256()
-                for a in (v.positions, v.normals, v.faces):
-                    h.update(np.ascontiguousarray(a).tobytes())
-                return {"sha256": h.hexdigest(), "vertices": len(v.positions), "faces": len(v.faces)}
-            if hasattr(v, "__dataclass_fields__"):
-                return {f.name: conv(getattr(v, f.name)) for f in fields(v)
-                        if f.name not in ("_doc", "base_dir")}
-            if isinstance(v, (list, tuple)):
-                return [conv(x) for x in v]
-            if isinstance(v, Mapping):
-                return {k: conv(x) for k, x in v.items()}
-            return v
-        return conv(self)
-
-    def content_hash(self) -> str:
-        """SHA-256 of :meth:`to_dict` (everything that affects an image of this scene)."""
-        from ._files import content_key
-
-        return content_key(self.to_dict())
-
-
-# ---- Loading ----------------------------------------------------------------------------
-
-def builtin_scenes() -> list[str]:
-    """Names of the built-in scenes (``localmodel/scenes/*.toml``)."""
-    root = resources.files("localmodel") / "scenes"
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
-
-
-def load_scene(source: "str | os.PathLike | Mapping[str, Any]", **parameters: float) -> Scene:
-    """Load and validate a scene.
-
-    Parameters
-    ----------
-    source
-        Path to a TOML file, a dict of the same structure, a built-in name
-        (:func:`builtin_scenes`), or a PLY or OBJ mesh file: a scene of that mesh alone
-        with a default camera, lights and material (:func:`mesh_scene_document`).
-    **parameters
-        Values for the scene's ``[parameters]`` (each must be declared there).
-
-    Returns
-    -------
-    Scene
-        Immutable; colours linear RGB(A), angles in degrees, lengths in scene units.
-
-    Raises
-    ------
-    SceneError
-        The first rule broken, naming the source, the field and the rule.
-
-    Examples
-    --------
-    >>> scene = load_scene("seed-example-2", spin_angle=45.0)
-    >>> scene.lights[0].diffuse
-    (0.8, 0.7, 0.6, 1.0)
-    """
-    if isinstance(source, Mapping):
-        return _build(copy.deepcopy(dict(source)), "<dict>", parameters, None)
-    path = os.fspath(source)
-    if not os.path.exists(path) and path in builtin_scenes():
-        text = (resources.files("localmodel") / "scenes" / f"{path}.toml").read_text("utf-8")
-        base = str(resources.files("localmodel") / "scenes")
-        return _build(_parse_toml(text, f"builtin:{path}"), f"builtin:{path}", parameters, base)
-    if os.path.splitext(path)[1].lower() in (".ply", ".obj"):
-        doc = mesh_scene_document(path)
-        return _build(doc, path, parameters, os.path.dirname(os.path.abspath(path)))
-    if not os.path.isfile(path):
-        names = builtin_scenes()
-        hint = difflib.get_close_matches(path, names, n=1)
-        hint_text = f"; did you mean {hint[0]!r}?" if hint else ""
-        raise SceneError(path, "", f"no such scene file or built-in scene (built-ins: {', '.join(names)}){hint_text}")
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise SceneError(path, "", f"must be UTF-8 TOML text ({e})") from None
-    except OSError as e:
-        raise SceneError(path, "", f"cannot be read ({e.strerror})") from None
-    return _build(_parse_toml(text, path), path, parameters, os.path.dirname(os.path.abspath(path)))
-
-
-MESH_SCENE_FOVY = 30.0
-"""Vertical field of view (degrees) of the default camera of a mesh file's scene."""
-MESH_SCENE_ELEVATION = 20.0
-"""Degrees above the mesh's +z axis from which the default camera looks at it."""
-MESH_SCENE_MARGIN = 1.1
-"""The bounding sphere's radius times this fills the default camera's field of view."""
-
-
-def mesh_scene_document(path: "str | os.PathLike") -> dict:
-    """The scene document :func:`load_scene` makes for a PLY or OBJ file given alone.
-
-    - **object**: the mesh (``path`` absolute, its normals as the file gives them or
-      ``"average"``), with ``triangles = "$triangles"``: the parameter ``triangles``
-      (default: the file's triangle count) simplifies it (``--set triangles=N``);
-    - **camera**: looks at the centre c of the mesh's bounding box from
-      c + D·(0, sin 20°, cos 20°) (20° above the +z axis, OpenGL's viewing direction
-      reversed), up +y, ``fovy`` 30°, D = 1.1·r / sin(15°) with r the largest distance of
-      a vertex from c, so that the bounding sphere fills the view with a 10 % margin;
-      near = D − 1.5·r, far = D + 1.5·r; 512×512;
-    - **lights**: two directional lights in the eye frame (they follow the camera): a key
-      light GL_LIGHT0 from the viewer's upper right (1, 1, 2), white, and a fill light from
-      the left (−1, 0.3, 0.5), diffuse and specular 0.3; global ambient OpenGL's 0.2;
-    - **material**: OpenGL's default ambient 0.2 and diffuse 0.8, with specular 0.5 and
-      shininess 40 instead of GL's 0 and 0 (with no specular there is no highlight, and
-      nothing for Gouraud shading to miss).
-
-    Raises :class:`SceneError` for a missing or malformed file.
-    """
-    path = os.path.abspath(os.fspath(path))
-    mesh = geometry.load_mesh(path, source=path, field="objects[0]")
-    lo, hi = mesh.positions.min(axis=0), mesh.positions.max(axis=0)
-    c = (lo + hi) / 2.0
-    r = float(np.linalg.norm(mesh.positions - c, axis=1).max())
-    if not r > 0.0:
-        raise SceneError(path, "objects[0].path", "the mesh has no extent (every vertex at one point)")
-    D = MESH_SCENE_MARGIN * r / math.sin(math.radians(MESH_SCENE_FOVY) / 2.0)
-    e = math.radians(MESH_SCENE_ELEVATION)
-    eye = c + D * np.array([0.0, math.sin(e), math.cos(e)])
-    name = os.path.splitext(os.path.basename(path))[0] or "mesh"
-    return {
-        "name": name,
-        "description": f"The mesh {os.path.basename(path)} ({len(mesh.faces)} triangles) with a default camera, "
-                       "lights and material.",
-        "notes": ("Made by localmodel.load_scene from a mesh file alone (localmodel.scene.mesh_scene_document): the "
-                  "camera frames the mesh's bounding sphere from 20 degrees above its +z axis (fovy 30, 10 % margin); "
-                  "a white key light from the viewer's upper right and a 0.3 fill light from the left, both "
-                  "directional in the eye frame; OpenGL's default ambient and diffuse with specular 0.5 and "
-                  "shininess 40. The parameter 'triangles' simplifies the mesh (localmodel.lod)."),
-        "parameters": {"triangles": float(len(mesh.faces))},
-        "camera": {"eye": [float(x) for x in eye], "center": [float(x) for x in c], "up": [0.0, 1.0, 0.0],
-                   "fovy": MESH_SCENE_FOVY, "near": D - 1.5 * r, "far": D + 1.5 * r, "width": 512, "height": 512},
-        "lights": [
-            {"position": [1.0, 1.0, 2.0, 0.0], "frame": "eye", "diffuse": [1.0, 1.0, 1.0], "specular": [1.0, 1.0, 1.0]},
-            {"position": [-1.0, 0.3, 0.5, 0.0], "frame": "eye", "diffuse": [0.3, 0.3, 0.3],
-             "specular": [0.3, 0.3, 0.3]},
-        ],
-        "objects": [{"shape": "mesh", "path": path, "triangles": "$triangles",
-                     "material": {"ambient": [0.2, 0.2, 0.2], "diffuse": [0.8, 0.8, 0.8],
-                                  "specular": [0.5, 0.5, 0.5], "shininess": 40.0}}],
-    }
-
-
-def _parse_toml(text: str, source: str) -> dict:
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SceneError(source, "", f"malformed TOML: {e}") from None
-    except RecursionError:
-        raise SceneError(source, "", "malformed TOML: nested too deeply") from None
-
-
-# ---- Validation -------------------------------------------------------------------------
 
 class _Reader:
     """Reads one table of the document against a set of allowed keys."""
@@ -506,7 +144,31 @@ def _resolve_parameters(doc: Any, params: Mapping[str, float], source: str, path
 _TOP = ["name", "description", "notes", "parameters", "camera", "light_model", "options", "lights", "objects"]
 
 
-def _build(doc: dict, source: str, overrides: Mapping[str, float], base_dir: str | None) -> Scene:
+def build(doc: dict, source: str, overrides: Mapping[str, float], base_dir: str | None,
+          origin: Origin | None = None, reread: bool = False, *,
+          rebuild: Callable[..., Scene] | None = None) -> Scene:
+    """Validate ``doc`` and build the :class:`Scene` it describes.
+
+    Parameters
+    ----------
+    doc : dict
+        The scene document (the structure of a TOML scene file); not modified.
+    source : str
+        What errors name as the scene's source (a path, ``"<dict>"``, ``"builtin:NAME"``).
+    overrides : mapping
+        Values for the document's declared ``[parameters]``.
+    base_dir : str or None
+        The folder relative mesh paths are read from.
+    origin : Origin, optional
+        Where the document came from (default: a TOML document).
+    reread : bool
+        Unused here (the scene was made from its document); a reader whose file its
+        parameters change passes its own ``rebuild`` instead.
+    rebuild : callable, optional
+        What :meth:`Scene.with_parameters` and :meth:`Scene.edited` call, with this
+        function's positional arguments; default :func:`build`.
+    """
+    origin = origin if origin is not None else Origin()
     top = _Reader(source, "", doc, _TOP)
     name = doc.get("name", os.path.splitext(os.path.basename(source))[0] if source != "<dict>" else "scene")
     if not isinstance(name, str) or not name:
@@ -549,7 +211,7 @@ def _build(doc: dict, source: str, overrides: Mapping[str, float], base_dir: str
 
     return Scene(name=name, source=source, parameters=MappingProxyType(dict(params)), camera=camera,
                  light_model=light_model, options=options, lights=lights, objects=objects,
-                 _doc=doc, base_dir=base_dir)
+                 _doc=doc, base_dir=base_dir, origin=origin, _rebuild=rebuild or build)
 
 
 def _options(source: str, d: Any) -> Options:
@@ -621,6 +283,7 @@ def _light(source: str, path: str, d: Any, index: int, options: Options) -> Ligh
                              lambda v: None if (0 <= v <= 90 or v == 180) else "must be in [0, 90] or equal 180"),
         spot_exponent=r.number("spot_exponent", 0.0, lambda v: None if 0 <= v <= max_exp else exp_rule),
         attenuation=r.vector("attenuation", Light.attenuation, (3,)),
+        physical=_plugin(r, "physical", "an emitter"),
     )
     for k, a in enumerate(light.attenuation):
         if a < 0:
@@ -633,6 +296,27 @@ def _light(source: str, path: str, d: Any, index: int, options: Options) -> Ligh
         r.fail("spot_direction", f"a spotlight (spot_cutoff = {light.spot_cutoff} != 180) needs a nonzero "
                                  "direction (got 0, 0, 0)")
     return light
+
+
+def _frozen(v: Any) -> Any:
+    """A read-only copy of plain data: tables as mappings, lists as tuples."""
+    if isinstance(v, Mapping):
+        return MappingProxyType({str(k): _frozen(x) for k, x in v.items()})
+    if isinstance(v, (list, tuple)):
+        return tuple(_frozen(x) for x in v)
+    if isinstance(v, np.ndarray):
+        return _frozen(v.tolist())
+    return v
+
+
+def _plugin(r: _Reader, key: str, what: str) -> Mapping[str, Any] | None:
+    """An optional Mitsuba-style plugin dict (a table with a string ``type``), read-only."""
+    d = r.table.get(key)
+    if d is None:
+        return None
+    if not isinstance(d, Mapping) or not isinstance(d.get("type"), str) or not d["type"]:
+        r.fail(key, f"must be a table naming {what} plugin, e.g. {{ type = \"...\", ... }} (got {_typename(d)})")
+    return _frozen(d)
 
 
 def _transform(r: _Reader, key: str) -> tuple:
@@ -663,7 +347,7 @@ _SHAPES = {
     "mesh": {},
 }
 _MESH_KEYS = ["path", "positions", "normals", "faces", "triangles"]
-_OBJECT_KEYS = ["shape", "transform", "lit", "color", "material", "back", "vertex_normals", "reference"]
+_OBJECT_KEYS = ["shape", "transform", "lit", "color", "material", "back", "vertex_normals", "reference", "physical"]
 
 
 def _object(source: str, path: str, d: Any, options: Options, base_dir: str | None, camera: Camera) -> Object:
@@ -728,7 +412,7 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
     return Object(shape=shape, params=tuple(params.items()), transform=transform,
                   lit=r.boolean("lit", True), color=r.color("color", (1.0, 1.0, 1.0, 1.0)),
                   material=material, back=back, vertex_normals=vertex_normals, reference=reference,
-                  mesh_data=mesh_data)
+                  mesh_data=mesh_data, physical=_plugin(r, "physical", "a BSDF"))
 
 
 def _check_extent(r: _Reader, shape: str, params: dict, mesh, transform: tuple, camera: Camera) -> None:
