@@ -81,17 +81,24 @@ def perspective(fovy: float, aspect: float, near: float, far: float) -> np.ndarr
     return m
 
 
+def matrix(*m: float) -> np.ndarray:
+    """``glMultMatrixd`` of the 4x4 matrix ``m`` given as 16 numbers row by row (the
+    mathematical layout, column vectors; GL's own array is its transpose)."""
+    return np.asarray(m, dtype=np.float64).reshape(4, 4).copy()
+
+
 def compose(ops: Iterable[Mapping[str, tuple]]) -> np.ndarray:
     """Product of a transform list, in call order.
 
     ``ops`` is a sequence of one-key mappings ``{"translate": (x, y, z)}``,
-    ``{"rotate": (angle_degrees, x, y, z)}`` or ``{"scale": (x, y, z)}``; the first
-    is the call made first, so it is the outermost factor: ``M = T0 @ T1 @ ...``.
+    ``{"rotate": (angle_degrees, x, y, z)}``, ``{"scale": (x, y, z)}`` or ``{"matrix":
+    (16 numbers, row by row)}``; the first is the call made first, so it is the outermost
+    factor: ``M = T0 @ T1 @ ...``.
     """
     m = np.eye(4)
     for op in ops:
         (kind, args), = op.items()
-        m = m @ {"translate": translate, "rotate": rotate, "scale": scale}[kind](*args)
+        m = m @ {"translate": translate, "rotate": rotate, "scale": scale, "matrix": matrix}[kind](*args)
     return m
 
 

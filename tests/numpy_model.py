@@ -73,7 +73,13 @@ def glu_look_at(eye, center, up):
     return M @ gl_translate(-eye[0], -eye[1], -eye[2])
 
 
-_CALLS = {"translate": gl_translate, "rotate": gl_rotate, "scale": gl_scale}
+def gl_mult_matrix(*m):
+    """glMultMatrix(3G) of 16 numbers given row by row (GL's array is column-major: the
+    transpose of this list)."""
+    return np.array(m, dtype=np.float64).reshape(4, 4)
+
+
+_CALLS = {"translate": gl_translate, "rotate": gl_rotate, "scale": gl_scale, "matrix": gl_mult_matrix}
 
 
 def gl_calls(ops):

@@ -363,6 +363,18 @@ def normalize_off():
     return _nonuniform(False)
 
 
+@scene
+def matrix_transform():
+    # glMultMatrixd of a sheared affine matrix (a glTF node's or a Mitsuba to_world), between
+    # glTranslate and glRotate calls
+    d = _nonuniform(True)
+    d["objects"][0]["transform"] = [{"translate": [-0.8, 0.2, 0.0]},
+                                    {"matrix": [[1.3, 0.4, 0.0, 0.1], [0.0, 0.7, 0.2, 0.0],
+                                                [0.3, 0.0, 0.9, -0.2], [0.0, 0.0, 0.0, 1.0]]},
+                                    {"rotate": [30.0, 0.0, 0.0, 1.0]}]
+    return d
+
+
 def _bright(clamp: bool) -> dict:
     return {
         "camera": camera((0.0, 0.6, 4.5), size=112),

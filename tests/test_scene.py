@@ -1058,3 +1058,24 @@ def test_parameters_and_transforms_of_a_scene_cannot_be_changed_in_place():
         scene.parameters["spin_angle"] = 1.0
     with pytest.raises(TypeError):
         scene.lights[0].transform[0]["translate"] = (0.0, 0.0, 0.0)
+
+
+# ---- A matrix in a transform list (glMultMatrix) ---------------------------------------------
+
+def test_a_matrix_transform_is_glMultMatrix_row_by_row_and_must_be_affine():
+    from numpy_model import gl_calls
+
+    rows = [[0.0, -2.0, 0.0, 1.0], [1.0, 0.0, 0.0, 2.0], [0.0, 0.0, 0.5, -5.0], [0.0, 0.0, 0.0, 1.0]]
+    ops = [{"translate": [0.5, 0.0, 0.0]}, {"matrix": rows}, {"rotate": [30.0, 0.0, 1.0, 0.0]}]
+    scene = load_scene({"objects": [{"shape": "sphere", "transform": ops}]})
+    flat = [{"translate": [0.5, 0.0, 0.0]}, {"matrix": [x for r in rows for x in r]}, {"rotate": [30.0, 0.0, 1.0, 0.0]}]
+    np.testing.assert_allclose(scene.objects[0].modelview(np.eye(4)), gl_calls(flat), rtol=0, atol=1e-15)
+    # the same as 16 numbers
+    same = load_scene({"objects": [{"shape": "sphere", "transform": flat}]})
+    np.testing.assert_array_equal(same.objects[0].modelview(np.eye(4)), scene.objects[0].modelview(np.eye(4)))
+    projective = [r[:] for r in rows]
+    projective[3] = [0.0, 0.0, 1.0, 1.0]
+    with pytest.raises(SceneError, match=r"objects\[0\]\.transform\[0\]\.matrix: must be affine"):
+        load_scene({"objects": [{"shape": "sphere", "transform": [{"matrix": projective}]}]})
+    with pytest.raises(SceneError, match=r"matrix: must be a list of 16 numbers"):
+        load_scene({"objects": [{"shape": "sphere", "transform": [{"matrix": [1.0, 2.0]}]}]})

@@ -73,12 +73,17 @@ def set_light_model(light_model: dict, options: dict) -> None:
 
 
 def apply_transform(ops: Sequence[dict]) -> None:
-    """``glTranslatef`` / ``glRotatef(angle°, x, y, z)`` / ``glScalef`` in call order."""
+    """``glTranslatef`` / ``glRotatef(angle°, x, y, z)`` / ``glScalef`` / ``glMultMatrixd``
+    (a ``matrix`` op's 16 numbers are row by row; GL takes the columns) in call order."""
     from OpenGL import GL
     calls = {"translate": GL.glTranslatef, "rotate": GL.glRotatef, "scale": GL.glScalef}
     for op in ops:
         (kind, args), = op.items()
-        calls[kind](*(float(a) for a in args))
+        if kind == "matrix":
+            rows = [[float(args[4 * i + j]) for j in range(4)] for i in range(4)]
+            GL.glMultMatrixd([rows[i][j] for j in range(4) for i in range(4)])
+        else:
+            calls[kind](*(float(a) for a in args))
 
 
 def set_light(index: int, light: dict) -> None:

@@ -146,6 +146,10 @@ def compose(ops, A) -> np.ndarray:
         elif kind == "scale":
             for k in range(3):
                 t[k, k] = A.scalar(args[k])
+        elif kind == "matrix":
+            for i in range(4):
+                for j in range(4):
+                    t[i, j] = A.scalar(args[4 * i + j])
         else:
             t = _rotate(A, *args)
         m = _matmul(m, t)

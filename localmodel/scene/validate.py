@@ -320,22 +320,33 @@ def _plugin(r: _Reader, key: str, what: str) -> Mapping[str, Any] | None:
 
 
 def _transform(r: _Reader, key: str) -> tuple:
+    """A transform list: ``{ translate = [x, y, z] }``, ``{ rotate = [angle, x, y, z] }``,
+    ``{ scale = [x, y, z] }`` or ``{ matrix = [[...], [...], [...], [0, 0, 0, 1]] }`` (an
+    affine 4x4 matrix row by row, or its 16 numbers; ``glMultMatrix``), in call order."""
     ops = r.table.get(key, [])
-    if not isinstance(ops, list):
-        r.fail(key, f"must be a list of {{ translate | rotate | scale = [...] }} (got {_typename(ops)})")
+    if not isinstance(ops, (list, tuple)):
+        r.fail(key, f"must be a list of {{ translate | rotate | scale | matrix = [...] }} (got {_typename(ops)})")
     out = []
-    sizes = {"translate": 3, "rotate": 4, "scale": 3}
+    sizes = {"translate": 3, "rotate": 4, "scale": 3, "matrix": 16}
     for i, op in enumerate(ops):
         where = f"{key}[{i}]"
         if not isinstance(op, Mapping) or len(op) != 1:
-            r.fail(where, "must be one of { translate = [x, y, z] }, { rotate = [angle, x, y, z] }, { scale = [x, y, z] }")
+            r.fail(where, "must be one of { translate = [x, y, z] }, { rotate = [angle, x, y, z] }, "
+                          "{ scale = [x, y, z] }, { matrix = [[4 numbers] x 4] }")
         (kind, args), = op.items()
         if kind not in sizes:
             close = difflib.get_close_matches(str(kind), list(sizes), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            r.fail(f"{where}.{kind}", f"unknown transform{hint} (allowed: translate, rotate, scale)")
+            r.fail(f"{where}.{kind}", f"unknown transform{hint} (allowed: translate, rotate, scale, matrix)")
+        if kind == "matrix":
+            a = np.asarray(args.tolist() if isinstance(args, np.ndarray) else args, dtype=object)
+            if a.shape == (4, 4):
+                op = {kind: [x for row in args for x in row]}
         sub = _Reader(r.source, r.where(where), op, [kind])
-        out.append(MappingProxyType({kind: sub.vector(kind, (), (sizes[kind],))}))
+        values = sub.vector(kind, (), (sizes[kind],))
+        if kind == "matrix" and values[12:] != (0.0, 0.0, 0.0, 1.0):
+            sub.fail(kind, f"must be affine: its last row must be [0, 0, 0, 1] (got {list(values[12:])})")
+        out.append(MappingProxyType({kind: values}))
     return tuple(out)
 
 
