@@ -130,7 +130,7 @@ def copy_code(folder):
 
 
 @pytest.mark.parametrize("edited", ["reference/physical.py", "reference/exact.py", "localmodel/lighting/kernel.py",
-                                    "localmodel/scene.py", "localmodel/transforms.py"])
+                                    "localmodel/scene/validate.py", "localmodel/transforms.py"])
 def test_the_code_hash_covers_the_code_that_makes_a_reference(tmp_path, edited):
     folders = copy_code(tmp_path)
     assert (tmp_path / edited).is_file(), f"{edited} is not in the copied code: a renamed module?"
