@@ -7,7 +7,7 @@ only the timing differs), then prints
   and after dividing each run by its own geometric mean), against the half-width of the
   runs' own 95 % intervals;
 - for tie margins 0 (intervals that overlap, nothing more), 0.1, the default
-  (:data:`compare.timing.TIE_MARGIN`) and 0.5: whether the equal-quality choices
+  (:data:`compare.stats.TIE_MARGIN`) and 0.5: whether the equal-quality choices
   (mode, threshold → level) and the Pareto front's membership came out the same in every
   run, recomputed from each run's ``results.json`` with that margin.
 
@@ -28,7 +28,8 @@ import subprocess
 import sys
 import tempfile
 
-from compare import analysis, timing
+from compare.rows import equal_quality, pareto_front
+from compare.stats import TIE_MARGIN
 
 
 def run_reports(scene: str, runs: int, out: str) -> list[str]:
@@ -70,8 +71,8 @@ def answers(rows: list[dict], margin: float) -> tuple[list, list]:
     old = os.environ.get("SHADECMP_TIE_MARGIN")
     os.environ["SHADECMP_TIE_MARGIN"] = repr(margin)
     try:
-        eq = [(e["mode"], e["threshold"], e["level"]) for e in analysis.equal_quality(rows)]
-        front = sorted((r["mode"], r["level"]) for r in analysis.pareto_front(rows))
+        eq = [(e["mode"], e["threshold"], e["level"]) for e in equal_quality(rows)]
+        front = sorted((r["mode"], r["level"]) for r in pareto_front(rows))
     finally:
         if old is None:
             del os.environ["SHADECMP_TIE_MARGIN"]
@@ -90,12 +91,12 @@ def main() -> None:
         folders = args.folders or run_reports(args.scene, args.runs, tmp)
         sweeps = [sweep_of(f, args.scene) for f in folders]
     movement(sweeps)
-    for margin in sorted({0.0, 0.1, timing.TIE_MARGIN, 0.5}):
+    for margin in sorted({0.0, 0.1, TIE_MARGIN, 0.5}):
         results = [answers(rows, margin) for rows in sweeps]
         same_eq = all(r[0] == results[0][0] for r in results)
         same_front = all(r[1] == results[0][1] for r in results)
         sizes = "/".join(str(len(r[1])) for r in results)
-        print(f"tie margin {margin:4.0%}{' (default)' if margin == timing.TIE_MARGIN else '          '}: "
+        print(f"tie margin {margin:4.0%}{' (default)' if margin == TIE_MARGIN else '          '}: "
               f"equal-quality choices {'the same' if same_eq else 'DIFFER'}, Pareto membership "
               f"{'the same' if same_front else 'DIFFERS'} (front sizes {sizes})")
 

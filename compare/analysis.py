@@ -2,7 +2,9 @@
 :func:`compare_scene`, which runs them all and returns one :class:`SceneComparison`.
 
 A research script builds its own table or plot from these; ``shadecmp report`` is one
-user of :func:`compare_scene`. Every row is a JSON-able dict: the scene's name, ``mode``,
+user of :func:`compare_scene`. Reading rows (the Pareto front, equal quality, ties, the
+crossover) is :mod:`compare.rows`'; the ones :func:`compare_scene` uses are importable from
+here too. Every row is a JSON-able dict: the scene's name, ``mode``,
 ``level`` (the tessellation) and ``triangles``, the timing of
 :func:`compare.timing.time_modes`, the metrics of :func:`compare.metrics.metrics` against
 a reference (linear RGB unless named: ``de2000_*`` is CIEDE2000, ``flip_mean`` is FLIP),
@@ -23,28 +25,34 @@ Example (slow: it renders)::
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Callable, Iterable, Sequence
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from importlib import resources
 
 import numpy as np
+from tqdm.auto import tqdm
 
 import localmodel as lm
 from localmodel import lod
-from reference import Reference
+from reference import Reference, part_masks
 from reference import render as render_reference
 
 from .comparison import ComparisonSettings, SceneComparison
 from .metrics import METRICS, compared_mask, error_maps, metrics, silhouette
-from .timing import environment, first_shade, opengl_status, tied, time_modes, time_opengl
+from .rows import coarse_level, crossover, debiased_rmse, equal_quality, pareto_front
+from .stability import stability, stability_table
+from .timing import environment, first_shade, opengl_status, time_modes, time_opengl
 from .work import work_counts
 
 __all__ = [
     "ComparisonSettings", "SceneComparison", "TESSELLATION", "ROW_ERRORS", "MIN_CONVERGED_SPP",
     "tessellated_objects", "level_kind", "level_name", "with_tessellation", "with_level", "default_levels", "scene_level",
-    "tessellation_level", "evaluate_modes",
-    "tessellation_sweep", "parameter_sweep", "parse_range", "parse_sweep", "cost_order", "pareto_front",
-    "equal_quality", "COST", "WORK", "coarse_level", "highlight_mask", "model_error", "path_tracer_curve", "crossover", "debiased_rmse",
-    "compare_scene",
+    "tessellation_level", "evaluate_modes", "time_rows",
+    "tessellation_sweep", "parameter_sweep", "parse_range", "parse_sweep",
+    "highlight_mask", "model_error", "path_tracer_curve", "scene_text", "compare_scene",
 ]
 
 TESSELLATION = {"sphere": ("slices", "stacks"), "torus": ("sides", "rings"), "teapot": ("grid",)}
@@ -155,8 +163,9 @@ tessellation_level = scene_level
 
 # ---- Evaluating modes ---------------------------------------------------------------------
 
-def _errors(m: dict, prefix: str = "") -> dict:
-    return {prefix + k: m[k] for k in ROW_ERRORS if k in m}
+def _errors(m: dict) -> dict:
+    """The keys of :data:`ROW_ERRORS` of a :func:`compare.metrics.metrics` result."""
+    return {k: m[k] for k in ROW_ERRORS if k in m}
 
 
 def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] = lm.MODES,
@@ -222,30 +231,60 @@ def time_rows(rows: Sequence[dict], configs: Sequence[tuple], precision: str = "
             row.update(time_opengl(scene, mode) or {})
 
 
+def _sweep(points: Iterable[tuple[lm.Scene, Reference, dict]], modes: Sequence[str], precision: str,
+           runs: int | None, opengl: bool, progress: Callable[[int], object] | None, **kw) -> list[dict]:
+    """Every mode at every point ``(scene, reference, fields)`` (``fields`` added to its
+    rows), without FLIP and SSIM (they would dominate a sweep's time); all configurations
+    timed together at the end, interleaved, so that they compare (:func:`time_rows`)."""
+    rows, configs = [], []
+    for scene, reference, fields in points:
+        point_rows, extras = evaluate_modes(scene, reference, modes, flip=False, precision=precision, timed=False,
+                                            **kw)
+        for r in point_rows:
+            r.update(fields)
+        rows += point_rows
+        configs += extras["configs"]
+        if progress:
+            progress(1)
+    time_rows(rows, configs, precision, runs, opengl)
+    return rows
+
+
 def tessellation_sweep(scene: lm.Scene, levels: Iterable[int] | None = None, modes: Sequence[str] = lm.MODES,
                        reference: Reference | None = None, regions: dict | None = None,
                        progress: Callable[[int], object] | None = None, precision: str = "float32",
                        runs: int | None = None, opengl: bool = False, **kw) -> list[dict]:
     """Every mode at every level (:func:`with_level`: a tessellation, or a mesh's triangle
-    count) against one reference (default: exact), without FLIP and SSIM (they would
-    dominate the sweep's time). All configurations are timed together at the end,
-    interleaved, so that they compare (:func:`time_rows`).
+    count) against one reference (default: exact), without FLIP and SSIM. All
+    configurations are timed together at the end, interleaved, so that they compare
+    (:func:`time_rows`).
 
     The references do not depend on the level (the exact tier uses the true surfaces, or
     the finest mesh), so one reference serves every level. ``progress``: an optional
     callable taking the number of steps done (e.g. a tqdm's ``update``).
     """
     reference = reference or render_reference(scene, "exact")
-    rows, configs = [], []
-    for level in (levels if levels is not None else default_levels(scene)):
-        level_rows, extras = evaluate_modes(with_level(scene, level), reference, modes, regions=regions,
-                                            flip=False, precision=precision, timed=False, **kw)
-        rows += level_rows
-        configs += extras["configs"]
-        if progress:
-            progress(1)
-    time_rows(rows, configs, precision, runs, opengl)
-    return rows
+    levels = levels if levels is not None else default_levels(scene)
+    return _sweep(((with_level(scene, level), reference, {}) for level in levels), modes, precision, runs, opengl,
+                  progress, regions=regions, **kw)
+
+
+def parameter_sweep(scene: lm.Scene, name: str, values: Iterable[float], modes: Sequence[str] = lm.MODES,
+                    tier: str = "exact", progress: Callable[[int], object] | None = None, precision: str = "float32",
+                    runs: int | None = None, opengl: bool = False, **kw) -> list[dict]:
+    """Every mode at every value of a scene ``$parameter``, each against its own reference
+    (the ``tier`` of the scene at that value); the rows carry ``parameter`` and ``value``.
+    Timed as :func:`tessellation_sweep` times."""
+    if name not in scene.parameters:
+        known = ", ".join(scene.parameters) or "none"
+        raise lm.SceneError(scene.source, f"parameters.{name}", f"is not a parameter of this scene (it has: {known})")
+
+    def points() -> Iterator[tuple[lm.Scene, Reference, dict]]:
+        for v in values:
+            s = scene.with_parameters(**{name: v})
+            yield s, render_reference(s, tier, progress=False), {"parameter": name, "value": v}
+
+    return _sweep(points(), modes, precision, runs, opengl, progress, **kw)
 
 
 def parse_range(text: str) -> list[float]:
@@ -281,125 +320,6 @@ def parse_sweep(text: str) -> tuple[str, list[float]]:
         raise ValueError(f"--sweep {name.strip()}={e}") from None
 
 
-def parameter_sweep(scene: lm.Scene, name: str, values: Iterable[float], modes: Sequence[str] = lm.MODES,
-                    tier: str = "exact", progress: Callable[[int], object] | None = None, **kw) -> list[dict]:
-    """Every mode at every value of a scene ``$parameter``, each against its own reference."""
-    if name not in scene.parameters:
-        known = ", ".join(scene.parameters) or "none"
-        raise lm.SceneError(scene.source, f"parameters.{name}", f"is not a parameter of this scene (it has: {known})")
-    rows, configs = [], []
-    precision, runs, opengl = kw.pop("precision", "float32"), kw.pop("runs", None), kw.pop("opengl", False)
-    for v in values:
-        s = scene.with_parameters(**{name: v})
-        value_rows, extras = evaluate_modes(s, render_reference(s, tier, progress=False), modes, flip=False,
-                                            precision=precision, timed=False, **kw)
-        for r in value_rows:
-            r["parameter"], r["value"] = name, v
-        rows += value_rows
-        configs += extras["configs"]
-        if progress:
-            progress(1)
-    time_rows(rows, configs, precision, runs, opengl)
-    return rows
-
-
-# ---- Reading rows -------------------------------------------------------------------------
-
-COST = "kernel_ms"
-"""The cost axis of the Pareto front and the equal-quality table: the technique's time."""
-
-WORK = ("flops_per_frame", "triangles")
-"""What breaks a tie of times, in order: the least work is the cheapest."""
-
-
-def _interval(row: dict, cost: str) -> list[float]:
-    ci = row.get(f"{cost}_ci")
-    return list(ci) if ci else [row[cost], row[cost]]
-
-
-def _tied(a: dict, b: dict, cost: str) -> bool:
-    """:func:`compare.timing.tied` for two rows: measured times (with their intervals) within
-    the tie margin; values without an interval only when equal."""
-    measured = bool(a.get(f"{cost}_ci")) and bool(b.get(f"{cost}_ci"))
-    return tied(_interval(a, cost), _interval(b, cost), None if measured else 0.0)
-
-
-def cost_order(a: dict, b: dict, cost: str = COST, work: Sequence[str] = WORK) -> int:
-    """−1 when ``a`` is cheaper than ``b``, 1 when ``b`` is, 0 when they cost the same.
-
-    By the median of ``cost`` when the two times are not tied (:func:`compare.timing.tied`:
-    their intervals ``<cost>_ci`` within the tie margin); when they are, the work decides (``work``, in order: flops per frame,
-    then triangles); 0 when that is equal too.
-    """
-    if not _tied(a, b, cost):
-        return -1 if a[cost] < b[cost] else 1
-    for w in work:
-        x, y = a.get(w), b.get(w)
-        if x is not None and y is not None and x != y:
-            return -1 if x < y else 1
-    return 0
-
-
-def _label(r: dict) -> str:
-    return f"{r['mode']} {r['level']}" if r.get("level") is not None else str(r["mode"])
-
-
-def pareto_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_mean",
-                 work: Sequence[str] = WORK) -> list[dict]:
-    """The rows no other row dominates, cheapest first: copies, each with ``tied_with``
-    (the other front rows whose time is tied with its own, :func:`compare.timing.tied`).
-
-    ``a`` dominates ``b`` when it is at most as costly (:func:`cost_order` ≤ 0) and at
-    most as wrong, and better in one of the two: a difference of times inside their
-    intervals is no difference, and ties of time are broken by work.
-    """
-    def dominates(a, b):
-        c = cost_order(a, b, cost, work)
-        return c <= 0 and a[error] <= b[error] and (c < 0 or a[error] < b[error])
-
-    front = [r for r in rows if not any(dominates(o, r) for o in rows if o is not r)]
-    front = sorted(front, key=lambda r: (r[cost], r[error]))
-    return [{**r, "tied_with": [_label(o) for o in front if o is not r and _tied(r, o, cost)]} for r in front]
-
-
-def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3), error: str = "de2000_mean",
-                  cost: str = COST, work: Sequence[str] = WORK) -> list[dict]:
-    """For each mode and threshold, the cheapest row with ``error`` at most the threshold
-    (``None`` fields where no level reaches it).
-
-    Cheapest: of the rows whose time is tied with the fastest one's (:func:`compare.timing.tied`),
-    the one with the least work (flops per frame, then triangles). ``tied_with`` lists the
-    other levels tied in time with the fastest.
-    """
-    out = []
-    for mode in dict.fromkeys(r["mode"] for r in rows):
-        for t in thresholds:
-            ok = [r for r in rows if r["mode"] == mode and r[error] is not None and r[error] <= t]
-            best, tied_with = None, []
-            if ok:
-                fastest = min(ok, key=lambda r: r[cost])
-                tied_rows = [r for r in ok if _tied(r, fastest, cost)]
-                best = min(tied_rows, key=lambda r: (*(r.get(w) or 0 for w in work), r[cost]))
-                tied_with = sorted(r["level"] for r in tied_rows if r is not best and r["level"] is not None)
-            out.append({"mode": mode, "threshold": t, "error": error, "level": best and best["level"],
-                        "triangles": best and best["triangles"], "cost": cost, cost: best and best[cost],
-                        f"{cost}_ci": best and _interval(best, cost),
-                        **{w: best and best.get(w) for w in work if w != "triangles"},
-                        "value": best and best[error], "tied_with": tied_with})
-    return out
-
-
-def coarse_level(rows: Sequence[dict], own_level: int | None) -> int | None:
-    """The level whose images teach most: the finest where Gouraud still fails at the
-    highlight (mean ΔE00 > 2.3 there), else the level nearest 16; never the scene's own."""
-    levels = sorted({r["level"] for r in rows if r["level"] != own_level})
-    if not levels:
-        return None
-    fails = [r["level"] for r in rows if r["mode"] == "gouraud" and r["level"] != own_level
-             and (r.get("highlight_de2000_mean") or 0) > 2.3]
-    return max(fails) if fails else min(levels, key=lambda n: abs(math.log(n / 16)))
-
-
 # ---- References ---------------------------------------------------------------------------
 
 def highlight_mask(scene: lm.Scene, exact: Reference, share: float = 0.25) -> np.ndarray:
@@ -425,8 +345,6 @@ def _regions(scene: lm.Scene, exact: Reference) -> dict[str, np.ndarray]:
         return {}
     regions = {"highlight": hl}
     if any(o.shape == "teapot" and o.lit for o in scene.objects):
-        from reference import part_masks
-
         parts = part_masks(scene, exact.samples)
         for part in ("spout", "handle"):
             if (hl & parts[part]).any():
@@ -445,13 +363,6 @@ def model_error(exact: Reference, physical: Reference, clamped: bool = True) -> 
     m = metrics(exact.image, physical.image, physical.variance, _compared(exact, physical), clamped=clamped,
                 flip=False, ssim=False)
     return {**_errors(m), "reference": "physical", "mode": "exact"}
-
-
-def debiased_rmse(rmse: float, noise_rmse: float | None) -> float:
-    """RMSE against a noisy reference overstates the error by its noise: sqrt(rmse² − σ²)."""
-    if noise_rmse is None:
-        return rmse
-    return math.sqrt(max(rmse * rmse - noise_rmse * noise_rmse, 0.0))
 
 
 def path_tracer_curve(scene: lm.Scene, converged: Reference, spp_levels: Sequence[int] | None = None,
@@ -481,33 +392,17 @@ def path_tracer_curve(scene: lm.Scene, converged: Reference, spp_levels: Sequenc
     return rows
 
 
-def crossover(curve: Sequence[dict], total_rows: Sequence[dict], error: str = "rmse_debiased") -> list[dict]:
-    """For each local mode (rows against the physical reference), the path tracer's run time
-    at which its error falls to the mode's total error (log-log interpolation on the
-    curve); ``None`` when the curve never gets there, and the mode's own frame time."""
-    pts = sorted((c["seconds"], c[error]) for c in curve)
-    out = []
-    for r in total_rows:
-        target = debiased_rmse(r["rmse"], r.get("noise_rmse")) if error == "rmse_debiased" else r[error]
-        t_cross, first = None, False
-        for (t0, e0), (t1, e1) in zip(pts, pts[1:]):
-            if e0 >= target >= e1 and e0 > 0 and e1 > 0 and t0 > 0 and t1 > 0 and e0 != e1:
-                f = (math.log(e0) - math.log(target)) / (math.log(e0) - math.log(e1))
-                t_cross = math.exp(math.log(t0) + f * (math.log(t1) - math.log(t0)))
-                break
-        if pts and pts[0][1] <= target:
-            t_cross, first = pts[0][0], True      # already at the first point
-        out.append({"mode": r["mode"], "level": r.get("level"), "total_error": target, "frame_ms": r["frame_ms"],
-                    "crossover_s": t_cross, "at_first_point": first,
-                    "time_ratio": (t_cross * 1e3 / r["frame_ms"]) if t_cross else None})
-    return out
-
-
 _COST_KEYS = {"first_s", "kernel_ms", "kernel_ms_ci", "host_ms", "host_ms_ci", "shade_ms", "shade_ms_ci", "runs",
               "capped", "launches", "frame_flops", "frame_ms", "frame_ms_ci", "opengl_ms", "opengl_ms_ci",
               "opengl_runs", "opengl_capped", "opengl_clock"}
 """Row keys of time: the modes against physics are the same configurations as against
 exact, so they take these from those rows instead of being timed again."""
+
+
+def _model_share(model_rmse: float, shading_rmse: float) -> float:
+    """The model error's share of model² + shading² (0 when both are 0)."""
+    denom = model_rmse ** 2 + shading_rmse ** 2
+    return model_rmse ** 2 / denom if denom else 0.0
 
 
 def _reference_summary(ref: Reference, **extra) -> dict:
@@ -541,10 +436,6 @@ def _scene_summary(scene: lm.Scene) -> dict:
 def scene_text(scene: lm.Scene) -> str:
     """The scene as written (its TOML file, or its document as JSON), with its source and
     parameter values on the first line: what reproduces it."""
-    import json
-    import os
-    from importlib import resources
-
     src = scene.source
     path = None
     if src.startswith("builtin:"):
@@ -564,12 +455,15 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
     """Compute one scene's whole comparison (what ``shadecmp report`` shows).
 
     Steps: the exact reference and its highlight region; each mode at the scene's own
-    tessellation (images, error maps with FLIP); the tessellation sweep, its Pareto front,
-    equal-quality table and a coarse level's images; with the physical tier, its
-    reference (target standard error: ``settings.stderr``, else a quarter of the model
-    error's RMSE from a 16-spp pilot, at least 0.001; at least :data:`MIN_CONVERGED_SPP`
-    spp), the model error and its maps, the modes against physics, the path tracer's
-    curve and the crossover; the parameter sweeps; the scene's stability cases.
+    tessellation (images, error maps with FLIP); the tessellation sweep, its Pareto fronts
+    against kernel time, work and OpenGL's time, equal-quality table and a coarse level's
+    images; with the physical tier, its reference (target standard error:
+    ``settings.stderr``, else a quarter of the model error's RMSE from a 16-spp pilot, at
+    least 0.001; at least :data:`MIN_CONVERGED_SPP` spp), the model error and its maps, the
+    modes against physics (with their noise-corrected RMSE and the model error's share),
+    the path tracer's curve and the crossover; the parameter sweeps; the scene's stability
+    cases. Every number the report shows is stored here: :mod:`compare.report` only words
+    and draws them.
 
     Parameters
     ----------
@@ -582,12 +476,6 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
     -------
     SceneComparison
     """
-    import time
-
-    from tqdm.auto import tqdm
-
-    from .stability import stability, stability_table
-
     settings = settings or ComparisonSettings()
     scene = scene if isinstance(scene, lm.Scene) else lm.load_scene(scene)
     t_start = time.perf_counter()
@@ -620,6 +508,7 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
                 if same is not None:
                     r.update({key: same[key] for key in same if key in _COST_KEYS and key != "first_s"})
             comparison.sweep, comparison.pareto = rows, pareto_front(rows)
+            comparison.pareto_work = pareto_front(rows, cost="flops_per_frame")
             comparison.equal_quality = equal_quality(rows)
             if gl and all("opengl_ms" in r for r in rows):
                 comparison.pareto_opengl = pareto_front(rows, cost="opengl_ms")
@@ -648,7 +537,10 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
             bar.update(1)
             comparison.model_error = model_error(exact, phys, clamped)
             totals, _ = evaluate_modes(scene, phys, settings.modes, samples=k, flip=False, runs=1)
-            comparison.totals = [{**t, **{key: o[key] for key in o if key in _COST_KEYS}} for t, o in zip(totals, own)]
+            model = comparison.model_error["rmse"]
+            comparison.totals = [{**t, **{key: o[key] for key in o if key in _COST_KEYS},
+                                  "rmse_debiased": debiased_rmse(t["rmse"], t.get("noise_rmse")),
+                                  "model_share": _model_share(model, o["rmse"])} for t, o in zip(totals, own)]
             for kind, values in error_maps(exact.image, phys.image, _compared(exact, phys), clamped=clamped,
                                            flip=False).items():
                 comparison.add_map(f"model:{kind}", values, image="exact", against="physical", kind=kind)

@@ -6,12 +6,14 @@ table, the references and their quality, the model error and the path tracer's c
 the parameter sweeps, the stability battery, the environment and the settings — and, in
 memory, the images, error maps and regions the page shows.
 
-:func:`compare.analysis.compare_scene` computes it; :mod:`compare.report` presents it;
-``results.json`` is its serialisation (:meth:`SceneComparison.to_json`,
-:meth:`SceneComparison.from_json`). A study (:mod:`compare.studies`) presents its
-aggregated rows as a :class:`StudyComparison`, so :mod:`compare.report.build` is the only
-place that turns numbers into tables and sentences. This module imports neither Dr.Jit
-nor Mitsuba: a comparison read back from disk needs no renderer.
+:func:`compare.analysis.compare_scene` computes it, every number the page shows
+included; :mod:`compare.report` presents it (a folder) and :mod:`compare.notebook` shows
+it in a notebook cell; ``results.json`` is its serialisation
+(:meth:`SceneComparison.to_json`, :meth:`SceneComparison.from_json`). A study
+(:mod:`compare.studies`) presents its aggregated rows as a :class:`StudyComparison`, so
+:mod:`compare.report.build` is the only place that turns numbers into tables and
+sentences. This module is data: it imports no renderer and no presentation (a comparison
+read back from disk needs neither).
 
 Rows are plain dicts (one per configuration), with the keys :mod:`compare.analysis`
 documents: ``mode``, ``level``, ``triangles``, timings, and the metrics of
@@ -122,20 +124,24 @@ class SceneComparison:
         per patch), "triangles" (meshes), as :func:`compare.analysis.level_name` says.
     modes : list[dict]
         Each mode at the scene's own level against the exact tier.
-    sweep, pareto, pareto_opengl, equal_quality : list[dict]
+    sweep, pareto, pareto_work, pareto_opengl, equal_quality : list[dict]
         The tessellation sweep's rows (against exact), its Pareto front against kernel
-        time and against OpenGL's time (copies of rows of ``sweep``, cheapest first, with
-        ``tied_with``), and the cheapest configuration per mode and threshold (ties of
-        time broken by work, :func:`compare.analysis.equal_quality`).
+        time, against work (``flops_per_frame``) and against OpenGL's time (copies of rows
+        of ``sweep``, cheapest first, with ``tied_with``: :func:`compare.rows.pareto_front`),
+        and the cheapest configuration per mode and threshold (ties of time broken by work,
+        :func:`compare.rows.equal_quality`).
     coarse_level : int or None
-        The level whose images teach most (:func:`compare.analysis.coarse_level`).
+        The level whose images teach most (:func:`compare.rows.coarse_level`).
     references : list[dict]
         Per tier: ``tier``, ``integrator``, ``spp``, ``stderr`` (dict or None),
         ``seconds``, ``cached``, ``notes``.
     model_error : dict or None
         Exact against physical (physical tier only).
     totals, path_tracer, crossover : list[dict]
-        The modes against physical, the path tracer's own curve, the equal-time crossover.
+        The modes against physical (each also with ``rmse_debiased``, its RMSE less the
+        reference's noise, :func:`compare.rows.debiased_rmse`, and ``model_share``, the
+        model error's share of model² + shading²), the path tracer's own curve, the
+        equal-time crossover (:func:`compare.rows.crossover`).
     parameter_sweeps : list[dict]
         ``{"name", "values", "rows"}`` per swept ``$parameter``.
     stability : dict or None
@@ -169,6 +175,7 @@ class SceneComparison:
     level_name: str = "slices = stacks"
     sweep: list = field(default_factory=list)
     pareto: list = field(default_factory=list)
+    pareto_work: list = field(default_factory=list)
     pareto_opengl: list = field(default_factory=list)
     equal_quality: list = field(default_factory=list)
     coarse_level: int | None = None
@@ -245,27 +252,6 @@ class SceneComparison:
                 value = layers[name]
                 getattr(self, where["array"])[where["key"]] = value > 0.5 if where["array"] == "regions" else value
 
-    # ---- Notebooks ------------------------------------------------------------------------
-
-    def _repr_png_(self) -> bytes | None:
-        """The exact reference and each mode at the scene's tessellation side by side, sRGB,
-        exposure 0 (4 white pixels apart); None for a comparison without images."""
-        from localmodel.imageio import png_bytes
-
-        from .report.build import strip_images
-
-        images, _ = strip_images(self)
-        if not images:
-            return None
-        gap = np.ones((images[0].shape[0], 4, 3))
-        return png_bytes(np.concatenate([x for im in images for x in (im, gap)][:-1], axis=1))
-
-    def _repr_html_(self) -> str:
-        """Summary, picture and tables, as ``compare.report.build`` words them; offline."""
-        from .report import build, html
-
-        return html.notebook_fragment(build.notebook_view(self, self._repr_png_()))
-
     def add_image(self, key: str, image: np.ndarray, **index) -> None:
         self.images[key] = image
         self.image_index.append({"key": key, **index})
@@ -280,7 +266,8 @@ class StudyComparison:
     """A study's results as :mod:`compare.report.build` presents them.
 
     ``scenes``: per study scene, a dict ``{"label", "tiers", "grid", "primary_tier",
-    "groups": [{"timing", "rows", "pareto", "equal_quality"}], "rows", "model_error"}``,
+    "groups": [{"timing", "rows", "pareto", "pareto_work", "equal_quality"}], "rows",
+    "model_error"}`` (``pareto_work``: the front against work, lighting flops per frame),
     rows aggregated over the grid points per (mode, level) by :mod:`compare.studies`;
     ``evaluations``: every evaluation row; ``tasks``, ``failures``, ``lost_workers``,
     ``machines``, ``variant``, ``executor``, ``references``: how it ran.

@@ -1,15 +1,23 @@
-"""Notebooks: ``compare.show(images...)`` embeds the report's flip viewer in a cell.
+"""Notebooks: ``compare.show(images...)`` embeds the report's flip viewer in a cell, and a
+:class:`~compare.comparison.SceneComparison` shows itself as the report words it.
 
     import compare
     compare.show(exact, gouraud, phong, labels=["exact", "Gouraud", "Phong"])
     compare.show(comparison)          # a SceneComparison: its images, as on its report page
+    comparison                        # a cell's last value: summary, picture and tables
 
 The cell is self-contained and offline: the viewer's script and style and the images'
 data are inline (deflated half floats, read when an image is first shown); nothing is
 fetched. Flip with a click or, once the viewer has the focus (click the image), keys 1–9;
 exposure, zoom, pan and the pixel readout work as on the report page. A ``Reference``
-and a ``SceneComparison`` also show themselves (``_repr_png_``, and the comparison's
-``_repr_html_``: summary, picture and tables).
+shows itself (its ``_repr_png_``).
+
+A comparison is data (:mod:`compare.comparison` imports no presentation), so its
+notebook presentation lives here: :func:`comparison_png` (the exact reference and each
+mode side by side) and :func:`comparison_html` (summary, picture and tables, as
+:mod:`compare.report.build` words them). :func:`register` installs both as IPython's
+display formatters for ``SceneComparison``; ``import compare`` does it when it runs inside
+IPython or Jupyter, and ``%load_ext compare.notebook`` does it by hand.
 """
 
 from __future__ import annotations
@@ -18,7 +26,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Viewer", "show"]
+from localmodel._files import unique_names
+from localmodel.imageio import png_bytes
+
+from .comparison import SceneComparison
+from .report.build import notebook_view, strip_images, viewer_images
+from .report.html import notebook_fragment, viewer_fragment
+
+__all__ = ["Viewer", "show", "comparison_png", "comparison_html", "register", "load_ipython_extension"]
 
 
 class Viewer:
@@ -34,8 +49,6 @@ class Viewer:
 
     def _repr_html_(self) -> str:
         if self._html is None:
-            from .report.html import viewer_fragment
-
             self._html = viewer_fragment(self.images, pixel_type=self.pixel_type)
         return self._html
 
@@ -48,11 +61,7 @@ class Viewer:
 
 
 def _entries(item, label) -> list[dict]:
-    from .comparison import SceneComparison
-
     if isinstance(item, SceneComparison):
-        from .report.build import viewer_images
-
         if not item.images:
             raise ValueError(f"{item.name}: this comparison has no images (read back without images.exr?)")
         return viewer_images(item)
@@ -95,8 +104,38 @@ def show(*images, labels: Sequence[str] | None = None, pixel_type: str = "float1
             if e["label"] is None:
                 e["label"] = f"image {len(entries) + 1}"
             entries.append(e)
-    from localmodel._files import unique_names
-
     for e, key in zip(entries, unique_names([e.get("key") or e["label"] for e in entries], "image")):
         e["key"] = key
     return Viewer(entries, pixel_type)
+
+
+# ---- A comparison in a cell -------------------------------------------------------------------
+
+def comparison_png(c: SceneComparison) -> bytes | None:
+    """The exact reference and each mode at the scene's own level side by side, sRGB,
+    exposure 0 (4 white pixels apart), as a PNG file; None for a comparison without images."""
+    images, _ = strip_images(c)
+    if not images:
+        return None
+    gap = np.ones((images[0].shape[0], 4, 3))
+    return png_bytes(np.concatenate([x for im in images for x in (im, gap)][:-1], axis=1))
+
+
+def comparison_html(c: SceneComparison) -> str:
+    """A comparison's cell: its summary, picture (:func:`comparison_png`) and tables, as
+    :func:`compare.report.build.notebook_view` words them; offline, no script."""
+    return notebook_fragment(notebook_view(c, comparison_png(c)))
+
+
+def register(shell) -> None:
+    """Show every :class:`SceneComparison` in ``shell`` (an IPython ``InteractiveShell``)
+    through :func:`comparison_html` (``text/html``) and :func:`comparison_png`
+    (``image/png``), by IPython's display formatters."""
+    formatters = shell.display_formatter.formatters
+    formatters["text/html"].for_type(SceneComparison, comparison_html)
+    formatters["image/png"].for_type(SceneComparison, comparison_png)
+
+
+def load_ipython_extension(shell) -> None:
+    """``%load_ext compare.notebook``: :func:`register` in this shell."""
+    register(shell)

@@ -1,13 +1,11 @@
 """Run time, measured so that a difference is never noise (DESIGN.md section 5, "our time").
 
-Every time is the **median of repeated warm measurements with a 95 % confidence
-interval** (:func:`median_ci`: order statistics, distribution-free). A measurement is
-repeated until the interval's half-width is at most :data:`TARGET_HALF_WIDTH` of the
-median (5 %), or until :data:`MAX_RUNS` runs or :data:`MAX_SECONDS` of measuring, which the
-row records (``capped``). Two times are **tied** (:func:`tied`) when their intervals come
-within :data:`TIE_MARGIN` of each other: an interval says how well one run pins a median,
-not how well the next run repeats it, and on a shared machine the next run's medians move
-by more than the interval (below).
+Every time is the median of repeated warm measurements with a 95 % confidence interval,
+repeated until the interval is tight or the cap is reached, and two times are tied when
+their intervals come within the tie margin of each other: the statistics and their
+constants are :mod:`compare.stats`' (:func:`~compare.stats.median_ci`,
+:func:`~compare.stats.tied`, :data:`~compare.stats.TIE_MARGIN`). :func:`budget` applies
+the cap's seconds.
 
 A mode's shading, on a kept visibility buffer (:func:`time_modes`), is split in two:
 
@@ -22,106 +20,30 @@ cache in ``~/.drjit``); ``visibility_s`` the visibility pass of the buffer (rast
 or ray casting) and ``setup_s`` its one-time setup (eye-space transform, acceleration
 structure), kept between frames as a GL program keeps its buffers; ``frame_ms`` =
 visibility + warm shading. The LLVM backend is asynchronous: every measurement ends with
-``dr.sync_thread()``. Times in seconds unless the key ends in ``_ms``.
+``dr.sync_thread()``. Times in seconds unless the key ends in ``_ms``. OpenGL's own time of
+the same configuration is :func:`time_opengl` (frames of :func:`compare.opengl.time_frames`).
 """
 
 from __future__ import annotations
 
-import functools
 import os
 import platform
-import statistics
 import time
 from collections.abc import Sequence
 
 import localmodel as lm
 from localmodel._platform import VARIANT, dr
 
-__all__ = ["CONFIDENCE", "MAX_RUNS", "MAX_SECONDS", "MIN_RUNS", "TARGET_HALF_WIDTH", "cpu_count", "cpu_name",
-           "budget", "environment", "first_shade", "median_ci", "tie_margin", "tied", "time_mode", "time_modes",
-           "time_opengl", "TIE_MARGIN", "TIMING_NOTE"]
+from .stats import MAX_RUNS, MAX_SECONDS, converged, median_ci, summary
+from .work import frame_flops
 
-CONFIDENCE = 0.95
-TARGET_HALF_WIDTH = 0.05
-"""Repeat until the interval's half-width is at most this share of the median."""
-MIN_RUNS = 10
-MAX_RUNS = 400
-MAX_SECONDS = 3.0
-"""The cap of one measurement: at most this many runs, or this many seconds measuring."""
-TIE_MARGIN = 0.25
-"""Times within this share of each other's interval are tied (``SHADECMP_TIE_MARGIN``
-overrides it): the run-to-run reproducibility of a median on this class of machine.
-Measured on a 2-core shared machine, three consecutive ``shadecmp report seed-example-2``
-runs: a configuration's kernel-time median moved by a median 24 % between runs (12 % after
-dividing each run by its own geometric mean, up to 55 %), while each run's 95 % intervals
-were ±5 %. With intervals alone, the Pareto front's membership changed from run to run;
-with this margin it did not (``python benchmarks/reproducibility.py`` measures a machine's
-own)."""
+__all__ = ["GL_FRAMES", "GL_MAX_FRAMES", "GL_MAX_SECONDS", "budget", "first_shade", "time_mode", "time_modes",
+           "time_opengl", "opengl_status", "cpu_name", "cpu_count", "environment"]
+
 GL_FRAMES, GL_MAX_FRAMES, GL_MAX_SECONDS = 6, 30, 1.5
 """OpenGL's frames are dearer (a software rasteriser's frame of 319k triangles takes a
 tenth of a second): at least 6 (the fewest a 95 % interval of a median needs), at most 30
 or 1.5 s."""
-
-TIMING_NOTE = (f"Times: the median of warm runs with its {CONFIDENCE:.0%} confidence interval (order statistics), "
-               f"repeated until the interval's half-width is ≤ {TARGET_HALF_WIDTH:.0%} of the median or "
-               f"{MAX_RUNS} runs / {MAX_SECONDS:g} s (then marked capped); the configurations of a sweep are "
-               "measured interleaved, round after round, so that a change of the machine's load reaches them alike. "
-               "kernel ms: the sum of the call's launches "
-               "as Dr.Jit's kernel history records them (the technique's work); host ms: the rest of the call "
-               "(Python tracing, uploads, launching); shade ms: the whole warm call; first run: tracing and "
-               "compiling (or Dr.Jit's kernel cache); frame = visibility + warm shading, setup (eye-space transform, "
-               "acceleration structure) kept between frames as GL keeps its vertex buffers. Rows whose intervals "
-               f"come within {TIE_MARGIN:.0%} of each other are tied (the run-to-run reproducibility of a median "
-               "measured on a shared machine; SHADECMP_TIE_MARGIN overrides it); the cheapest of tied rows is the "
-               "one with the least work (flops per frame, then triangles).")
-
-
-# ---- Statistics --------------------------------------------------------------------------------
-
-def median_ci(samples: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, float, float]:
-    """``(median, low, high)``: the sample median and a distribution-free confidence
-    interval for the population median from order statistics.
-
-    With n sorted samples x₍₁₎ ≤ … ≤ x₍ₙ₎, the interval is [x₍ₖ₎, x₍ₙ₋ₖ₊₁₎] with the
-    largest k such that P(B ≤ k − 1) ≤ (1 − confidence)/2, B ~ Binomial(n, ½); its coverage
-    is 1 − 2 P(B ≤ k − 1) ≥ ``confidence``. Fewer than 6 samples cannot reach 95 %: the
-    interval is then [min, max] (coverage 1 − 2^(1−n)).
-
-    References: Conover, W. J. (1999). Practical Nonparametric Statistics, 3rd ed., §3.2.
-
-    >>> median_ci([5.0, 1.0, 3.0, 2.0, 4.0, 6.0, 7.0, 8.0, 9.0, 10.0])
-    (5.5, 2.0, 9.0)
-    """
-    xs = sorted(float(x) for x in samples)
-    n = len(xs)
-    if n == 0:
-        raise ValueError("median_ci: no samples")
-    med = statistics.median(xs)
-    k = _order_statistic(n, confidence)
-    if k == 0:
-        return med, xs[0], xs[-1]
-    return med, xs[k - 1], xs[n - k]
-
-
-@functools.lru_cache(maxsize=4096)
-def _order_statistic(n: int, confidence: float) -> int:
-    """The k of :func:`median_ci` for n samples (0: none reaches ``confidence``); it depends
-    on n alone, so it is computed once per n (a sweep's convergence test asks thousands of
-    times)."""
-    from scipy.stats import binom
-
-    alpha = (1.0 - confidence) / 2.0
-    k = 0
-    while k + 1 <= n // 2 and binom.cdf(k, n, 0.5) <= alpha:     # P(B <= k) = P(B <= (k+1) - 1)
-        k += 1
-    return k
-
-
-def _converged(samples: Sequence[float], min_runs: int = MIN_RUNS) -> bool:
-    if len(samples) < min_runs:
-        return False
-    med, lo, hi = median_ci(samples)
-    return max(med - lo, hi - med) <= TARGET_HALF_WIDTH * abs(med)
 
 
 def budget(default: float = MAX_SECONDS) -> float:
@@ -131,36 +53,6 @@ def budget(default: float = MAX_SECONDS) -> float:
         return min(default, float(os.environ["SHADECMP_TIMING_BUDGET"]))
     except (KeyError, ValueError):
         return default
-
-
-def tie_margin() -> float:
-    """:data:`TIE_MARGIN`, or ``$SHADECMP_TIE_MARGIN`` when set (a share ≥ 0; 0: intervals
-    that overlap, nothing more)."""
-    value = os.environ.get("SHADECMP_TIE_MARGIN", "").strip()
-    if value:
-        try:
-            margin = float(value)
-        except ValueError:
-            margin = -1.0
-        if not margin >= 0.0:
-            raise ValueError(f"SHADECMP_TIE_MARGIN must be a number ≥ 0 (got {value!r})")
-        return margin
-    return TIE_MARGIN
-
-
-def tied(a: Sequence[float] | None, b: Sequence[float] | None, margin: float | None = None) -> bool:
-    """Whether two times ``[low, high]`` are a difference inside the noise: the higher low
-    end is at most ``1 + margin`` times the lower high end (``margin`` 0: the intervals
-    overlap; default :func:`tie_margin`). A missing interval ties with anything."""
-    if a is None or b is None:
-        return True
-    margin = tie_margin() if margin is None else margin
-    return max(a[0], b[0]) <= min(a[1], b[1]) * (1.0 + margin)
-
-
-def _summary(prefix: str, values: Sequence[float]) -> dict:
-    med, lo, hi = median_ci(values)
-    return {prefix: med, f"{prefix}_ci": [lo, hi]}
 
 
 # ---- The local model's time ----------------------------------------------------------------------
@@ -178,8 +70,6 @@ def first_shade(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision:
 def _warm_run(scene, vis, mode, precision, facts: dict) -> dict:
     """One warm shade under Dr.Jit's kernel history: its wall, kernel and host ms; on the
     first, the call's launches and its flops (``facts``)."""
-    from .work import frame_flops
-
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
         dr.kernel_history()                          # clear
         t0 = time.perf_counter()
@@ -224,14 +114,14 @@ def time_modes(configs: Sequence[tuple], precision: str = "float32", runs: int |
         for (scene, vis, mode), st in zip(configs, states):
             if not st["done"]:
                 st["samples"].append(_warm_run(scene, vis, mode, precision, st["facts"]))
-                st["done"] = runs is None and _converged([x["kernel"] for x in st["samples"]])
+                st["done"] = runs is None and converged([x["kernel"] for x in st["samples"]])
         if all(st["done"] for st in states) or (runs is None and time.perf_counter() - t0 > limit):
             break
     out = []
     for (scene, vis, mode), st in zip(configs, states):
         samples = st["samples"]
-        row = {**_summary("kernel_ms", [x["kernel"] for x in samples]), **_summary("host_ms", [x["host"] for x in samples]),
-               **_summary("shade_ms", [x["wall"] for x in samples]), "runs": len(samples),
+        row = {**summary("kernel_ms", [x["kernel"] for x in samples]), **summary("host_ms", [x["host"] for x in samples]),
+               **summary("shade_ms", [x["wall"] for x in samples]), "runs": len(samples),
                "capped": runs is None and not st["done"], **st["facts"],
                "visibility_s": vis.seconds, "setup_s": vis.setup_seconds}
         row["frame_ms"] = vis.seconds * 1e3 + row["shade_ms"]
@@ -251,10 +141,14 @@ def time_mode(scene: lm.Scene, vis: lm.VisibilityBuffer, mode: str, precision: s
 # ---- OpenGL's time --------------------------------------------------------------------------------
 
 def time_opengl(scene: lm.Scene, mode: str) -> dict | None:
-    """The same configuration's frame time in real OpenGL (:func:`compare.opengl.time_frames`),
-    with the same statistics: ``opengl_ms``, ``opengl_ms_ci``, ``opengl_runs``,
-    ``opengl_capped``, ``opengl_clock``. None when there is no GL context (the reason is
-    :func:`opengl_status`'s) or the mode has no GL counterpart in this scene.
+    """The same configuration's frame time in real OpenGL, with the same statistics:
+    ``opengl_ms``, ``opengl_ms_ci``, ``opengl_runs``, ``opengl_capped``, ``opengl_clock``.
+    None when there is no GL context (the reason is :func:`opengl_status`'s) or GL cannot
+    draw the configuration (e.g. more lights than ``GL_MAX_LIGHTS``).
+
+    One set-up, then frames of :func:`compare.opengl.time_frames` (one warm-up) until the
+    interval is tight (:func:`compare.stats.converged` with at least :data:`GL_FRAMES`),
+    :data:`GL_MAX_FRAMES` frames or :func:`budget` (:data:`GL_MAX_SECONDS`) seconds.
 
     The clock is ``glFinish`` wall time on a software rasteriser (llvmpipe): its
     ``GL_TIME_ELAPSED`` query spans only the rasteriser threads and leaves out the vertex
@@ -264,38 +158,25 @@ def time_opengl(scene: lm.Scene, mode: str) -> dict | None:
     ok, _ = opengl_status()
     if not ok:
         return None
-    from . import opengl
+    from . import opengl          # PyOpenGL: the optional gl extra
 
-    software = "llvmpipe" in opengl.info()["renderer"].lower() or "softpipe" in opengl.info()["renderer"].lower()
-    method = "glFinish wall time" if software else "auto"
+    renderer = opengl.info()["renderer"].lower()
+    software = "llvmpipe" in renderer or "softpipe" in renderer
     t0 = time.perf_counter()
-    samples: list[float] = []
-    converged = lambda: _converged(samples, GL_FRAMES)  # noqa: E731
-    more = lambda: (not converged() and len(samples) < GL_MAX_FRAMES  # noqa: E731
-                    and time.perf_counter() - t0 < budget(GL_MAX_SECONDS))
-    try:
-        if software:
-            # Wall time: set up once, then frames until the interval is tight (a set-up per
-            # batch of frames uploaded every vertex buffer again).
-            from .opengl.frames import frames_of
 
-            with frames_of(scene, mode) as frame:
-                frame()                                                 # warm-up
-                while len(samples) < GL_FRAMES or more():
-                    samples.append(frame() * 1e3)
-            clock = method
-        else:
-            frames, about = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=1, method=method)
-            samples += [s * 1e3 for s in frames]
-            while more():
-                frames, _ = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=0, method=method)
-                samples += [s * 1e3 for s in frames]
-            clock = about["method"]
+    def more(samples: Sequence[float]) -> bool:
+        return (not converged(samples, GL_FRAMES) and len(samples) < GL_MAX_FRAMES
+                and time.perf_counter() - t0 < budget(GL_MAX_SECONDS))
+
+    try:
+        samples, about = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=1,
+                                            method="glFinish wall time" if software else "auto", more=more)
     except (ValueError, RuntimeError):        # a configuration GL cannot draw (e.g. beyond GL_MAX_LIGHTS)
         return None
-    med, lo, hi = median_ci(samples)
-    return {"opengl_ms": med, "opengl_ms_ci": [lo, hi], "opengl_runs": len(samples),
-            "opengl_capped": not converged(), "opengl_clock": clock}
+    ms = [s * 1e3 for s in samples]
+    med, lo, hi = median_ci(ms)
+    return {"opengl_ms": med, "opengl_ms_ci": [lo, hi], "opengl_runs": len(ms),
+            "opengl_capped": not converged(ms, GL_FRAMES), "opengl_clock": about["method"]}
 
 
 _GL_STATUS: list = []

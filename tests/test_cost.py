@@ -10,8 +10,9 @@ import pytest
 from scipy.stats import binom
 
 import localmodel as lm
-from compare import analysis, timing
-from compare.timing import median_ci, tied
+from compare import stats
+from compare.rows import cost_order, equal_quality, pareto_front
+from compare.stats import median_ci, tied
 from compare.work import INTERPOLATED, ir_flops, lighting_flops, work_counts
 
 W, H, FOVY, DEPTH = 64, 48, 40.0, 3.0
@@ -123,11 +124,11 @@ def test_rows_whose_intervals_overlap_are_tied_and_the_cheapest_of_them_is_the_l
             row("phong", 4, 2.0, 0.5, (0.45, 0.55), 100)]
     assert tied([0.95, 1.05], [1.0, 1.07]) and not tied([0.95, 1.05], [2.9, 3.1])
     assert tied([0.95, 1.05], [1.2, 1.3]) and not tied([0.95, 1.05], [1.2, 1.3], margin=0.0)   # the margin
-    eq = {(e["mode"], e["threshold"]): e for e in analysis.equal_quality(rows)}
+    eq = {(e["mode"], e["threshold"]): e for e in equal_quality(rows)}
     assert eq["gouraud", 1.0]["level"] == 6 and eq["gouraud", 1.0]["tied_with"] == [8, 16]
     assert eq["phong", 1.0]["level"] is None and eq["phong", 2.3]["level"] == 4
     # the same rows in any order give the same choice
-    again = {(e["mode"], e["threshold"]): e for e in analysis.equal_quality(rows[::-1])}
+    again = {(e["mode"], e["threshold"]): e for e in equal_quality(rows[::-1])}
     assert again["gouraud", 1.0]["level"] == 6
 
 
@@ -138,7 +139,7 @@ def test_the_pareto_front_never_ranks_a_difference_inside_the_intervals():
             row("flat", 8, 0.95, 0.99, (0.94, 1.06), 600),        # tied, more work than gouraud 6, no better: off
             row("gouraud", 64, 0.1, 3.0, (2.9, 3.1), 30000),
             row("phong", 64, 0.2, 3.05, (2.95, 3.2), 40000)]      # tied with gouraud 64 and worse: off
-    front = analysis.pareto_front(rows)
+    front = pareto_front(rows)
     assert {(r["mode"], r["level"]) for r in front} == {("gouraud", 6), ("gouraud", 8), ("gouraud", 16),
                                                          ("gouraud", 64)}
     by = {(r["mode"], r["level"]): r for r in front}
@@ -146,7 +147,7 @@ def test_the_pareto_front_never_ranks_a_difference_inside_the_intervals():
     assert by["gouraud", 64]["tied_with"] == []
     # without intervals, the same rows are ranked by their medians alone
     point = [{**r, "kernel_ms_ci": None} for r in rows]
-    assert ("gouraud", 6) not in {(r["mode"], r["level"]) for r in analysis.pareto_front(point)}
+    assert ("gouraud", 6) not in {(r["mode"], r["level"]) for r in pareto_front(point)}
 
 
 def test_the_tie_margin_ties_what_the_next_run_would_not_repeat(monkeypatch):
@@ -154,24 +155,24 @@ def test_the_tie_margin_ties_what_the_next_run_would_not_repeat(monkeypatch):
     reproducibility); with margin 0 only overlapping intervals are."""
     fast = row("gouraud", 16, 0.5, 1.00, (0.98, 1.02), 2000)          # faster, more work, more accurate
     slow = row("gouraud", 8, 0.9, 1.20, (1.18, 1.22), 500)           # 18 % slower: inside a 25 % margin
-    both = lambda: {(r["mode"], r["level"]) for r in analysis.pareto_front([fast, slow])}  # noqa: E731
-    assert timing.TIE_MARGIN == 0.25 and timing.tie_margin() == 0.25
+    both = lambda: {(r["mode"], r["level"]) for r in pareto_front([fast, slow])}  # noqa: E731
+    assert stats.TIE_MARGIN == 0.25 and stats.tie_margin() == 0.25
     assert both() == {("gouraud", 8), ("gouraud", 16)}                # tied: work decides, both on the front
-    assert analysis.cost_order(slow, fast) == -1                      # less work wins a tie
+    assert cost_order(slow, fast) == -1                      # less work wins a tie
     monkeypatch.setenv("SHADECMP_TIE_MARGIN", "0")
-    assert timing.tie_margin() == 0.0
-    assert analysis.cost_order(slow, fast) == 1                       # not tied: the median decides
+    assert stats.tie_margin() == 0.0
+    assert cost_order(slow, fast) == 1                       # not tied: the median decides
     assert both() == {("gouraud", 16)}                                # faster and more accurate: 8 is off
     monkeypatch.setenv("SHADECMP_TIE_MARGIN", "0.1")
     assert not tied(fast["kernel_ms_ci"], slow["kernel_ms_ci"])
     monkeypatch.setenv("SHADECMP_TIE_MARGIN", "fast")
     with pytest.raises(ValueError, match="SHADECMP_TIE_MARGIN must be a number"):
-        timing.tie_margin()
+        stats.tie_margin()
 
 
 def test_cost_order_uses_the_median_only_outside_the_intervals_and_work_inside():
     a, b = row("x", 1, 0, 1.0, (0.9, 1.1), 10), row("y", 1, 0, 1.05, (1.0, 1.1), 5)
-    assert analysis.cost_order(a, b) == 1 and analysis.cost_order(b, a) == -1      # tied: b has less work
+    assert cost_order(a, b) == 1 and cost_order(b, a) == -1      # tied: b has less work
     c = row("z", 1, 0, 2.0, (1.9, 2.1), 1)
-    assert analysis.cost_order(a, c) == -1                                         # clearly faster, more work
-    assert analysis.cost_order(a, dict(a)) == 0
+    assert cost_order(a, c) == -1                                         # clearly faster, more work
+    assert cost_order(a, dict(a)) == 0

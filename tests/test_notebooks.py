@@ -1,7 +1,8 @@
 """Notebooks: the results of compare.analysis and a Reference show themselves in Jupyter
-(``_repr_png_``: sRGB, exposure 0; a comparison's ``_repr_html_``: summary, picture and
-tables, offline), ``compare.show`` embeds the viewer, and the example notebook runs from
-top to bottom in a real kernel (nbclient) without an error."""
+(a Reference's ``_repr_png_``: sRGB, exposure 0; a comparison through IPython's display
+formatters, which compare.notebook registers: summary, picture and tables, offline),
+``compare.show`` embeds the viewer, and the example notebook runs from top to bottom in a
+real kernel (nbclient) without an error."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import pytest
 
 import localmodel as lm
 import reference
+from compare import notebook
 from compare.analysis import ComparisonSettings, compare_scene
 from localmodel.imageio import srgb8
 
@@ -43,15 +45,27 @@ def test_a_reference_shows_its_image_srgb_encoded_at_exposure_0():
 
 def test_a_comparison_shows_its_summary_picture_and_tables_offline():
     c = compare_scene(small_scene(), ComparisonSettings(tiers=("exact",), levels=(4, 8)), progress=False)
-    strip = png_pixels(c._repr_png_())
+    strip = png_pixels(notebook.comparison_png(c))
     assert strip.shape == (32, 4 * 40 + 3 * 4, 3)                 # exact, flat, Gouraud, Phong, 4 px apart
     np.testing.assert_array_equal(strip[:, :40], srgb8(c.images["exact"]))
     np.testing.assert_array_equal(strip[:, 88:128], srgb8(c.images["gouraud-own"]))
     assert (strip[:, 40:44] == 255).all()
-    html = c._repr_html_()
+    html = notebook.comparison_html(c)
     assert "shadecmp: seed-example-2" in html and "Shading error against the exact tier" in html
     assert "Equal quality" in html and "★" in html and "data:image/png;base64," in html
     assert not re.search(r"https?:", html) and "<script" not in html      # tables and a picture: no script needed
+
+    # In an IPython shell, the registered formatters show it: the same HTML and picture
+    from IPython.core.interactiveshell import InteractiveShell
+
+    shell = InteractiveShell.instance()
+    try:
+        notebook.register(shell)
+        data, _ = shell.display_formatter.format(c)
+    finally:
+        InteractiveShell.clear_instance()
+    assert "shadecmp: seed-example-2" in data["text/html"] and "Equal quality" in data["text/html"]
+    np.testing.assert_array_equal(png_pixels(data["image/png"]), strip)
 
 
 def test_show_takes_arrays_references_and_comparisons_and_refuses_other_shapes():

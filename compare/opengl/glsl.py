@@ -29,26 +29,15 @@ Per fragment, exactly DESIGN.md section 3 (OpenGL 2.1 section 2.14.1 evaluated p
   ``GL_CLAMP_FRAGMENT_COLOR`` clamps once more (a no-op then);
 - alpha: the material's diffuse alpha (lit), ``gl_Color``'s alpha (unlit).
 
-GL calls made by :func:`render_glsl` (one frame of :func:`compare.opengl.frames.frames_of`),
-in order: the vertex buffers (:func:`~compare.opengl.buffers.upload_mesh`), the
-framebuffer (:func:`~compare.opengl.framebuffer.framebuffer`), the program compiled,
-``glClear``, ``gluPerspective``
-(:func:`~compare.opengl.state.set_projection`), ``glShadeModel(GL_SMOOTH)``, the light
-model, eye-frame lights, ``gluLookAt``, world-frame lights
-(:func:`~compare.opengl.state.set_view_and_lights`), ``glUseProgram`` + ``glUniform1i`` of
-the scene-wide uniforms (:func:`use_program`), per object
-push, transforms, materials, ``glUniform1i(lit)``, the draw, pop
-(:func:`~compare.opengl.state.draw_objects`); ``glUseProgram(0)``, ``glFinish``,
-``glReadPixels`` (:func:`~compare.opengl.framebuffer.read_rgba`).
+The program is compiled once per light count (:func:`program`) and bound for a frame by
+:func:`use_program`; :func:`compare.opengl.frames.frames_of` draws Phong's frames with it,
+and :func:`compare.opengl.render.render_glsl` reads one back (the GL calls, in order, are
+listed there).
 """
 
 from __future__ import annotations
 
-import numpy as np
-
-from . import context, framebuffer, state
-
-__all__ = ["VERTEX_SHADER", "FRAGMENT_SHADER", "program", "use_program", "render_glsl", "check_glsl"]
+__all__ = ["VERTEX_SHADER", "FRAGMENT_SHADER", "UNIFORMS", "program", "use_program"]
 
 VERTEX_SHADER = """#version 120
 // Eye-space position and normal, interpolated perspective-correctly (smooth varyings).
@@ -229,41 +218,3 @@ def use_program(data: dict):
     def before_draw(k: int, obj: dict) -> None:
         GL.glUniform1i(loc["lit"], int(bool(obj["lit"])))
     return before_draw
-
-
-def check_glsl(scene) -> None:
-    """Raise RuntimeError without a GL context."""
-    ok, why = context.available()
-    if not ok:
-        raise RuntimeError(why)
-
-
-def render_glsl(scene) -> tuple[np.ndarray, np.ndarray]:
-    """Per-pixel Phong shading of ``scene`` by real OpenGL (the GLSL program above).
-
-    Parameters
-    ----------
-    scene : localmodel.Scene
-        Any scene within OpenGL's ranges (``options.specular`` "blinn" or "phong";
-        ``options.flat`` does not apply).
-
-    Returns
-    -------
-    rgb : (H, W, 3) float32, linear RGB, row 0 at the top
-    covered : (H, W) bool, alpha > 0
-
-    Raises
-    ------
-    ValueError
-        More lights than ``GL_MAX_LIGHTS``.
-    RuntimeError
-        No GL context, a GLSL compile/link error, an incomplete framebuffer or a GL error.
-    """
-    from .frames import frames_of           # frames imports this module
-
-    cam = state.scene_data(scene)["camera"]
-    W, H = cam["width"], cam["height"]
-    with frames_of(scene, "phong") as frame:
-        frame()
-        img = framebuffer.read_rgba(W, H)
-    return img[:, :, :3], img[:, :, 3] > 0.0

@@ -1,10 +1,12 @@
 """OpenGL's own frame time for a scene and shading mode (DESIGN.md section 5, "OpenGL's time").
 
-Flat and Gouraud are drawn by the fixed-function pipeline (:mod:`compare.opengl.fixed`'s
-state), Phong by the GLSL program (:mod:`compare.opengl.glsl`), from vertex buffer objects
-uploaded once before the first frame, as a GL program keeps its buffers
-(:mod:`compare.opengl.buffers`). Every matrix comes from the scene file through GL/GLU
-calls (:mod:`compare.opengl.state`).
+Frames of the one set-up of :func:`compare.opengl.frames.frames_of`: flat and Gouraud by
+the fixed-function pipeline, Phong by the GLSL program (:mod:`compare.opengl.glsl`), from
+vertex buffer objects uploaded once before the first frame, as a GL program keeps its
+buffers (:mod:`compare.opengl.buffers`). Every matrix comes from the scene file through
+GL/GLU calls (:mod:`compare.opengl.state`). A fixed number of frames, or as many as the
+caller's stopping rule asks for (``more``: :func:`compare.timing.time_opengl` stops when
+the median's interval is tight).
 
 Setup, once, not timed: the framebuffer (RGBA32F colour, 32-bit depth, ``width x
 height``), the buffers, the GLSL program (compiled and linked), ``glGenQueries``.
@@ -37,9 +39,9 @@ Clocks:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 
-from . import context, framebuffer, glsl, state
-from .fixed import check_fixed_function
+from . import context, framebuffer, state
 from .frames import frames_of
 
 __all__ = ["time_frames", "METHODS"]
@@ -47,8 +49,8 @@ __all__ = ["time_frames", "METHODS"]
 METHODS = ("auto", "GL_TIME_ELAPSED", "glFinish wall time")
 
 
-def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
-                method: str = "auto", readback: bool = False) -> tuple[list[float], dict]:
+def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3, method: str = "auto", readback: bool = False,
+                more: Callable[[Sequence[float]], bool] | None = None) -> tuple[list[float], dict]:
     """Time ``frames`` frames of ``scene`` in ``mode`` in real OpenGL.
 
     Parameters
@@ -57,7 +59,7 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
     mode : "flat" | "gouraud" (fixed function; ``options.specular = "blinn"``,
         ``options.flat = "provoking"``) | "phong" (the GLSL program)
     frames : int
-        Timed frames (samples returned), ≥ 1.
+        Timed frames (samples returned), ≥ 1; with ``more``, the fewest.
     warmup : int
         Frames drawn first and discarded (shader generation and first-use costs in the
         driver), ≥ 0.
@@ -65,12 +67,17 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
         "auto": timer queries where the context has them, else wall time.
     readback : bool
         Include ``glReadPixels`` of the image in every frame (default: not included).
+    more : callable, optional
+        ``more(samples) -> bool``, asked after each timed frame from the ``frames``-th on
+        with the samples so far: one more frame while it returns True (the same set-up,
+        so a long measurement uploads nothing again).
 
     Returns
     -------
     samples : list[float]
         Seconds per timed frame, in order, by ``method`` (warm-up frames excluded). No
-        statistics: the median and its interval are the caller's.
+        statistics: the median and its interval are the caller's
+        (:func:`compare.timing.time_opengl`).
     about : dict
         ``method`` (the clock used), ``frame`` (what one frame includes, in words),
         ``readback_included`` (``readback``), ``warmup`` and ``frames``, ``wall_s`` (the
@@ -84,32 +91,29 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
     ------
     ValueError
         An unknown mode or method, ``GL_TIME_ELAPSED`` asked for where it does not exist,
-        or what fixed-function GL does not do (see :func:`~compare.opengl.render_gl`).
+        or what GL does not draw (:func:`compare.opengl.frames.check`).
     RuntimeError
         No GL context, or a GL error.
     """
-    if mode == "phong":
-        glsl.check_glsl(scene)
-    else:
-        check_fixed_function(scene, mode)
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(map(repr, METHODS))} (got {method!r})")
     if frames < 1 or warmup < 0:
         raise ValueError(f"frames must be >= 1 and warmup >= 0 (got {frames}, {warmup})")
-    gl = context.info()
-    if method == "auto":
-        method = "GL_TIME_ELAPSED" if gl["timer_query"] else "glFinish wall time"
-    elif method == "GL_TIME_ELAPSED" and not gl["timer_query"]:
-        raise ValueError(f"this context has no timer queries (GL 3.3 or GL_ARB_timer_query): {gl['version']}")
-    query = method == "GL_TIME_ELAPSED"
 
     from OpenGL import GL
     samples, wall = [], []
-    with frames_of(scene, mode, readback) as frame:
+    with frames_of(scene, mode, readback) as frame:          # checks what GL can draw, sets up once
+        gl = context.info()
+        if method == "auto":
+            method = "GL_TIME_ELAPSED" if gl["timer_query"] else "glFinish wall time"
+        elif method == "GL_TIME_ELAPSED" and not gl["timer_query"]:
+            raise ValueError(f"this context has no timer queries (GL 3.3 or GL_ARB_timer_query): {gl['version']}")
+        query = method == "GL_TIME_ELAPSED"
         q = GL.glGenQueries(1) if query else None
         q = int(q[0]) if query and hasattr(q, "__len__") else q
         try:
-            for k in range(warmup + frames):
+            k = 0
+            while k < warmup + frames or (more is not None and more(samples)):
                 t0 = time.perf_counter()
                 if query:
                     GL.glBeginQuery(GL.GL_TIME_ELAPSED, q)
@@ -124,6 +128,7 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
                 if k >= warmup:
                     wall.append(t1 - t0)
                     samples.append(ns * 1e-9 if query else t1 - t0)
+                k += 1
             framebuffer.check_error("while timing")
         finally:
             if query:
@@ -136,7 +141,7 @@ def time_frames(scene, mode: str, frames: int = 20, warmup: int = 3,
         "frame": (f"glClear + camera/light state + every object drawn from vertex buffer objects ({shader}) "
                   + ("+ glReadPixels (RGBA float) + glFinish" if readback else "+ glFinish; glReadPixels not included")),
         "readback_included": bool(readback),
-        "warmup": warmup, "frames": frames, "wall_s": wall,
+        "warmup": warmup, "frames": len(samples), "wall_s": wall,
         "mode": mode, "shader": shader, "width": W, "height": H,
         "triangles": int(sum(len(o.mesh.faces) for o in scene.objects)),
         "renderer": gl["renderer"], "version": gl["version"], "timer_query": gl["timer_query"],

@@ -5,8 +5,12 @@ tables, sentences and labels.
 plain data (:mod:`compare.report.html`'s report dict) plus the figures and error maps to
 draw; :func:`compare.report.study_page.study_page` does the same for a
 :class:`~compare.comparison.StudyComparison` with the tables and labels defined here, and
-:mod:`compare.report.exr` names the layers of ``images.exr``. Nothing here computes an error or draws a
-pixel: :mod:`compare.analysis` measured everything, :mod:`compare.report.plots` draws.
+:mod:`compare.report.exr` names the layers of ``images.exr``. Nothing here computes an
+error or draws a pixel: :func:`compare.analysis.compare_scene` measured and stored every
+number (the Pareto fronts, the noise-corrected totals, the model error's share), this
+module words them (with :mod:`compare.rows`' and :mod:`compare.stats`' rules for which
+is cheaper and which times are tied), and :mod:`compare.report.plots` draws. It imports
+the comparison, the metric registry's labels, ``rows`` and ``stats``: no renderer.
 
 A figure is ``{"file", "title", "caption", "plot", "args"}``: ``plot`` names a function of
 :mod:`compare.report.plots` and ``args`` its keyword arguments (rows and labels). An error
@@ -24,16 +28,31 @@ import numpy as np
 
 from ..comparison import SceneComparison
 from ..metrics import JND_CIEDE2000, METRICS, metric_label
-from ..timing import TIMING_NOTE, tie_margin, tied
+from ..rows import cost_order
+from ..stats import CONFIDENCE, MAX_RUNS, MAX_SECONDS, TARGET_HALF_WIDTH, TIE_MARGIN, tie_margin, tied
 from .html import format_cell
 
-__all__ = ["MODE_LABELS", "TIER_LABELS", "Column", "table", "mode_label", "level_label", "image_label",
-           "number_text", "parameter_text", "time_text", "time_column", "equal_quality_table",
+__all__ = ["MODE_LABELS", "TIER_LABELS", "TIMING_NOTE", "Column", "table", "mode_label", "level_label",
+           "image_label", "number_text", "parameter_text", "time_text", "time_column", "equal_quality_table",
            "summary", "scene_page", "index_entry", "strip_images", "notebook_view", "viewer_images"]
 
 MODE_LABELS = {"flat": "Flat", "gouraud": "Gouraud", "phong": "Phong", "exact": "Exact (model error)",
                "path tracer": "Path tracer"}
 TIER_LABELS = {"exact": "Exact (true surface)", "physical": "Physical (Mitsuba)"}
+
+TIMING_NOTE = (f"Times: the median of warm runs with its {CONFIDENCE:.0%} confidence interval (order statistics), "
+               f"repeated until the interval's half-width is ≤ {TARGET_HALF_WIDTH:.0%} of the median or "
+               f"{MAX_RUNS} runs / {MAX_SECONDS:g} s (then marked capped); the configurations of a sweep are "
+               "measured interleaved, round after round, so that a change of the machine's load reaches them alike. "
+               "kernel ms: the sum of the call's launches "
+               "as Dr.Jit's kernel history records them (the technique's work); host ms: the rest of the call "
+               "(Python tracing, uploads, launching); shade ms: the whole warm call; first run: tracing and "
+               "compiling (or Dr.Jit's kernel cache); frame = visibility + warm shading, setup (eye-space transform, "
+               "acceleration structure) kept between frames as GL keeps its vertex buffers. Rows whose intervals "
+               f"come within {TIE_MARGIN:.0%} of each other are tied (the run-to-run reproducibility of a median "
+               "measured on a shared machine; SHADECMP_TIE_MARGIN overrides it); the cheapest of tied rows is the "
+               "one with the least work (flops per frame, then triangles).")
+"""How the report's times were measured (:mod:`compare.timing`, :mod:`compare.stats`), in words."""
 
 
 def mode_label(mode: str) -> str:
@@ -244,7 +263,7 @@ def time_text(row: dict, key: str = "kernel_ms") -> str:
 
 
 def _ties(rows: Sequence[dict], name: str, key: str = "kernel_ms") -> list[str]:
-    """Pairs of rows whose times are tied (:func:`compare.timing.tied`), as "A and B" texts."""
+    """Pairs of rows whose times are tied (:func:`compare.stats.tied`), as "A and B" texts."""
     out = []
     for i, a in enumerate(rows):
         for b in rows[i + 1:]:
@@ -261,8 +280,6 @@ def summary(c: SceneComparison) -> list[str]:
     """The summary's sentences: most accurate mode, the costs (ties said as ties), the
     cheapest configuration per quality, the highlight, the model error's share, the
     equal-time crossover. No sentence claims a difference of time inside the intervals."""
-    from ..analysis import cost_order
-
     s = []
     ranked = sorted(c.modes, key=lambda r: r["de2000_mean"])
     at = f" at the scene's own level ({level_label(c.level, c.level_name)})" if c.level else ""
@@ -307,10 +324,7 @@ def summary(c: SceneComparison) -> list[str]:
     s += _highlight_sentences(c)
     if c.model_error is not None and c.totals:
         model = c.model_error["rmse"]
-        shares = []
-        for t, o in zip(c.totals, c.modes):
-            denom = model ** 2 + o["rmse"] ** 2
-            shares.append(f"{mode_label(t['mode'])} {number_text(100 * model ** 2 / denom if denom else 0.0)} %")
+        shares = [f"{mode_label(t['mode'])} {number_text(100 * t['model_share'])} %" for t in c.totals]
         s.append(f"Model error (exact local model vs physics, {c.reference('physical')['integrator']}): RMSE "
                  f"{number_text(model)}, mean ΔE00 {number_text(c.model_error['de2000_mean'])}; its share of model² + shading² "
                  f"per mode: " + ", ".join(shares) + ".")
@@ -408,13 +422,11 @@ def _figures(c: SceneComparison) -> list[dict]:
                                 "by work.", "plot": "error_vs_time",
                      "args": {"rows": c.sweep, "metric": "de2000_mean", "front": c.pareto, "cost": "kernel_ms",
                               "title": "labels: tessellation level", "xlabel": "kernel time per frame (ms)"}})
-        from ..analysis import pareto_front
-
         figs.append({"file": "work.png", "title": "Shading error against work, with the Pareto front",
                      "caption": "Work: light evaluations × the lighting kernel's IR flops per evaluation; "
                                 "machine-independent.", "plot": "error_vs_time",
                      "args": {"rows": c.sweep, "metric": "de2000_mean", "cost": "flops_per_frame",
-                              "front": pareto_front(c.sweep, cost="flops_per_frame"),
+                              "front": c.pareto_work,
                               "title": "labels: tessellation level", "xlabel": "lighting flops per frame"}})
         if c.pareto_opengl:
             figs.append({"file": "opengl.png", "title": "Shading error against OpenGL's frame time",
@@ -425,15 +437,12 @@ def _figures(c: SceneComparison) -> list[dict]:
                                   "front": c.pareto_opengl, "title": "labels: tessellation level",
                                   "xlabel": "OpenGL frame time (ms)"}})
     if c.totals and c.path_tracer:
-        from ..analysis import debiased_rmse
-
-        totals = [{**r, "rmse_debiased": debiased_rmse(r["rmse"], r.get("noise_rmse"))} for r in c.totals]
         figs.append({"file": "equal-time.png", "title": "Equal time against physics",
                      "caption": "Local modes: their frame time (visibility + warm shading) and total error; path "
                                 "tracer: its own error at increasing spp, each an independent render, timed end to "
                                 "end once (no interval: a point can sit off the curve's trend by the machine's load).",
                      "plot": "error_vs_time",
-                     "args": {"rows": totals, "metric": "rmse_debiased", "cost": "frame_ms", "curve": c.path_tracer,
+                     "args": {"rows": c.totals, "metric": "rmse_debiased", "cost": "frame_ms", "curve": c.path_tracer,
                               "title": "error against the converged physical reference (its noise removed); "
                                        "labels: spp", "xlabel": "time per frame (ms)"}})
     for i, sweep in enumerate(c.parameter_sweeps):

@@ -106,11 +106,9 @@ def study_page(s: StudyComparison) -> tuple[dict, list[dict]]:
                    front=g["pareto"], cost="kernel_ms", xlabel="kernel time per frame (ms)",
                    title=f"{label}: timed with {timing}\nlabels: tessellation level")
             if gi == 0:
-                from ..analysis import pareto_front
-
                 figure(f"work-{_slug(label)}.png", f"{label}: error against work with the Pareto front",
                        "error_vs_time", "Work: light evaluations × IR flops per evaluation (machine-independent).",
-                       rows=agg, metric=primary, front=pareto_front(agg, cost="flops_per_frame", error=primary),
+                       rows=agg, metric=primary, front=g["pareto_work"],
                        cost="flops_per_frame", xlabel="lighting flops per frame",
                        title=f"{label}: labels: tessellation level")
             points = agg[0]["points"]

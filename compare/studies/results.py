@@ -13,9 +13,9 @@ import time
 
 from localmodel._files import atomic_write, plain, to_json
 
-from ..analysis import equal_quality, pareto_front
 from ..comparison import StudyComparison
 from ..metrics import METRICS
+from ..rows import equal_quality, pareto_front
 from ..timing import environment
 from .plan import Plan
 
@@ -199,8 +199,8 @@ def _group(row: dict) -> str:
 
 def study_comparison(plan: Plan, out, rows: list[dict], summary: dict, command: str | None) -> StudyComparison:
     """The study's results as the report presents them: per scene, rows aggregated over
-    the grid per (mode, level) and timing group, with their Pareto front and equal-quality
-    table; every evaluation; how the study ran."""
+    the grid per (mode, level) and timing group, with their Pareto fronts (against kernel
+    time and against work) and equal-quality table; every evaluation; how the study ran."""
     study = plan.study
     primary = study.metrics[0]
     done = [r for r in rows if r["status"] == "done"]
@@ -217,6 +217,7 @@ def study_comparison(plan: Plan, out, rows: list[dict], summary: dict, command: 
             agg = aggregate([r for r in prows if _group(r) == g], primary)
             if agg:
                 groups.append({"timing": g, "rows": agg, "pareto": pareto_front(agg, error=primary),
+                               "pareto_work": pareto_front(agg, cost="flops_per_frame", error=primary),
                                "equal_quality": equal_quality(agg, thresholds=study.thresholds, error=primary)
                                if study.thresholds else []})
         scenes.append({"label": sc.label, "tiers": list(sc.tiers), "grid": [(n, list(v)) for n, v in sc.grid],

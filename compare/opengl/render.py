@@ -1,11 +1,15 @@
-"""Flat and Gouraud shading by OpenGL's fixed-function pipeline, read back as float images.
+"""OpenGL's images read back as float arrays: fixed-function flat and Gouraud
+(:func:`render_gl`), the GLSL Phong (:func:`render_glsl`), and which triangle GL
+rasterised at each pixel (:func:`render_gl_prims`).
 
 GL calls made by :func:`render_gl`, in order (each step's calls are listed in the module
 named):
 
-1. :func:`~compare.opengl.framebuffer.framebuffer` — RGBA32F FBO of ``width x height``,
+1. :func:`~compare.opengl.frames.check` (what GL can draw), the vertex buffers
+   (:func:`~compare.opengl.buffers.upload_mesh`),
+   :func:`~compare.opengl.framebuffer.framebuffer` — RGBA32F FBO of ``width x height``,
    cleared, ``GL_DEPTH_TEST``/``GL_LESS``, colour clamps from ``options.clamp``; the
-   frame's own ``glClear`` (:func:`compare.opengl.frames.frames_of` draws it);
+   frame's own ``glClear`` (one frame of :func:`compare.opengl.frames.frames_of`);
 2. :func:`~compare.opengl.state.set_projection` — ``gluPerspective`` on
    ``GL_PROJECTION``;
 3. ``glShadeModel(GL_FLAT | GL_SMOOTH)``; :func:`~compare.opengl.state.set_light_model`;
@@ -18,6 +22,12 @@ named):
 6. ``glFinish`` and :func:`~compare.opengl.framebuffer.read_rgba` (``glReadPixels``
    ``GL_RGBA``/``GL_FLOAT``, rows flipped so row 0 is the top).
 
+:func:`render_glsl` makes the same calls with ``glShadeModel(GL_SMOOTH)``, the GLSL
+program compiled before the frame (:func:`compare.opengl.glsl.program`), and
+``glUseProgram`` + ``glUniform1i`` of the scene-wide uniforms
+(:func:`compare.opengl.glsl.use_program`) before the objects, ``glUniform1i(lit)`` per
+object and ``glUseProgram(0)`` after them.
+
 Everything comes from the scene file's resolved values (:mod:`compare.opengl.state`);
 only the object-space triangles (:mod:`localmodel.geometry`) are shared with localmodel.
 """
@@ -27,22 +37,19 @@ from __future__ import annotations
 import numpy as np
 
 from . import buffers, context, framebuffer, state
+from .frames import FIXED_FUNCTION, frames_of
 
-__all__ = ["render_gl", "render_gl_prims", "check_fixed_function"]
+__all__ = ["render_gl", "render_glsl", "render_gl_prims"]
 
 
-def check_fixed_function(scene, mode: str) -> None:
-    """Raise ValueError for what fixed-function GL does not do, RuntimeError without GL."""
-    if mode not in ("flat", "gouraud"):
-        raise ValueError(f"fixed-function OpenGL has no {mode!r} shading (only 'flat' and 'gouraud'; "
-                         "per-pixel Phong is compare.opengl.render_glsl)")
-    if scene.options.specular != "blinn":
-        raise ValueError("fixed-function OpenGL's specular is Blinn's half vector (options.specular must be 'blinn')")
-    if scene.options.flat != "provoking":
-        raise ValueError("OpenGL's flat shading uses the provoking vertex (options.flat must be 'provoking')")
-    ok, why = context.available()
-    if not ok:
-        raise RuntimeError(why)
+def _one_frame(scene, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """One frame of :func:`~compare.opengl.frames.frames_of`, read back: ``(rgb, covered)``."""
+    cam = state.scene_data(scene)["camera"]
+    W, H = cam["width"], cam["height"]
+    with frames_of(scene, mode) as frame:
+        frame()
+        img = framebuffer.read_rgba(W, H)
+    return img[:, :, :3], img[:, :, 3] > 0.0
 
 
 def render_gl(scene, mode: str) -> tuple[np.ndarray, np.ndarray]:
@@ -67,15 +74,35 @@ def render_gl(scene, mode: str) -> tuple[np.ndarray, np.ndarray]:
     RuntimeError
         When no GL context can be created, the framebuffer is incomplete or GL reports an error.
     """
-    from .frames import frames_of           # frames imports this module's check
+    if mode not in FIXED_FUNCTION:          # frames_of would draw "phong" with the GLSL program
+        raise ValueError(f"fixed-function OpenGL has no {mode!r} shading (only 'flat' and 'gouraud'; "
+                         "per-pixel Phong is compare.opengl.render_glsl)")
+    return _one_frame(scene, mode)
 
-    check_fixed_function(scene, mode)       # frames_of would draw "phong" with the GLSL program
-    cam = state.scene_data(scene)["camera"]
-    W, H = cam["width"], cam["height"]
-    with frames_of(scene, mode) as frame:
-        frame()
-        img = framebuffer.read_rgba(W, H)
-    return img[:, :, :3], img[:, :, 3] > 0.0
+
+def render_glsl(scene) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel Phong shading of ``scene`` by real OpenGL (the GLSL program of
+    :mod:`compare.opengl.glsl`).
+
+    Parameters
+    ----------
+    scene : localmodel.Scene
+        Any scene within OpenGL's ranges (``options.specular`` "blinn" or "phong";
+        ``options.flat`` does not apply).
+
+    Returns
+    -------
+    rgb : (H, W, 3) float32, linear RGB, row 0 at the top
+    covered : (H, W) bool, alpha > 0
+
+    Raises
+    ------
+    ValueError
+        More lights than ``GL_MAX_LIGHTS``.
+    RuntimeError
+        No GL context, a GLSL compile/link error, an incomplete framebuffer or a GL error.
+    """
+    return _one_frame(scene, "phong")
 
 
 def render_gl_prims(scene) -> np.ndarray:
