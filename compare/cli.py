@@ -9,6 +9,8 @@
     shadecmp study STUDY.toml [-o DIR] [--scheduler ADDRESS] [--workers N] [--variant ...]
     shadecmp stability [SCENE] [--json PATH] [--case NAME ...] [--no-heavy] [--markdown]
     shadecmp scenes
+    shadecmp cache list|size|clear|prune [--max-size 2G] [--cache DIR]
+    shadecmp approve RESULTS_DIR TEST_ID
 
 Each command reads: parse the arguments, compute one object, present it. A mistake prints
 one line and no traceback; the exit status says what kind (:data:`EXIT_STATUS`): 2 for a
@@ -156,6 +158,59 @@ def cmd_scenes(args) -> int:
         scene = localmodel.load_scene(name)
         params = ", ".join(f"{k}={v:g}" for k, v in scene.parameters.items())
         print(f"{name:20s} {scene.document.get('description', '')}" + (f"  [{params}]" if params else ""))
+    return 0
+
+
+# ---- cache, approve -------------------------------------------------------------------------
+
+def _size_text(n: float) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
+        n /= 1024
+
+
+def _age_text(seconds: float) -> str:
+    for unit, length in (("d", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= length:
+            return f"{seconds / length:.0f} {unit}"
+    return f"{max(seconds, 0):.0f} s"
+
+
+def cmd_cache(args) -> int:
+    from reference import cache
+
+    folder = args.cache or cache.cache_dir()
+    cap = cache.max_size()
+    if args.action == "prune":
+        try:
+            limit = cache.parse_size(args.max_size) if args.max_size else cap
+        except ValueError as e:
+            raise UsageError(f"--max-size: expected {e}") from None
+        if limit is None:
+            raise UsageError("prune needs --max-size SIZE (or SHADECMP_CACHE_MAX)")
+        removed = cache.prune(limit, folder)
+    elif args.action == "clear":
+        removed = cache.clear(folder)
+    else:
+        removed = None
+    found = cache.entries(folder)
+    total = sum(e.size for e in found)
+    if removed is not None:
+        print(f"{folder}: removed {len(removed)} entries ({_size_text(sum(e.size for e in removed))}); "
+              f"{len(found)} left, {_size_text(total)}")
+        return 0
+    print(f"{folder}: {len(found)} entries, {_size_text(total)}"
+          + (f" (cap {_size_text(cap)}, SHADECMP_CACHE_MAX)" if cap is not None else ""))
+    if args.action == "list" and found:
+        now = time.time()
+        print(f"  {'used':>7}  {'size':>10}  {'tier':8}  {'spp':>5}  {'scene':20}  key")
+        for e in reversed(found):                     # the most recently used first
+            m = e.meta or {}
+            spp = "-" if m.get("spp") is None else str(m["spp"])
+            scene = m.get("scene", "?") if e.meta is not None else "(no header: earlier format or damaged)"
+            print(f"  {_age_text(now - e.used):>7}  {_size_text(e.size):>10}  {m.get('tier', '?'):8}  {spp:>5}  "
+                  f"{scene:20}  {e.key[:12]}")
     return 0
 
 
@@ -500,6 +555,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("scenes", help="list the built-in scenes and their parameters")
     c.set_defaults(func=cmd_scenes)
+
+    k = sub.add_parser("cache", help="the reference cache: list, size, clear, prune",
+                       description="List or remove the entries of the reference cache ($SHADECMP_CACHE, default "
+                                   "~/.cache/shadecmp/references). Only files the cache wrote are touched.")
+    k.add_argument("action", choices=("list", "size", "clear", "prune"),
+                   help="list: entries (last used, size, tier, spp, scene); size: the total; clear: remove every "
+                        "entry; prune: remove the least recently used until under --max-size")
+    k.add_argument("--max-size", metavar="SIZE", help="prune: e.g. 2G, 500M (default $SHADECMP_CACHE_MAX)")
+    k.add_argument("--cache", metavar="DIR", help="the cache folder (default $SHADECMP_CACHE or ~/.cache/...)")
+    k.set_defaults(func=cmd_cache)
     return p
 
 

@@ -5,15 +5,19 @@
                            stderr=0.002)
     ref.image, ref.variance, ref.spp, ref.mapping
 
+:mod:`reference.cache` is the disk cache of references (``reference.cache.entries()``,
+``clear()``, ``prune(max_bytes)``; ``shadecmp cache``).
+
 Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
 """
 
 from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant first)
 
+from . import cache
 from .exact import Hits, part_masks, trace
 from .physical import physical_mapping
 from .surfaces import Surface, surfaces
 from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, TIERS, Reference, forget, render
 
 __all__ = ["TIERS", "Reference", "render", "forget", "DEFAULT_STDERR", "DEFAULT_MAX_SPP",
-           "Surface", "surfaces", "Hits", "trace", "part_masks", "physical_mapping"]
+           "Surface", "surfaces", "Hits", "trace", "part_masks", "physical_mapping", "cache"]

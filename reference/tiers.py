@@ -16,6 +16,7 @@ import json
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -106,8 +107,63 @@ class Reference:
 
     def meta(self) -> dict:
         """Everything but the arrays, as plain data."""
-        return {k: getattr(self, k) for k in ("tier", "integrator", "spp", "samples", "seed", "seconds",
-                                               "mapping", "stderr", "key")} | {"notes": list(self.notes)}
+        return {k: getattr(self, k) for k in _META} | {"notes": list(self.notes)}
+
+    # ---- As a cache entry (reference.cache stores arrays and plain data by key) ----
+
+    def to_entry(self) -> tuple[dict, dict]:
+        """``(arrays, meta)``: the arrays by name (None left out) and :meth:`meta`, as
+        :func:`reference.cache.store` takes them."""
+        return {k: getattr(self, k) for k in _ARRAYS if getattr(self, k) is not None}, self.meta()
+
+    @classmethod
+    def from_entry(cls, arrays: Mapping, meta: dict, *, cached: bool = True,
+                   rerender: Callable[[], "Reference"] | None = None) -> "Reference":
+        """The reference whose :meth:`to_entry` gave ``arrays`` and ``meta``.
+
+        ``arrays`` may be a :class:`reference.cache.Entry`: each array is taken from it
+        when first used (:attr:`image`, :attr:`variance`, ...), so one nobody uses is never
+        read. If the entry turns out corrupt then (:class:`reference.cache.CorruptEntry`,
+        the entry deleted, one warning), ``rerender()`` makes the reference again and the
+        arrays not yet used come from it; without ``rerender`` the error is raised. Pickled
+        or copied, the reference reads all its arrays first.
+        """
+        ref = object.__new__(cls)
+        fields = {k: meta[k] for k in _META} | {"notes": tuple(meta.get("notes", ())), "cached": cached}
+        state = ref.__dict__
+        state.update(fields)
+        state.update(_entry=arrays, _rerender=rerender, _lock=threading.Lock())
+        return ref
+
+    def __getattr__(self, name: str):
+        # Only called for an attribute not set yet: the arrays of a reference made by
+        # from_entry, until first used.
+        state = self.__dict__
+        if name not in _ARRAYS or "_entry" not in state:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        with state["_lock"]:
+            if name not in state:
+                try:
+                    state[name] = state["_entry"][name] if name in state["_entry"] else None
+                except _cache.CorruptEntry:
+                    if state["_rerender"] is None:
+                        raise
+                    fresh = state["_rerender"]()
+                    for k in _ARRAYS:
+                        state.setdefault(k, getattr(fresh, k))
+            if all(k in state for k in _ARRAYS):
+                for k in ("_entry", "_rerender"):
+                    state.pop(k, None)
+        return state[name]
+
+    def __getstate__(self) -> dict:
+        for k in _ARRAYS:
+            getattr(self, k)                  # read them all now
+        return {k: v for k, v in self.__dict__.items() if k not in ("_entry", "_rerender", "_lock")}
+
+
+_ARRAYS = ("image", "variance", "coverage", "defined", "objects")
+_META = ("tier", "integrator", "spp", "samples", "seed", "seconds", "mapping", "stderr", "key")
 
 
 _TRACED: "OrderedDict[str, tuple]" = OrderedDict()
@@ -225,11 +281,26 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
                      "max_spp": None if spp is not None else max_spp,
                      "min_spp": None if spp is not None else min_spp, "quantile": quantile}
     key = _cache.cache_key(settings)
-    if cache:
-        hit = _cache.load_reference(key, cache_dir)
-        if hit is not None:
-            return hit
+    options = dict(spp=spp, stderr=stderr, seed=seed, samples=samples, max_spp=max_spp, min_spp=min_spp,
+                   quantile=quantile, progress=progress, key=key)
+    if not cache:
+        return _render(scene, tier, **options)
 
+    def render_and_store() -> Reference:
+        ref = _render(scene, tier, **options)
+        arrays, meta = ref.to_entry()
+        _cache.store(key, arrays, meta | {"scene": scene.name}, cache_dir)
+        return ref
+
+    entry = _cache.load(key, cache_dir)
+    if entry is not None:
+        return Reference.from_entry(entry, entry.meta, rerender=render_and_store)
+    return render_and_store()
+
+
+def _render(scene: Scene, tier: str, *, spp, stderr, seed, samples, max_spp, min_spp, quantile, progress,
+            key) -> Reference:
+    """A new reference (``render``'s arguments checked and resolved)."""
     t0 = time.perf_counter()
     surfs, hits = _surfaces_and_hits(scene, samples)
     W, H = scene.camera.width, scene.camera.height
@@ -266,10 +337,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
             notes.append(f"stopped at the cap of {max_spp} spp with standard error "
                          f"{stderr_info['reached']:.3g} (asked {stderr:.3g})")
     defined = ~np.isnan(image).any(axis=2)
-    ref = Reference(image=image, variance=variance, tier=tier, integrator=integrator, spp=spp_used,
-                    samples=samples, seed=seed, seconds=time.perf_counter() - t0, mapping=mapping,
-                    coverage=coverage, defined=defined, objects=objects, notes=tuple(notes), stderr=stderr_info,
-                    key=key)
-    if cache:
-        _cache.store_reference(key, ref, cache_dir)
-    return ref
+    return Reference(image=image, variance=variance, tier=tier, integrator=integrator, spp=spp_used,
+                     samples=samples, seed=seed, seconds=time.perf_counter() - t0, mapping=mapping,
+                     coverage=coverage, defined=defined, objects=objects, notes=tuple(notes), stderr=stderr_info,
+                     key=key)
