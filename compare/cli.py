@@ -214,6 +214,18 @@ def cmd_cache(args) -> int:
     return 0
 
 
+def cmd_approve(args) -> int:
+    from .regression.approve import ApproveError, approve
+
+    try:
+        approvals = approve(args.results, args.test_id)
+    except ApproveError as e:
+        raise UsageError(str(e)) from None
+    for a in approvals:
+        print(a)
+    return 0
+
+
 # ---- report ---------------------------------------------------------------------------------
 
 def cmd_report(args) -> int:
@@ -565,6 +577,13 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--max-size", metavar="SIZE", help="prune: e.g. 2G, 500M (default $SHADECMP_CACHE_MAX)")
     k.add_argument("--cache", metavar="DIR", help="the cache folder (default $SHADECMP_CACHE or ~/.cache/...)")
     k.set_defaults(func=cmd_cache)
+
+    a = sub.add_parser("approve", help="copy the new image of one failed image test over its baseline",
+                       description="Copy the new image of one failure of the pytest plugin's failure page over "
+                                   "its baseline, atomically, and say what it replaced.")
+    a.add_argument("results", metavar="RESULTS_DIR", help="the failure page's folder (reports/image-failures)")
+    a.add_argument("test_id", metavar="TEST_ID", help="the failure's id on the page (a test's node id)")
+    a.set_defaults(func=cmd_approve)
     return p
 
 

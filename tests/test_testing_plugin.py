@@ -4,12 +4,18 @@ through pytest's ``pytester``."""
 
 from __future__ import annotations
 
+import hashlib
+import io
+import json
 import re
+import shutil
 from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 
+from cli_in_process import run_main
+from compare.cli import main as shadecmp
 from compare.regression import pytest_plugin, testing
 from compare.regression.testing import ImageMismatch, ImageWarning, assert_image_close
 from localmodel.imageio import read_image as load_image
@@ -88,6 +94,7 @@ def suite(pytester, monkeypatch):
     monkeypatch.setenv("PYTEST_DISABLE_PLUGIN_AUTOLOAD", "1")
     monkeypatch.delenv("IMAGE_SHIFT", raising=False)
     monkeypatch.delenv("EXPECT_UPDATE", raising=False)
+    monkeypatch.delenv("CI", raising=False)              # these runs are not CI's, even under .ci/run
     pytester.makepyfile(test_images=SUITE)
     return pytester
 
@@ -217,7 +224,8 @@ def test_fixture_says_whether_references_are_updated(suite, monkeypatch):
     run(suite, "-k", "fixture").assert_outcomes(passed=1)
 
 
-def test_a_failure_writes_the_page_failures_first_with_images_and_the_update_command(suite, monkeypatch):
+def test_the_failure_page_lists_only_failures_with_their_images_and_the_command_that_approves_each(suite,
+                                                                                                monkeypatch):
     run(suite, "--update-references", "-k", "not fixture")
     monkeypatch.setenv("IMAGE_SHIFT", "0.01")
     r = run(suite)
@@ -227,19 +235,25 @@ def test_a_failure_writes_the_page_failures_first_with_images_and_the_update_com
                             "*to accept the new image: pytest -p compare.regression.pytest_plugin --update-references "
                             "test_images.py::test_gradient*",
                             "*image comparisons: 1 failed, 0 warned, 0 updated, 1 passed; page: *",
+                            "*approve test_images.py::test_gradient: shadecmp approve reports/image-failures "
+                            "test_images.py::test_gradient*",
                             "FAILED test_images.py::test_gradient*"])
     page_path = suite.path / "reports" / "image-failures" / "index.html"
     page, text = read_page(page_path)
     assert page.sections == ["FAILURE"]                      # the caught failure is left out
     assert "caught" not in text
-    assert "pytest -p compare.regression.pytest_plugin --update-references test_images.py::test_gradient" in text
-    assert text.index("test_gradient") < text.index("Passed (1)") < text.index("test_stable")
+    assert "test_stable" not in text and "stable.npy" not in text     # a pass is not listed
+    assert "shadecmp approve reports/image-failures test_images.py::test_gradient" in text
+    assert ("pytest -p compare.regression.pytest_plugin --shadecmp-approve=test_images.py::test_gradient "
+            "test_images.py::test_gradient") in text
     folder = page_path.parent
     names = [re.sub(r".*/", "", s) for s in page.sources]
     assert names == ["test.png", "reference.png", "diff.png"]
     for src in page.sources:
         assert (folder / src).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert all(not s.startswith(("http:", "https:", "//")) for s in page.sources + page.links)
+    manifest = json.loads((folder / "approve.json").read_text())
+    assert [f["id"] for f in manifest["failures"]] == ["test_images.py::test_gradient"]
     # The page's own command repeats the comparison on the saved test image.
     command = re.search(r"shadecmp diff \S+ \S+ --fail 0\.001 --warn 0\.0001", text)
     assert command, text
@@ -319,3 +333,152 @@ def test_noisy_render():
     page, text = read_page(pytester.path / "reports" / "image-failures" / "index.html")
     assert [re.sub(r".*/", "", s) for s in page.sources] == ["test.png", "reference.png", "diff.png", "pvalue.png"]
     assert "--variance ref.variance.npy" in text
+    # A reference with a variance file cannot be approved without the test's own variance.
+    assert "Not approvable here: its reference has a variance file (ref.variance.npy)" in text
+    r = run_main(shadecmp, ["approve", "reports/image-failures", "test_noise.py::test_noisy_render"], cwd=pytester.path)
+    assert r.returncode == 2 and "cannot be approved: its reference has a variance file" in r.stderr
+
+
+# ---- Approving one baseline: shadecmp approve and --shadecmp-approve ------------------------
+
+APPROVE_SUITE = '''
+import os
+import numpy as np
+from compare.regression.testing import assert_image_close
+
+
+def image(shift):
+    y, x = np.mgrid[0:16, 0:16]
+    img = np.stack([x / 15, y / 15, np.full((16, 16), 0.5)], axis=2)
+    img[4:8, 4:8] += shift
+    return img
+
+
+def test_gradient():
+    assert_image_close(image(float(os.environ.get("IMAGE_SHIFT", "0"))), "refs/gradient.npy", fail=1e-3)
+
+
+def test_tile():
+    assert_image_close(image(float(os.environ.get("TILE_SHIFT", "0"))), "refs/tile.png", fail=0.02)
+
+
+def test_stable():
+    assert_image_close(image(0.0), "refs/stable.exr", fail=1e-3)
+'''
+
+
+@pytest.fixture
+def baselines(pytester, monkeypatch):
+    """A suite of three tests and their baselines (.npy, .png, .exr) in refs/, made by
+    ``--update-references``; then the gradient and the tile drift."""
+    monkeypatch.setenv("PYTEST_DISABLE_PLUGIN_AUTOLOAD", "1")
+    for name in ("IMAGE_SHIFT", "TILE_SHIFT", "CI"):
+        monkeypatch.delenv(name, raising=False)
+    pytester.makepyfile(test_images=APPROVE_SUITE)
+    run(pytester, "--update-references").assert_outcomes(passed=3)
+    assert sorted(p.name for p in (pytester.path / "refs").iterdir()) == ["gradient.npy", "stable.exr", "tile.png"]
+    monkeypatch.setenv("IMAGE_SHIFT", "0.01")
+    monkeypatch.setenv("TILE_SHIFT", "0.2")
+    return pytester
+
+
+def snapshot(folder):
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def npy_bytes(a):
+    """The bytes of ``a`` as float32 .npy, the way a .npy baseline is written (np.save)."""
+    buf = io.BytesIO()
+    np.save(buf, a.astype(np.float32))
+    return buf.getvalue()
+
+
+def sha12(data):
+    return hashlib.sha256(data).hexdigest()[:12]
+
+
+def approve(pytester, *args):
+    return run_main(shadecmp, ["approve", "reports/image-failures", *args], cwd=pytester.path)
+
+
+def test_approve_copies_one_failures_new_image_over_its_baseline_and_nothing_else(baselines):
+    root = baselines.path
+    run(baselines).assert_outcomes(passed=1, failed=2)
+    results = root / "reports" / "image-failures"
+    refs_before, results_before = snapshot(root / "refs"), snapshot(results)
+
+    r = approve(baselines, "test_images.py::test_gradient")
+    assert r.returncode == 0, r.stderr
+    new = next(results.glob("*test_gradient*/new.npy"))
+    old = refs_before["gradient.npy"]
+    assert r.stdout.strip() == (f"replaced {root / 'refs' / 'gradient.npy'} ({len(old)} bytes, sha256 {sha12(old)}) "
+                                f"with {new} ({new.stat().st_size} bytes, sha256 {sha12(new.read_bytes())})")
+    refs_after = snapshot(root / "refs")
+    assert refs_after["gradient.npy"] == npy_bytes(image(0.01))          # the new image, as --update-references writes it
+    assert {k: v for k, v in refs_after.items() if k != "gradient.npy"} == \
+        {k: v for k, v in refs_before.items() if k != "gradient.npy"}    # the tile and the stable one, byte for byte
+    assert snapshot(results) == results_before                           # the results folder is only read
+
+    again = approve(baselines, "test_images.py::test_gradient")          # approving twice changes nothing
+    assert again.returncode == 0 and "already holds" in again.stdout
+    assert snapshot(root / "refs") == refs_after
+
+    r = approve(baselines, "test_images.py::test_nothing")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "no such failure" in r.stderr and "test_images.py::test_gradient, test_images.py::test_tile" in r.stderr
+
+    (root / "refs" / "tile.png").write_bytes(b"edited by hand since the run")
+    r = approve(baselines, "test_images.py::test_tile")
+    assert r.returncode == 2 and "refs/tile.png changed since the test failed" in r.stderr
+    assert (root / "refs" / "tile.png").read_bytes() == b"edited by hand since the run"
+
+    (root / "refs" / "tile.png").write_bytes(refs_before["tile.png"])
+    r = approve(baselines, "test_images.py::test_tile")
+    assert r.returncode == 0, r.stderr
+    assert (root / "refs" / "tile.png").read_bytes() == next(results.glob("*test_tile*/new.png")).read_bytes()
+    np.testing.assert_allclose(load_image(root / "refs" / "tile.png"), image(0.2).clip(0, 1), atol=0.01)  # 8-bit sRGB
+    run(baselines).assert_outcomes(passed=3)                             # every test passes against the approved ones
+    assert not results.exists()
+
+    r = approve(baselines, "test_images.py::test_tile")                  # no page: not a results folder
+    assert r.returncode == 2 and "expected a failure page folder" in r.stderr
+
+
+def test_shadecmp_approve_rewrites_the_named_baselines_in_the_run(baselines):
+    root = baselines.path
+    before = snapshot(root / "refs")
+    r = run(baselines, "--shadecmp-approve=test_images.py::test_gradient")
+    r.assert_outcomes(passed=2, failed=1)                                # the gradient approved, the tile fails
+    old = before["gradient.npy"]
+    r.stdout.fnmatch_lines([f"*approved test_images.py::test_gradient: replaced refs/gradient.npy "
+                            f"({len(old)} bytes, sha256 {sha12(old)})*"])
+    after = snapshot(root / "refs")
+    assert after["gradient.npy"] == npy_bytes(image(0.01))
+    assert after["tile.png"] == before["tile.png"] and after["stable.exr"] == before["stable.exr"]
+
+    r = run(baselines, "--shadecmp-approve=test_images.py::test_tile", "--shadecmp-approve=test_images.py::test_gone")
+    r.assert_outcomes(passed=3)
+    r.stdout.fnmatch_lines(["*approved test_images.py::test_tile: replaced refs/tile.png*",
+                            "*--shadecmp-approve=test_images.py::test_gone: no image comparison of that id ran*"])
+    assert snapshot(root / "refs")["stable.exr"] == before["stable.exr"]
+    run(baselines).assert_outcomes(passed=3)
+
+
+def test_a_missing_baseline_fails_in_ci_whatever_the_flags(baselines, monkeypatch):
+    root = baselines.path
+    shutil.rmtree(root / "refs")
+    monkeypatch.setenv("CI", "true")
+    for flags in (["--update-references"], ["--shadecmp-approve=test_images.py::test_stable"]):
+        r = run(baselines, *flags, "-k", "stable")
+        r.assert_outcomes(failed=1)
+        r.stdout.fnmatch_lines(["*refs/stable.exr does not exist, and CI never creates one (CI is set)*"])
+        assert not (root / "refs").exists()
+
+    monkeypatch.delenv("CI")                                              # outside CI: the page offers to create it
+    run(baselines, "-k", "stable").assert_outcomes(failed=1)
+    _, text = read_page(root / "reports" / "image-failures" / "index.html")
+    assert "MISSING" in text and "shadecmp approve reports/image-failures test_images.py::test_stable" in text
+    r = approve(baselines, "test_images.py::test_stable")
+    assert r.returncode == 0 and r.stdout.startswith(f"created {root / 'refs' / 'stable.exr'} (it did not exist)")
+    np.testing.assert_allclose(load_image(root / "refs" / "stable.exr"), image(0.0), atol=1e-6)
+    run(baselines, "-k", "stable").assert_outcomes(passed=1)

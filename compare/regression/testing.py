@@ -16,10 +16,12 @@ reference (DESIGN.md section 5, "Regression use"):
 
 With the pytest plugin :mod:`compare.regression.pytest_plugin` (its entry point once
 shadecmp is installed, or ``-p compare.regression.pytest_plugin``), ``pytest --update-references`` rewrites each reference
-that is missing or fails instead of failing, and a failing comparison leaves its test,
-reference, error map (and p-value map) as PNG files for the HTML failure page written at
-the end of the session. Without the plugin the helpers work the same, without updates
-and without the page.
+that is missing or fails instead of failing, ``--shadecmp-approve=TEST_ID`` only those of
+one failure, and a failing comparison leaves its test, reference, error map (and p-value
+map) as PNG files and its new image in the baseline's format for the HTML failure page
+written at the end of the session (``shadecmp approve RESULTS_DIR TEST_ID`` copies it over
+the baseline). Under CI a missing reference fails whatever the flags. Without the plugin
+the helpers work the same, without updates and without the page.
 
 Example
 -------
@@ -35,20 +37,18 @@ Example
 
 from __future__ import annotations
 
-import contextvars
 import os
 import shlex
 import warnings
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from localmodel._files import FolderBuild, safe_name
 from localmodel.errors import FileError, NotOurs
 from localmodel.imageio import read_image, write_image
 
 from ..metrics import METRICS
 from .diff import EXIT_FAIL, EXIT_WARN, DiffResult, SizeMismatch, diff_images
+from .session import CURRENT, Comparison, ImageSession, active_session, file_sha256, file_summary, update_requested
 from .ztest import DEFAULT_ALPHA, DEFAULT_PASS_RATE, DEFAULT_Z_BOUND, pvalue_display
 
 __all__ = [
@@ -77,116 +77,6 @@ class ImageWarning(UserWarning):
     """An image passed its failure tests but is over the warn threshold."""
 
 
-# ---- Session state (kept by the plugin object) --------------------------------------------
-
-
-@dataclass
-class Comparison:
-    """One call of :func:`assert_image_close`, as the failure page lists it.
-
-    ``status``: "FAILURE", "MISSING" (no reference), "WARNING", "PASS" or "UPDATED";
-    ``folder``: the sub-folder of the page's folder holding ``images`` (label -> file
-    name), or None; ``command``: a ``shadecmp diff`` command that repeats the comparison.
-    """
-
-    nodeid: str | None
-    name: str
-    status: str
-    summary: str
-    reference: str | None = None
-    folder: str | None = None
-    images: dict = field(default_factory=dict)
-    command: str | None = None
-
-
-class ImageSession:
-    """The image comparisons of one pytest session, kept by the plugin object of
-    :mod:`compare.regression.pytest_plugin`.
-
-    Parameters
-    ----------
-    update
-        ``--update-references``: rewrite failing or missing reference files.
-    folder
-        Where the failure page goes; failure images are written into a folder built
-        beside it (made on the first failure, :class:`localmodel._files.FolderBuild`) and
-        swapped onto it at the end of the session.
-    rootdir
-        pytest's rootdir (node ids are relative to it).
-    pytest_args
-        Extra arguments the update command needs (e.g. ``["-p", "compare.regression.pytest_plugin"]``).
-    """
-
-    def __init__(self, *, update: bool, folder: str, rootdir: str, pytest_args=()):
-        self.update = bool(update)
-        self.folder = os.path.abspath(folder)
-        self.rootdir = os.path.abspath(rootdir)
-        self.pytest_args = list(pytest_args)
-        self.current_nodeid: str | None = None
-        self.failed_nodeids: set[str] = set()
-        self.comparisons: list[Comparison] = []
-        self.build: FolderBuild | None = None   # the failure page's folder, while it is built
-        self.page: str | None = None            # the failure page written at the end, if any
-        self.page_error: str | None = None      # why it could not be written
-        self._count = 0
-
-    def update_command(self, nodeid: str | None) -> str:
-        """The command that rewrites the references of ``nodeid`` (run from the rootdir)."""
-        args = ["pytest", *self.pytest_args, "--update-references"] + ([nodeid] if nodeid else [])
-        return " ".join(shlex.quote(a) for a in args)
-
-    @property
-    def staging(self) -> str | None:
-        """The folder being built, or None before the first failure."""
-        return self.build.path if self.build is not None else None
-
-    def open_page(self) -> str:
-        """Start building the page's folder (once); return its path. Raises
-        :class:`~localmodel.errors.FileError` when ``folder`` is not shadecmp's."""
-        if self.build is None:
-            build = FolderBuild(self.folder, "image-failures")
-            build.open()
-            self.build = build
-        return self.build.path
-
-    def new_folder(self, nodeid: str | None, name: str) -> tuple[str, str]:
-        """A fresh sub-folder of the page's folder being built: (absolute path, name)."""
-        self.open_page()
-        self._count += 1
-        label = f"{nodeid or 'image'}-{name}"
-        rel = f"{self._count:03d}-{safe_name(label, 'image', 120)}"
-        path = os.path.join(self.build.path, rel)
-        os.makedirs(path)
-        return path, rel
-
-    def listed(self) -> list[Comparison]:
-        """What the page shows, failures first: failures of tests that failed (a failure
-        a test expects and catches is left out), warnings, updates, passes."""
-        def shown_failure(c):
-            return c.status in ("FAILURE", "MISSING") and (c.nodeid is None or c.nodeid in self.failed_nodeids)
-
-        order = {"FAILURE": 0, "MISSING": 0, "WARNING": 1, "UPDATED": 2, "PASS": 3}
-        kept = [c for c in self.comparisons if shown_failure(c) or c.status in ("WARNING", "UPDATED", "PASS")]
-        return sorted(kept, key=lambda c: order[c.status])
-
-
-CURRENT: contextvars.ContextVar[ImageSession | None] = contextvars.ContextVar("shadecmp_image_session",
-                                                                              default=None)
-"""The session of the test running now: set by the plugin around each test, so that
-:func:`assert_image_close` finds it (nested pytest runs set their own)."""
-
-
-def active_session() -> ImageSession | None:
-    """The plugin's session during a test, or None without the plugin."""
-    return CURRENT.get()
-
-
-def update_requested() -> bool:
-    """Whether this pytest run was started with ``--update-references``."""
-    session = active_session()
-    return bool(session and session.update)
-
-
 # ---- Files --------------------------------------------------------------------------------
 
 
@@ -213,26 +103,32 @@ def _load(what: str, a):
     return np.asarray(a, dtype=np.float64), None
 
 
-def _failure_images(session: ImageSession, nodeid, name, test, ref, result: DiffResult | None):
-    """Write test / reference / diff (/ p-value) PNGs and the test image for the page."""
+def _failure_files(session: ImageSession, nodeid, name, test, ref, result: DiffResult | None, ref_path, var_path,
+                   test_variance) -> dict:
+    """Write a failure's files for the page: test / reference / diff (/ p-value) PNGs and
+    the new image as ``--update-references`` would write the baseline (``new.npy``,
+    ``new.exr`` or ``new.png``, and ``new.variance.*`` for a variance file), so that
+    ``shadecmp approve`` copies it. Returns the :class:`Comparison` fields they fill, and
+    ``test_file``: an image of the test for the ``shadecmp diff`` command (None: none)."""
     from ..report.plots import error_map
 
     try:
         folder, rel = session.new_folder(nodeid, name)
     except NotOurs as e:                   # the page cannot be written: say so at the end
         session.page_error = str(NotOurs(e.path, "--image-failures"))
-        return None, {}
+        return {"test_file": None}
     except FileError as e:
         session.page_error = str(e)
-        return None, {}
+        return {"test_file": None}
     images = {}
 
     def attempt(label, filename, write):
         try:
             write(os.path.join(folder, filename))
             images[label] = filename
+            return True
         except (OSError, ValueError):
-            pass
+            return False
 
     def png(a):
         a = a if a.ndim == 3 else a[..., None]
@@ -253,10 +149,38 @@ def _failure_images(session: ImageSession, nodeid, name, test, ref, result: Diff
         if z is not None and not z.passed:
             attempt("p-value", "pvalue.png", lambda p: error_map(
                 p, pvalue_display(z.p_map), title=f"-log10 p (Sidak level {z.alpha_pixel:.2g})", label="-log10 p"))
-    test3 = test if test.ndim == 3 else test[..., None]
-    ext = ".exr" if test3.shape[2] in (1, 3) else ".npy"
-    attempt("test image", "test" + ext, lambda p: write_image(p, test3))
-    return rel, images
+
+    # ---- The new baseline, for `shadecmp approve` ----
+    fields, baselines = {"folder": rel, "images": images}, []
+    ext = os.path.splitext(ref_path)[1].lower() if ref_path else None
+    if ref_path is not None and attempt("new baseline", "new" + ext, lambda p: write_reference(p, test)):
+        baselines.append({"baseline": os.path.abspath(ref_path), "new": f"{rel}/new{ext}",
+                          "sha256": file_sha256(ref_path), "new_sha256": file_sha256(os.path.join(folder, "new" + ext))})
+        if var_path is not None:
+            var_ext = os.path.splitext(var_path)[1].lower()
+            if test_variance is None:
+                fields["refused"] = (f"its reference has a variance file ({var_path}) and the test gives no "
+                                     "test_variance (the new image's variance) to write there")
+            elif attempt("new variance", "new.variance" + var_ext,
+                         lambda p: write_reference(p, _load("test_variance", test_variance)[0])):
+                baselines.append({"baseline": os.path.abspath(var_path), "new": f"{rel}/new.variance{var_ext}",
+                                  "sha256": file_sha256(var_path),
+                                  "new_sha256": file_sha256(os.path.join(folder, "new.variance" + var_ext))})
+            else:
+                fields["refused"] = "its new variance could not be written"
+    elif ref_path is None:
+        fields["refused"] = "its reference is an array, not a file"
+    else:
+        fields["refused"] = "its new image could not be written"
+    fields["baselines"] = baselines if "refused" not in fields else []
+    if ext in (".npy", ".exr") and "new baseline" in images:
+        fields["test_file"] = os.path.join(session.folder, rel, images["new baseline"])
+    else:                                  # no baseline file, or a PNG (8-bit): the test image as it is
+        test3 = test if test.ndim == 3 else test[..., None]
+        name = "test" + (".exr" if test3.shape[2] in (1, 3) else ".npy")
+        ok = attempt("test image", name, lambda p: write_image(p, test3))
+        fields["test_file"] = os.path.join(session.folder, rel, name) if ok else None
+    return fields
 
 
 def _diff_command(test_file: str | None, ref_path: str | None, options: dict) -> str | None:
@@ -320,35 +244,49 @@ def assert_image_close(image, reference, *, variance=None, test_variance=None, m
         A file cannot be read (a reference that cannot is rewritten under an update).
     """
     session = active_session()
-    update = (session.update if session else False) if update is None else bool(update)
     nodeid = session.current_nodeid if session else None
     test, test_file = _load("image", image)
     ref_path = os.fspath(reference) if isinstance(reference, (str, os.PathLike)) else None
     var_path = os.fspath(variance) if isinstance(variance, (str, os.PathLike)) else None
     name = name or (os.path.basename(ref_path) if ref_path else "image")
+    approved = update is None and session is not None and session.approves(nodeid, name)
+    flagged = update is None and session is not None and (session.update or approved)   # by the run's flags
+    update = flagged if update is None else bool(update)
     hint = session.update_command(nodeid) if session else "pytest --update-references"
 
     def record(status, summary, **extra):
         if session is not None:
             session.comparisons.append(Comparison(nodeid, name, status, summary, reference=ref_path, **extra))
 
+    def failure_files(ref_image, result) -> tuple[dict, str | None]:
+        if session is None:
+            return {}, None
+        fields = _failure_files(session, nodeid, name, test, ref_image, result, ref_path, var_path, test_variance)
+        return fields, fields.pop("test_file")
+
     def rewrite(summary):
+        replaced = file_summary(ref_path)
         if var_path is not None:
             if test_variance is None:
                 raise ValueError(f"{name}: updating a reference with a variance ({var_path}) needs "
                                  f"test_variance, the new image's variance")
             write_reference(var_path, _load("test_variance", test_variance)[0])
         write_reference(ref_path, test)
-        record("UPDATED", summary)
+        record("UPDATED", summary, replaced=replaced, approved=approved)
 
     # ---- A missing reference ------------------------------------------------------------
     if ref_path is not None and not os.path.exists(ref_path):
-        if update:
+        in_ci = flagged and session.ci
+        if update and not in_ci:
             rewrite(f"{ref_path}: created (it did not exist)")
             return None
-        message = f"{name}: reference {ref_path} does not exist; run `{hint}` to create it"
-        rel, images = _failure_images(session, nodeid, name, test, None, None) if session else (None, {})
-        record("MISSING", message, folder=rel, images=images)
+        if in_ci:
+            message = (f"{name}: reference {ref_path} does not exist, and CI never creates one (CI is set): "
+                       f"create it outside CI (`{hint}`) and commit it")
+        else:
+            message = f"{name}: reference {ref_path} does not exist; run `{hint}` to create it"
+        fields, _ = failure_files(None, None)
+        record("MISSING", message, **fields)
         raise ImageMismatch(message)
 
     try:
@@ -372,8 +310,8 @@ def assert_image_close(image, reference, *, variance=None, test_variance=None, m
             rewrite(f"{ref_path}: rewritten ({e})")
             return None
         message = f"{name}: {e}"
-        rel, images = _failure_images(session, nodeid, name, test, None, None) if session else (None, {})
-        record("FAILURE", message, folder=rel, images=images)
+        fields, _ = failure_files(None, None)
+        record("FAILURE", message, **fields)
         raise ImageMismatch(message) from None
 
     summary = result.summary()
@@ -381,18 +319,16 @@ def assert_image_close(image, reference, *, variance=None, test_variance=None, m
         if update and ref_path is not None:
             rewrite(summary)
             return result
-        rel, images, command = None, {}, None
-        if session is not None:
-            rel, images = _failure_images(session, nodeid, name, test, ref, result)
-            test_copy = next((f for label, f in images.items() if label == "test image"), None)
-            if test_copy is not None:
-                shown = {**options}
-                if var_path:
-                    shown["variance"] = var_path
-                command = _diff_command(os.path.join(session.folder, rel, test_copy), ref_path, shown)
-        record("FAILURE", summary, folder=rel, images=images, command=command)
-        where = f"\nimages: {os.path.join(session.folder, rel)} (page written at the end of the session)" \
-            if session is not None and rel else ""
+        fields, test_copy = failure_files(ref, result)
+        command = None
+        if test_copy is not None:
+            shown = {**options}
+            if var_path:
+                shown["variance"] = var_path
+            command = _diff_command(test_copy, ref_path, shown)
+        record("FAILURE", summary, command=command, **fields)
+        where = (f"\nimages: {os.path.join(session.folder, fields['folder'])} (page written at the end of the "
+                 f"session)") if fields.get("folder") else ""
         update_hint = f"\nto accept the new image: {hint}" if ref_path is not None else ""
         raise ImageMismatch(f"{name}: image differs from its reference\n{summary}{where}{update_hint}", result)
     if result.exit_code == EXIT_WARN:
