@@ -268,7 +268,7 @@ def test_serial_run_writes_results_sidecar_report_and_task_files(serial):
     assert len(meta["references"]) == 6 and {r["tier"] for r in meta["references"]} == {"exact", "physical"}
     files = os.listdir(os.path.join(out, "tasks"))
     assert len([f for f in files if f.endswith(".json")]) == SMALL_TASKS
-    assert len([f for f in files if f.endswith(".npz")]) == 6 and not [f for f in files if f.startswith(".tmp")]
+    assert len([f for f in files if f.endswith(".entry")]) == 6 and not [f for f in files if f.startswith(".tmp")]
     page = read(os.path.join(out, "index.html"))
     for text in ("Pareto front", "against shininess", "against spin_angle", "against tessellation",
                  "model error", "llvm_ad_rgb"):
@@ -465,7 +465,7 @@ def test_a_damaged_task_file_is_run_again(serial, small_file, tmp_path):
     ev = next(t for t in plan.tasks.values() if t.kind == "evaluate" and t.deps == (ref.key,))
     with open(out / "tasks" / f"{ev.key}.json", "r+b") as f:                 # truncated
         f.truncate(100)
-    npz = out / "tasks" / f"{ref.key}.npz"
+    npz = out / "tasks" / f"{ref.key}.entry"
     middle = os.path.getsize(npz) // 2
     with open(npz, "r+b") as f:                                              # a flipped byte in its arrays
         f.seek(middle)
