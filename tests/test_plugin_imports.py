@@ -34,8 +34,8 @@ def test_importing_the_plugin_loads_no_renderer():
 
 
 def test_the_check_sees_a_renderer_when_one_is_loaded():
-    """The probe above can fail: the same check after importing the helpers a test uses."""
-    assert {"drjit", "mitsuba"} <= set(loaded("import compare.regression.testing"))
+    """The probe above can fail: the same check after importing the references' package."""
+    assert {"drjit", "mitsuba"} <= set(loaded("import reference"))
 
 
 UNRELATED = '''
