@@ -194,7 +194,7 @@ def cmd_cache(args) -> int:
         removed = cache.clear(folder)
     else:
         removed = None
-    found = cache.entries(folder)
+    found = cache.entries(folder, meta=args.action == "list")
     total = sum(e.size for e in found)
     if removed is not None:
         print(f"{folder}: removed {len(removed)} entries ({_size_text(sum(e.size for e in removed))}); "

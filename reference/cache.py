@@ -368,10 +368,11 @@ def _is_cache(folder: str) -> bool:
     return is_ours(folder) or all(_ENTRY.match(n) for n in os.listdir(folder))
 
 
-def entries(folder: str | None = None) -> list[EntryInfo]:
+def entries(folder: str | None = None, *, meta: bool = True) -> list[EntryInfo]:
     """The entries in ``folder`` (default :func:`cache_dir`), least recently used first.
 
-    Only files the cache wrote: named like an entry and beginning like one. A missing
+    Only files the cache wrote: named like an entry and beginning like one. ``meta``:
+    read each entry's header for :attr:`EntryInfo.meta` (False: None, faster). A missing
     folder has none; a folder that is not a reference cache raises
     :class:`~localmodel.errors.NotOurs`.
     """
@@ -389,24 +390,24 @@ def entries(folder: str | None = None) -> list[EntryInfo]:
             with open(path, "rb") as f:
                 st = os.fstat(f.fileno())
                 begin = f.read(len(MAGIC))
-                meta = None
+                about = None
                 if name.endswith(_EXT) and begin == MAGIC:
                     f.seek(0)
                     try:
-                        meta = _read_header(f, st.st_size)["meta"]
+                        about = _read_header(f, st.st_size)["meta"] if meta else None
                     except (ValueError, KeyError, TypeError, AttributeError):
                         pass
                 elif not (name.endswith(".npz") and begin.startswith(_EARLIER)):
                     continue                                # named like one, but not the cache's
         except OSError:
             continue
-        found.append(EntryInfo(path, name.split(".")[0], st.st_size, st.st_mtime, meta))
+        found.append(EntryInfo(path, name.split(".")[0], st.st_size, st.st_mtime, about))
     return sorted(found, key=lambda e: (e.used, e.path))
 
 
 def total_size(folder: str | None = None) -> int:
     """The bytes of every entry in ``folder`` (:func:`entries`)."""
-    return sum(e.size for e in entries(folder))
+    return sum(e.size for e in entries(folder, meta=False))
 
 
 def _remove(found: Iterable[EntryInfo]) -> list[EntryInfo]:
@@ -426,7 +427,7 @@ def clear(folder: str | None = None) -> list[EntryInfo]:
     """Remove every entry in ``folder`` (and temporary files of killed runs); return what
     was removed. The folder, its marker and any file the cache did not write stay."""
     folder = folder or cache_dir()
-    found = entries(folder)
+    found = entries(folder, meta=False)
     if os.path.isdir(folder):
         clean_stale(folder)
     return _remove(found)
@@ -436,7 +437,7 @@ def prune(max_bytes: int, folder: str | None = None, keep: Iterable[str] = ()) -
     """Remove the least recently used entries of ``folder`` until its entries take at
     most ``max_bytes``; never those in ``keep`` (paths). Returns what was removed."""
     folder = folder or cache_dir()
-    found = entries(folder)
+    found = entries(folder, meta=False)
     keep = {os.path.abspath(p) for p in keep}
     total, doomed = sum(e.size for e in found), []
     for e in found:

@@ -329,7 +329,7 @@ def test_cache_commands_list_size_prune_and_clear_only_the_caches_entries(tmp_pa
     assert cli("prune", env=env).returncode == 2                         # no size given
     assert cli("prune", "--max-size", "two", env=env).returncode == 2
 
-    r = cli("clear", env=env)
+    r = run("cache", "clear", env=env)                                # the entry point, as a process
     assert r.returncode == 0 and "removed 2 entries" in r.stdout and "0 left" in r.stdout
     assert not any(p.exists() for p in paths)
     assert_untouched(planted)

@@ -9,6 +9,8 @@ import io
 import json
 import re
 import shutil
+import subprocess
+import sys
 from html.parser import HTMLParser
 
 import numpy as np
@@ -423,7 +425,8 @@ def test_approve_copies_one_failures_new_image_over_its_baseline_and_nothing_els
     assert again.returncode == 0 and "already holds" in again.stdout
     assert snapshot(root / "refs") == refs_after
 
-    r = approve(baselines, "test_images.py::test_nothing")
+    r = subprocess.run([sys.executable, "-m", "compare.cli", "approve", "reports/image-failures",
+                        "test_images.py::test_nothing"], capture_output=True, text=True, cwd=root)   # as a process
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "no such failure" in r.stderr and "test_images.py::test_gradient, test_images.py::test_tile" in r.stderr
 
