@@ -263,6 +263,10 @@ class Entry(Mapping):
                 raise ValueError(f"truncated in {name!r}")
             if _sha256(a) != spec["sha256"]:
                 raise ValueError(f"checksum mismatch in {name!r}")
+        except FileNotFoundError:                 # pruned or cleared by another process since
+            warnings.warn(f"shadecmp: reference cache entry {self.path} was removed before {name!r} was read",
+                          stacklevel=2)
+            raise CorruptEntry(f"{self.path}: removed before {name!r} was read") from None
         except (OSError, ValueError) as e:
             _discard(self.path, e)
             raise CorruptEntry(f"{self.path}: {e}") from None

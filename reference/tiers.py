@@ -75,6 +75,9 @@ class Reference:
         separately rendered group of emitters: one, :data:`reference.physical.LABEL`, as
         ``glpath`` samples every emitter along each path), ``history`` (per round: spp,
         standard error reached, seconds).
+
+    A reference from the disk cache (``cached``) reads each array from its entry when it
+    is first used (:meth:`from_entry`).
     """
 
     image: np.ndarray

@@ -383,3 +383,14 @@ def test_sizes_are_read_in_units_of_1024(text, size):
 def test_a_size_that_is_not_one_is_refused(text):
     with pytest.raises(ValueError, match="a size such as 2G"):
         reference.cache.parse_size(text)
+
+
+def test_an_entry_removed_before_its_arrays_are_read_is_rendered_again(cache):
+    scene = lm.load_scene(SMALL)
+    a = reference.render(scene, "exact", cache_dir=cache)
+    b = reference.render(scene, "exact", cache_dir=cache)
+    assert b.cached
+    reference.cache.clear(cache)                             # another process clears the cache
+    with pytest.warns(UserWarning, match="was removed before 'image' was read"):
+        np.testing.assert_array_equal(b.image, a.image)
+    assert entries(cache) == [f"{a.key}.entry"]               # rendered and stored again
