@@ -4,8 +4,9 @@
     shadecmp reference SCENE [--tier exact|physical] [--stderr E | --spp N] [-o ref.exr]
     shadecmp report [SCENE ...] [-o DIR] [--tier exact,physical] [--modes ...] [--tessellation ...]
                     [--sweep name=start:stop:step ...] [--quick]
-    shadecmp diff TEST REF [--metric M] [--fail T] [--failpercent P] [--warn T] [--warnpercent P]
-                  [--hardfail T] [--variance REF_VAR] [-o diff.png] [--json]
+    shadecmp diff TEST REF [--metric M] [--fail T] [--failpercent P] [--allowfailures N] [--warn T]
+                  [--warnpercent P] [--hardfail T] [--variance REF_VAR] [-o diff.png] [--json | -q]
+    shadecmp doctor [--json] [-o DIR]
     shadecmp study STUDY.toml [-o DIR] [--scheduler ADDRESS] [--workers N] [--variant ...]
     shadecmp stability [SCENE] [--json PATH] [--case NAME ...] [--no-heavy] [--markdown]
     shadecmp scenes
@@ -15,7 +16,8 @@ one line and no traceback; the exit status says what kind (:data:`EXIT_STATUS`):
 usage or scene error (and ``diff``'s failure, as idiff), 3 for ``diff``'s size mismatch,
 4 for a file that cannot be read or written (the path, the operation, the OS's reason),
 130 when interrupted. ``study`` exits 1 when some tasks failed, ``stability`` when a case
-fails, ``diff`` when it warns.
+fails, ``diff`` when it warns; ``doctor`` 1 when something optional is missing, 2 when
+something a report needs is.
 """
 
 from __future__ import annotations
@@ -219,7 +221,7 @@ def cmd_diff(args) -> int:
     from localmodel.imageio import read_image, write_image
 
     from .metrics import METRICS
-    from .regression.diff import SizeMismatch, diff_images, shape_text
+    from .regression.diff import EXIT_FAIL, STATUS, SizeMismatch, diff_images, shape_text
     from .regression.ztest import VarianceError, pvalue_display
     from .report.plots import error_map
 
@@ -241,6 +243,8 @@ def cmd_diff(args) -> int:
         raise UsageError(f"--variance-floor: expected a finite value >= 0, found {args.variance_floor:g}")
     if args.test_variance and not args.variance:
         raise UsageError("--test-variance needs --variance (the reference's)")
+    if args.allowfailures < 0:
+        raise UsageError(f"--allowfailures: expected a count of pixels >= 0, found {args.allowfailures}")
     outputs = (".png", ".exr", ".npy")
     for option, path in (("-o", args.output), ("--pvalue-map", args.pvalue_map)):
         if path:
@@ -266,7 +270,7 @@ def cmd_diff(args) -> int:
     # ---- Compute ----
     try:
         result = diff_images(test, ref, metric=args.metric, fail=args.fail, failpercent=args.failpercent,
-                             hardfail=args.hardfail, warn=args.warn, warnpercent=args.warnpercent,
+                             hardfail=args.hardfail, allowfailures=args.allowfailures, warn=args.warn, warnpercent=args.warnpercent,
                              variance=variances.get("--variance"), test_variance=variances.get("--test-variance"),
                              alpha=args.alpha, z_bound=args.z_bound, pass_rate=args.pass_rate,
                              variance_floor=args.variance_floor, test_name=args.test, reference_name=args.reference)
@@ -298,8 +302,12 @@ def cmd_diff(args) -> int:
         except FileError as e:
             if args.pvalue_map:
                 raise
-            print(f"shadecmp: warning: {e}", file=sys.stderr)
-    if args.json:
+            if not args.quiet:
+                print(f"shadecmp: warning: {e}", file=sys.stderr)
+    if args.quiet:              # idiff -q: nothing on a match or a warning; "FAILURE" on stderr
+        if result.exit_code == EXIT_FAIL:
+            print(STATUS[EXIT_FAIL], file=sys.stderr)
+    elif args.json:
         print(json.dumps(_json_plain(result.to_dict()), indent=1))
     else:
         print(result.summary())
@@ -441,6 +449,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--failpercent", type=float, default=0.0, metavar="P",
                    help="allow P%% of the pixels over --fail (default 0)")
     d.add_argument("--hardfail", type=float, metavar="T", help="fail if any pixel's error is over T")
+    d.add_argument("--allowfailures", type=int, default=0, metavar="N",
+                   help="pass when at most N pixels are over --fail, by any amount (idiff's -allowfailures; "
+                        "default 0: off)")
     d.add_argument("--warn", type=float, metavar="T", help="warning threshold (default 1e-6; off with --variance)")
     d.add_argument("--warnpercent", type=float, default=0.0, metavar="P",
                    help="allow P%% of the pixels over --warn (default 0)")
@@ -461,7 +472,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "default beside -o, else beside TEST: NAME.pvalue.exr)")
     d.add_argument("-o", "--output", metavar="DIFF",
                    help="write the per-pixel error map: .png (colour bar), .exr or .npy (values)")
-    d.add_argument("--json", action="store_true", help="print the result as JSON instead of the summary")
+    out = d.add_mutually_exclusive_group()
+    out.add_argument("--json", action="store_true", help="print the result as JSON instead of the summary")
+    out.add_argument("-q", "--quiet", action="store_true",
+                     help="print nothing: the exit status says it (idiff's -q: on a failure, FAILURE on stderr; "
+                          "an error still prints its one line)")
     d.set_defaults(func=cmd_diff)
 
     s = sub.add_parser(

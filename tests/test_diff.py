@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import struct
 import subprocess
@@ -87,7 +88,7 @@ def test_summary_is_idiffs_mean_rms_psnr_and_max_error():
     assert text[0] == 'Comparing "test" and "reference"'
     assert f"  Mean error = {np.mean(np.abs(d)):.6g}" in text and f"  RMS error = {rms:.6g}" in text
     assert f"  Peak SNR = {20 * math.log10(1 / rms):.6g}" in text
-    assert any(s.startswith(f"  Max error = {0.2:.6g} @ (13, 5)") for s in text), text
+    assert any(s.startswith(f"  Max error = {0.2:.6g} @ (13, 5, G)  values are ") for s in text), text
     assert text[-1] == "FAILURE"                           # idiff's default fail threshold is 1e-6
 
 
@@ -374,7 +375,7 @@ def test_cli_exit_1_warning(files):
     assert r.returncode == EXIT_WARN, r.stdout + r.stderr
     assert r.stdout.splitlines()[-1] == "WARNING"
     assert "  1 pixels (0.3906%) over 0.001 (warn, 0% allowed)" in r.stdout
-    assert re.search(r"Max error = 0\.003 @ \(9, 4\)|Max error = 0\.00299999 @ \(9, 4\)", r.stdout), r.stdout
+    assert re.search(r"Max error = 0\.003 @ \(9, 4, G\)|Max error = 0\.00299999 @ \(9, 4, G\)", r.stdout), r.stdout
 
 
 def test_cli_exit_2_failure_writes_the_error_map(files):
@@ -383,7 +384,7 @@ def test_cli_exit_2_failure_writes_the_error_map(files):
     assert r.returncode == EXIT_FAIL, r.stdout + r.stderr
     assert r.stdout.splitlines()[-1] == "FAILURE"
     assert "  2 pixels (0.7812%) over 0.01 (fail, 0% allowed)" in r.stdout
-    assert "Max error = 0.2 @ (3, 2)" in r.stdout
+    assert re.search(r"Max error = 0\.2 @ \(3, 2, [RGB]\)  values are ", r.stdout), r.stdout
     e = load_image(out)[..., 0]                             # the rmse map: largest channel |d|
     assert e[2, 3] == pytest.approx(0.2, abs=1e-6) and e[5, 6] == pytest.approx(0.05, abs=1e-6)
     assert np.count_nonzero(e > 1e-6) == 2
@@ -509,3 +510,171 @@ def test_cli_json_is_the_whole_result(files):
     assert result["max_error_xy"] == [3, 2] and result["ztest"] is None
     same = json.loads(run(files / "same.exr", files / "ref.exr", "--json").stdout)
     assert same["result"] == "PASS" and same["psnr"] == "inf"
+
+
+# ---- idiff's -allowfailures, -q and the worst pixel (issue 27) ------------------------------
+
+def three_bad_pixels():
+    """A ramp and a copy with three pixels off: by 0.5 (R), 0.02 (B) and 0.011 (G)."""
+    ref = ramp()
+    test = ref.copy()
+    test[2, 3, 0] += 0.5
+    test[7, 11, 2] -= 0.02
+    test[12, 1, 1] += 0.011
+    return test, ref
+
+
+def test_allowfailures_passes_up_to_n_pixels_over_fail_by_any_amount():
+    test, ref = three_bad_pixels()
+    over = int(np.sum(np.abs(test - ref).max(axis=2) > 0.01))          # counted here: 3
+    assert over == 3
+    for n, status in ((0, "FAILURE"), (2, "FAILURE"), (3, "PASS"), (10, "PASS")):
+        r = diff_images(test, ref, fail=0.01, warn=1e-4, allowfailures=n)
+        assert r.status == status, (n, r.summary())
+        assert r.thresholds["fail"]["pixels"] == 3 and r.thresholds["fail"]["allowed_pixels"] == n
+        assert r.allowed == (status == "PASS")
+    # "by any amount": the hard limit is passed too, and (as idiff) the warning test.
+    r = diff_images(test, ref, fail=0.01, hardfail=0.1, warn=1e-4, allowfailures=3)
+    assert r.status == "PASS" and "within --allowfailures 3: the threshold tests pass" in r.summary()
+    assert diff_images(test, ref, fail=0.01, hardfail=0.1, warn=1e-4, allowfailures=2).status == "FAILURE"
+    # the departures: N = 0 is off (a warning stays a warning), a NaN in one image still fails
+    assert diff_images(test, ref, fail=1.0, warn=1e-4).status == "WARNING"
+    nan = test.copy()
+    nan[0, 0, 0] = np.nan
+    r = diff_images(nan, ref, fail=0.01, allowfailures=100)
+    assert r.status == "FAILURE" and "non-finite in only one image" in r.reasons[0]
+    with pytest.raises(ValueError, match="allowfailures: expected a count of pixels >= 0"):
+        diff_images(test, ref, allowfailures=-1)
+
+
+def test_allowfailures_does_not_excuse_a_failed_z_test():
+    rng = np.random.default_rng(5)
+    ref = np.full((24, 24, 3), 0.5)
+    var = np.full_like(ref, 1e-4)
+    test = ref + rng.normal(0.0, 0.01, ref.shape)
+    test[3:7, 3:7] += 0.08                                  # 16 pixels at 8 σ
+    r = diff_images(test, ref, variance=var, fail=0.05, allowfailures=16)
+    assert r.thresholds["fail"]["pixels"] <= 16 and r.status == "FAILURE"
+    assert any(s.startswith("z-test:") for s in r.reasons)
+
+
+def test_the_worst_pixel_gives_its_position_channel_and_both_values_per_channel():
+    test, ref = three_bad_pixels()
+    r = diff_images(test, ref, fail=0.01)
+    d = np.abs(test - ref)
+    row, col, c = np.unravel_index(np.argmax(d), d.shape)            # by hand: (2, 3), R
+    w = r.worst_pixel
+    assert (w["x"], w["y"], w["channel"], w["channel_name"]) == (col, row, c, "R") == (3, 2, 0, "R")
+    assert w["test"] == test[2, 3].tolist() and w["reference"] == ref[2, 3].tolist()
+    assert w["difference"] == pytest.approx((test[2, 3] - ref[2, 3]).tolist(), abs=0)
+    assert w["error"] == pytest.approx(0.5)
+    line = next(s for s in r.summary().splitlines() if s.startswith("  Max error"))
+    t, f = test[2, 3], ref[2, 3]
+    assert line == (f"  Max error = {0.5:.6g} @ (3, 2, R)  values are {t[0]:.6g}, {t[1]:.6g}, {t[2]:.6g} "
+                    f"vs {f[0]:.6g}, {f[1]:.6g}, {f[2]:.6g}")
+    # a metric's own worst pixel: ΔE00 by hand picks it among the three
+    e = de2000_by_hand(test, ref)
+    row, col = np.unravel_index(np.argmax(e), e.shape)
+    r = diff_images(test, ref, metric="de2000", fail=100)
+    m = r.metric_worst_pixel
+    assert (m["x"], m["y"]) == (col, row) and m["error"] == pytest.approx(e.max(), rel=1e-9)
+    assert m["test"] == test[row, col].tolist() and m["reference"] == ref[row, col].tolist()
+    assert f"values are {test[row, col][0]:.6g}" in r.summary()
+    grey = diff_images(test[..., :1], ref[..., :1], fail=0.01).worst_pixel
+    assert grey["channel_name"] == "Y" and len(grey["test"]) == 1
+
+
+def test_cli_allowfailures_json_gives_the_worst_pixel(files):
+    r = run(files / "big.exr", files / "ref.exr", "--fail", "0.01", "--allowfailures", "2", "--json")
+    assert r.returncode == EXIT_PASS, r.stdout
+    result = json.loads(r.stdout)
+    assert result["allowed"] is True and result["thresholds"]["fail"]["allowed_pixels"] == 2
+    w = result["worst_pixel"]
+    ref, big = load_image(files / "ref.exr"), load_image(files / "big.exr")
+    assert (w["x"], w["y"]) == (3, 2) and w["channel"] == int(np.argmax(np.abs(big[2, 3] - ref[2, 3])))
+    assert w["test"] == big[2, 3].tolist() and w["reference"] == ref[2, 3].tolist()
+    assert run(files / "big.exr", files / "ref.exr", "--fail", "0.01", "--allowfailures", "1").returncode == EXIT_FAIL
+    r = run(files / "big.exr", files / "ref.exr", "--allowfailures", "-2")
+    assert r.returncode == 2 and "--allowfailures: expected a count" in r.stderr
+
+
+def test_cli_quiet_prints_nothing_and_keeps_every_exit_status(files):
+    """idiff -q: nothing for a match or a warning, FAILURE on stderr for a failure; the
+    exit status says it all, and an error still says what it is in one line."""
+    save_image(files / "half.exr", ramp(8, 8))
+    cases = [((files / "same.exr", files / "ref.exr"), EXIT_PASS, ""),
+             ((files / "small.exr", files / "ref.exr", "--warn", "1e-3", "--fail", "0.01"), EXIT_WARN, ""),
+             ((files / "big.exr", files / "ref.exr", "--fail", "0.01", "-o", files / "q.exr"), EXIT_FAIL, "FAILURE\n"),
+             ((files / "half.exr", files / "ref.exr"), EXIT_SIZE, None),
+             ((files / "missing.exr", files / "ref.exr"), EXIT_FILE, None)]
+    for args, code, err in cases:
+        for flag in ("-q", "--quiet"):
+            r = run(*args, flag)
+            assert r.returncode == code and r.stdout == "", (args, r.stdout, r.stderr)
+            if err is not None:
+                assert r.stderr == err, (args, r.stderr)
+            else:
+                assert r.stderr.startswith("shadecmp: error: ") and len(r.stderr.splitlines()) == 1
+    assert (files / "q.exr").is_file()                      # -o is still written
+    r = run(files / "same.exr", files / "ref.exr", "-q", "--json")
+    assert r.returncode == 2 and r.stdout == "" and "not allowed with" in r.stderr
+    p = run_process(files / "big.exr", files / "ref.exr", "-q")
+    assert (p.returncode, p.stdout, p.stderr) == (EXIT_FAIL, "", "FAILURE\n")
+
+
+# ---- OpenImageIO's idiff itself as the oracle -------------------------------------------------
+
+def idiff_program():
+    import shutil
+
+    return shutil.which("idiff") or shutil.which("idiff", path=os.path.dirname(sys.executable))
+
+
+@pytest.mark.parametrize("options", [
+    (), ("--fail", "0.01"), ("--fail", "0.01", "--warn", "1e-4"), ("--fail", "0.01", "--allowfailures", "2"),
+    ("--fail", "0.01", "--allowfailures", "3"), ("--fail", "0.01", "--hardfail", "0.1", "--allowfailures", "3"),
+    ("--fail", "0.01", "--failpercent", "2"), ("--fail", "0.01", "--failpercent", "1", "--warn", "1e-4"),
+    ("--fail", "0.01", "--failpercent", "1", "--warn", "1e-4", "--warnpercent", "2"),
+    ("--fail", "0.01", "--failpercent", "2", "--hardfail", "0.1"), ("-q",),
+    ("-q", "--fail", "0.01", "--failpercent", "1.2", "--warn", "1e-4")])
+def test_exit_status_quiet_output_and_worst_pixel_agree_with_idiff(tmp_path, options):
+    """The same files through OpenImageIO's idiff (its PyPI wheel's program, the test
+    extra) and shadecmp diff: the same exit status; with -q the same stdout (none) and
+    stderr; otherwise idiff's "Max error" line (position, channel, values per channel) and
+    its counts. Both images are float32 EXR, so both programs read the same values."""
+    program = idiff_program()
+    if program is None:
+        pytest.skip("OpenImageIO's idiff is not installed (pip install openimageio)")
+    test, ref = three_bad_pixels()
+    save_image(tmp_path / "t.exr", test.astype(np.float32))
+    save_image(tmp_path / "r.exr", ref.astype(np.float32))
+    idiff_args = [("-" + o.lstrip("-")) if o.startswith("-") else o for o in options]
+    theirs = subprocess.run([program, *idiff_args, "t.exr", "r.exr"], cwd=tmp_path, capture_output=True, text=True)
+    ours = run("t.exr", "r.exr", *options, cwd=tmp_path)
+    assert ours.returncode == theirs.returncode, (theirs.stdout, ours.stdout)
+    if "-q" in options:
+        assert (ours.stdout, ours.stderr) == (theirs.stdout, theirs.stderr) == ("", "FAILURE\n" * (ours.returncode == 2))
+        return
+    line = [s for s in theirs.stdout.splitlines() if "Max error" in s]
+    if line:                                                # idiff prints details only when it does not pass
+        got = next(s for s in ours.stdout.splitlines() if "Max error" in s)
+        want = re.sub(r"Max error\s+=", "Max error =", line[0])
+        assert re.sub(r"(\d\.\d{4})\d*", r"\1", got) == re.sub(r"(\d\.\d{4})\d*", r"\1", want), (got, want)
+        for count in re.findall(r"  (\d+) pixels \([^)]*\) over (\S+)", theirs.stdout):
+            assert re.search(rf"  {count[0]} pixels \([^)]*\) over {re.escape(count[1])} ", ours.stdout), ours.stdout
+
+
+def test_the_one_departure_from_idiff_a_warning_without_failures_is_a_warning(tmp_path):
+    """idiff (2.3.19 on) passes the threshold tests whenever the fail count is at most
+    -allowfailures, also at its default 0: an image with pixels over -warn and none over
+    -fail then passes. shadecmp keeps the warning (the allowance needs N >= 1)."""
+    program = idiff_program()
+    if program is None:
+        pytest.skip("OpenImageIO's idiff is not installed (pip install openimageio)")
+    test, ref = three_bad_pixels()
+    save_image(tmp_path / "t.exr", test.astype(np.float32))
+    save_image(tmp_path / "r.exr", ref.astype(np.float32))
+    theirs = subprocess.run([program, "-fail", "0.6", "-warn", "1e-4", "t.exr", "r.exr"], cwd=tmp_path,
+                            capture_output=True, text=True)
+    assert theirs.returncode == EXIT_PASS
+    assert run("t.exr", "r.exr", "--fail", "0.6", "--warn", "1e-4", cwd=tmp_path).returncode == EXIT_WARN

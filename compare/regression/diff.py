@@ -14,7 +14,9 @@ Exit codes (idiff's)
 ======  ==========================================================================
 0       PASS: no more pixels over ``--fail`` than ``--failpercent`` allows, none over
         ``--hardfail``, the z-test (if any) passes, and no more pixels over ``--warn``
-        than ``--warnpercent`` allows
+        than ``--warnpercent`` allows; or, with ``--allowfailures N`` (N >= 1), at most N
+        pixels over ``--fail``, whatever their error (idiff: "OK for this number of
+        pixels to fail by any amount": the fail, hard-fail and warn tests are then passed)
 1       WARNING: passes the failure tests, but more pixels than ``--warnpercent``
         allows are over ``--warn``
 2       FAILURE: more pixels than ``--failpercent`` allows over ``--fail``, a pixel over
@@ -27,8 +29,25 @@ Exit codes (idiff's)
 
 A pixel is *over* a threshold T when its error is greater than T (idiff: ``error > T``);
 a test fails when the count of such pixels is greater than ``percent / 100`` times the
-compared pixels. Defaults are idiff's: warn = fail = 1e-6, percents 0, no hard limit;
-with a variance the thresholds are off unless given, and the z-test decides.
+compared pixels. Defaults are idiff's: warn = fail = 1e-6, percents 0, no hard limit, no
+allowed failures; with a variance the thresholds are off unless given, and the z-test
+decides.
+
+``allowfailures`` (idiff's ``-allowfailures N``, OpenImageIO 2.3.19): when at most N
+pixels are over ``--fail``, the comparison passes the threshold tests, as idiff's does.
+Two departures, both stated in the result: the allowance needs N >= 1 (idiff tests
+``nfail <= N`` also at its default N = 0, so that an image with no pixel over ``--fail``
+never warns; here the warning test keeps its meaning), and it does not excuse a pixel
+non-finite in only one image or a failed z-test (neither is an amount of error).
+
+The worst pixel
+---------------
+idiff's ``Max error = 0.254902 @ (700, 222, B)  values are ... vs ...``: the largest
+|d_c| over every compared value, its pixel (x = column, y = row, from the top left) and
+channel, and the test and reference values of every channel there
+(:attr:`DiffResult.worst_pixel`); for a metric other than the channel difference, the
+same for the pixel of the largest metric error (:attr:`DiffResult.metric_worst_pixel`).
+Channels are named R, G, B (, A) for 3 (4) channels, Y (, A) for 1 (2), else by index.
 
 Per-pixel error of each metric
 ------------------------------
@@ -73,8 +92,9 @@ With a variance, :func:`compare.regression.ztest.z_test` decides (its docstring 
 References
 ----------
 -   OpenImageIO ``idiff``: https://openimageio.readthedocs.io/en/latest/idiff.html
-    (options ``-fail``, ``-failpercent``, ``-hardfail``, ``-warn``, ``-warnpercent``,
-    ``-o``; exit codes 0-4; the summary lines).
+    (options ``-fail``, ``-failpercent``, ``-hardfail``, ``-allowfailures``, ``-warn``,
+    ``-warnpercent``, ``-q``, ``-o``; exit codes 0-4; the summary lines), and its source,
+    ``src/idiff/idiff.cpp`` (the order of the tests, the worst pixel's line).
 """
 
 from __future__ import annotations
@@ -87,7 +107,7 @@ import numpy as np
 from ..metrics import METRICS, as_image, pixel_errors
 from .ztest import DEFAULT_ALPHA, DEFAULT_PASS_RATE, DEFAULT_Z_BOUND, ZTestResult, z_test
 
-__all__ = ["DEFAULT_THRESHOLD", "EXIT_FAIL", "EXIT_FILE", "EXIT_PASS", "EXIT_SIZE", "EXIT_WARN", "STATUS",
+__all__ = ["CHANNEL_NAMES", "DEFAULT_THRESHOLD", "EXIT_FAIL", "EXIT_FILE", "EXIT_PASS", "EXIT_SIZE", "EXIT_WARN", "STATUS",
            "DiffResult", "SizeMismatch", "diff_images", "shape_text"]
 
 EXIT_PASS, EXIT_WARN, EXIT_FAIL, EXIT_SIZE, EXIT_FILE = 0, 1, 2, 3, 4
@@ -98,6 +118,16 @@ STATUS = {EXIT_PASS: "PASS", EXIT_WARN: "WARNING", EXIT_FAIL: "FAILURE",
 
 DEFAULT_THRESHOLD: float = 1e-6
 """idiff's default warn and fail thresholds (used when no variance is given)."""
+
+CHANNEL_NAMES = {1: ("Y",), 2: ("Y", "A"), 3: ("R", "G", "B"), 4: ("R", "G", "B", "A")}
+"""The names of an image's channels by their count (other counts: ``"channel k"``)."""
+
+
+def channel_name(c: int, channels: int) -> str:
+    """The name of channel ``c`` of an image of ``channels`` channels."""
+    names = CHANNEL_NAMES.get(channels)
+    return names[c] if names else f"channel {c}"
+
 
 class SizeMismatch(Exception):
     """Two images (or an image and its variance) differ in size or channels (exit 3)."""
@@ -138,9 +168,18 @@ class DiffResult:
         The largest |d_c|, its pixel (x, y), and the test and reference values there.
     metric_mean, metric_max, metric_max_xy : float, float, list[int] | None
         The metric's per-pixel error: mean and maximum over compared pixels and where.
+    worst_pixel, metric_worst_pixel : dict | None
+        The pixel of the largest |d_c| (idiff's max error) and that of the largest metric
+        error: ``x``, ``y`` (column and row from the top left), ``channel`` and
+        ``channel_name`` (of the largest |d_c| there), ``error`` (|d_c|, or the metric's
+        error), and per channel the ``test`` and ``reference`` values and their
+        ``difference`` test − reference (linear). None when no pixel was compared.
     thresholds : dict
         ``warn``, ``fail``, ``hardfail``: ``threshold`` (None: off), ``percent``
-        allowed, ``pixels`` over it, ``share`` of compared pixels over it.
+        allowed, ``pixels`` over it, ``share`` of compared pixels over it; ``fail`` also
+        ``allowed_pixels`` (``allowfailures``).
+    allowed : bool
+        The fail-count was within ``allowfailures`` (>= 1), which passed the threshold tests.
     ztest : ZTestResult | None
     error_map : ndarray (H, W)
         The metric's per-pixel error (NaN where not compared).
@@ -169,6 +208,9 @@ class DiffResult:
     metric_max: float
     metric_max_xy: list | None
     thresholds: dict
+    worst_pixel: dict | None = None
+    metric_worst_pixel: dict | None = None
+    allowed: bool = False
     ztest: ZTestResult | None = None
     error_map: np.ndarray = field(default=None, repr=False)
 
@@ -203,15 +245,17 @@ class DiffResult:
                  f"  Mean error = {self.mean_error:.6g}",
                  f"  RMS error = {self.rms_error:.6g}",
                  f"  Peak SNR = {self.psnr:.6g}"]
-        if self.max_error_xy is not None:
-            t, r = self.max_error_values
-            lines.append(f"  Max error = {self.max_error:.6g} @ {xy(self.max_error_xy)}  "
-                         f"values are {values(t)} vs {values(r)}")
+        w = self.worst_pixel
+        if w is not None and self.max_error != 0.0:           # idiff names no pixel for identical images
+            lines.append(f"  Max error = {self.max_error:.6g} @ ({w['x']}, {w['y']}, {w['channel_name']})  "
+                         f"values are {values(w['test'])} vs {values(w['reference'])}")
         else:
             lines.append(f"  Max error = {self.max_error:.6g}")
-        if self.metric not in ("rmse", "mae", "max") and self.metric_max_xy is not None:
+        m = self.metric_worst_pixel
+        if self.metric not in ("rmse", "mae", "max") and m is not None:
             lines.append(f"  Mean {self.metric} = {self.metric_mean:.6g}, Max {self.metric} = "
-                         f"{self.metric_max:.6g} @ {xy(self.metric_max_xy)}")
+                         f"{self.metric_max:.6g} @ {xy(self.metric_max_xy)}  "
+                         f"values are {values(m['test'])} vs {values(m['reference'])}")
         if self.nonfinite_mismatch:
             lines.append(f"  {self.nonfinite_mismatch} pixels non-finite in only one image, the first @ "
                          f"{xy(self.nonfinite_first_xy)}")
@@ -223,10 +267,16 @@ class DiffResult:
             shown.add((t["threshold"], t["percent"]))
             share = 100.0 * t["share"]
             allowed = "" if kind == "hardfail" else f", {t['percent']:g}% allowed"
+            if kind == "fail" and t.get("allowed_pixels"):
+                allowed += f", or up to {t['allowed_pixels']} pixel{'s' if t['allowed_pixels'] != 1 else ''}"
             lines.append(f"  {t['pixels']} pixels ({share:.4g}%) over {t['threshold']:g} ({kind}{allowed})")
         if self.ztest is not None:
             lines += ["  " + s for s in self.ztest.summary_lines()]
         lines += [f"  {'failed' if self.exit_code == EXIT_FAIL else 'warning'}: {r}" for r in self.reasons]
+        if self.allowed:
+            n, allowed = self.thresholds["fail"]["pixels"], self.thresholds["fail"]["allowed_pixels"]
+            lines.append(f"  {n} pixel{'s' if n != 1 else ''} over the fail threshold, within --allowfailures "
+                         f"{allowed}: the threshold tests pass")
         lines.append(self.status)
         return "\n".join(lines)
 
@@ -236,9 +286,18 @@ def _xy(m: np.ndarray, j: int) -> list[int]:
     return [int(col), int(row)]
 
 
+def _worst(x: np.ndarray, r: np.ndarray, xy: list[int], error: float) -> dict:
+    """The worst pixel's record (:attr:`DiffResult.worst_pixel`) at ``xy`` = (x, y)."""
+    col, row = xy
+    t, ref = x[row, col].astype(np.float64), r[row, col].astype(np.float64)
+    c = int(np.argmax(np.abs(t - ref)))
+    return {"x": col, "y": row, "channel": c, "channel_name": channel_name(c, x.shape[2]), "error": error,
+            "test": t.tolist(), "reference": ref.tolist(), "difference": (t - ref).tolist()}
+
+
 def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = None,
-                failpercent: float = 0.0, hardfail: float | None = None, warn: float | None = None,
-                warnpercent: float = 0.0, variance=None, test_variance=None, alpha: float = DEFAULT_ALPHA,
+                failpercent: float = 0.0, hardfail: float | None = None, allowfailures: int = 0,
+                warn: float | None = None, warnpercent: float = 0.0, variance=None, test_variance=None, alpha: float = DEFAULT_ALPHA,
                 z_bound: float = DEFAULT_Z_BOUND, pass_rate: float = DEFAULT_PASS_RATE,
                 variance_floor: float = 0.0, mask=None, hdr: bool | None = None,
                 test_name: str = "test", reference_name: str = "reference") -> DiffResult:
@@ -259,6 +318,9 @@ def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = 
         Percent of compared pixels allowed over ``fail`` / ``warn`` (default 0).
     hardfail
         Fail if any pixel's error is over this (default None: off).
+    allowfailures
+        idiff's ``-allowfailures``: pass when at most this many pixels are over ``fail``,
+        by any amount (default 0: off; see the module's docstring for the two departures).
     variance, test_variance
         The reference's (and the test's) per-value variance: runs :func:`z_test`,
         whose failure fails the comparison.
@@ -302,6 +364,9 @@ def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = 
     for name, t in (("fail", fail), ("warn", warn), ("hardfail", hardfail)):
         if t is not None and (math.isnan(t) or t < 0):
             raise ValueError(f"{name}: expected a threshold >= 0, found {t}")
+    if isinstance(allowfailures, bool) or not isinstance(allowfailures, (int, np.integer)) or allowfailures < 0:
+        raise ValueError(f"allowfailures: expected a count of pixels >= 0, found {allowfailures!r}")
+    allowfailures = int(allowfailures)
     statistical = variance is not None
     if fail is None:
         fail = None if statistical else DEFAULT_THRESHOLD
@@ -335,9 +400,10 @@ def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = 
         max_error, max_xy = float(per_pixel[j]), _xy(m, j)
         row, col = max_xy[1], max_xy[0]
         max_values = [x[row, col].tolist(), r[row, col].tolist()]
+        worst = _worst(x, r, max_xy, max_error)
     else:
         mean_error = rms_error = max_error = 0.0
-        psnr, max_xy, max_values = math.inf, None, None
+        psnr, max_xy, max_values, worst = math.inf, None, None, None
 
     # ---- The metric's per-pixel error and the thresholds -------------------------------
     emap = pixel_errors(x, r, metric, m, hdr=hdr)
@@ -345,14 +411,15 @@ def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = 
     if N:
         j = int(np.argmax(e))
         metric_mean, metric_max, metric_xy = float(e.mean()), float(e[j]), _xy(m, j)
+        metric_worst = _worst(x, r, metric_xy, metric_max)
     else:
-        metric_mean, metric_max, metric_xy = 0.0, 0.0, None
+        metric_mean, metric_max, metric_xy, metric_worst = 0.0, 0.0, None, None
 
     def over(threshold, percent):
         n = int(np.sum(e > threshold)) if threshold is not None else 0
         return {"threshold": threshold, "percent": float(percent), "pixels": n, "share": n / N if N else 0.0}
 
-    thresholds = {"warn": over(warn, warnpercent), "fail": over(fail, failpercent),
+    thresholds = {"warn": over(warn, warnpercent), "fail": over(fail, failpercent) | {"allowed_pixels": allowfailures},
                   "hardfail": over(hardfail, 0.0)}
 
     z = None
@@ -365,15 +432,19 @@ def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = 
     if mismatch.any():
         failures.append(f"{int(mismatch.sum())} pixel(s) non-finite in only one image")
     t = thresholds["fail"]
-    if fail is not None and t["pixels"] > failpercent / 100.0 * N:
+    # idiff: within -allowfailures the fail, hard-fail and warn tests are passed.
+    allowed = allowfailures >= 1 and fail is not None and t["pixels"] <= allowfailures
+    if allowed:
+        pass
+    elif fail is not None and t["pixels"] > failpercent / 100.0 * N:
         failures.append(f"{t['pixels']} pixels ({100 * t['share']:.4g}%) over the fail threshold {fail:g}, "
                         f"{failpercent:g}% allowed")
-    if hardfail is not None and thresholds["hardfail"]["pixels"]:
+    if not allowed and hardfail is not None and thresholds["hardfail"]["pixels"]:
         failures.append(f"max {metric} error {metric_max:.6g} is over the hard limit {hardfail:g}")
     if z is not None and not z.passed:
         failures += [f"z-test: {s}" for s in z.reasons]
     t = thresholds["warn"]
-    if not failures and warn is not None and t["pixels"] > warnpercent / 100.0 * N:
+    if not failures and not allowed and warn is not None and t["pixels"] > warnpercent / 100.0 * N:
         warnings.append(f"{t['pixels']} pixels ({100 * t['share']:.4g}%) over the warn threshold {warn:g}, "
                         f"{warnpercent:g}% allowed")
     code = EXIT_FAIL if failures else EXIT_WARN if warnings else EXIT_PASS
@@ -384,5 +455,6 @@ def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = 
         undefined_pixels=int(undefined.sum()), nonfinite_mismatch=int(mismatch.sum()), nonfinite_first_xy=first,
         mean_error=mean_error, rms_error=rms_error, psnr=psnr, max_error=max_error, max_error_xy=max_xy,
         max_error_values=max_values, metric_mean=metric_mean, metric_max=metric_max, metric_max_xy=metric_xy,
-        thresholds=thresholds, ztest=z, error_map=emap)
+        thresholds=thresholds, worst_pixel=worst, metric_worst_pixel=metric_worst, allowed=allowed, ztest=z,
+        error_map=emap)
 
