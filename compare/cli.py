@@ -334,6 +334,16 @@ def _json_plain(v):
     return v
 
 
+# ---- doctor -------------------------------------------------------------------------------
+
+def cmd_doctor(args) -> int:
+    from .doctor import diagnose, format_text
+
+    result = diagnose(args.output)
+    print(json.dumps(_json_plain(result), indent=1) if args.as_json else format_text(result))
+    return result["exit_code"]
+
+
 # ---- study ------------------------------------------------------------------------------
 
 def cmd_study(args) -> int:
@@ -478,6 +488,18 @@ def build_parser() -> argparse.ArgumentParser:
                      help="print nothing: the exit status says it (idiff's -q: on a failure, FAILURE on stderr; "
                           "an error still prints its one line)")
     d.set_defaults(func=cmd_diff)
+
+    o = sub.add_parser(
+        "doctor", help="check what shadecmp needs and uses here: versions, LLVM, Mitsuba, OpenGL, browser, cache, CPU",
+        description="Check this machine for shadecmp: the versions, the libLLVM Dr.Jit loaded and why, Mitsuba's "
+                    "variants and CUDA, OpenGL through EGL, chromium for the browser tests, the reference cache, the "
+                    "CPU and the SIMD width of Dr.Jit's kernels, and the report folder. Exit status: 0 all there, "
+                    "1 something optional missing (a report still works), 2 something a report needs missing; each "
+                    "problem comes with its fix.")
+    o.add_argument("-o", "--output", metavar="DIR", default="reports",
+                   help="the report folder to check for writing (default reports, as shadecmp report's)")
+    o.add_argument("--json", dest="as_json", action="store_true", help="print the checks as JSON")
+    o.set_defaults(func=cmd_doctor)
 
     s = sub.add_parser(
         "study", help="run a parameter study (TOML) here or on a Dask cluster: one report and a results table",

@@ -37,6 +37,8 @@ from collections.abc import Sequence
 import localmodel as lm
 from localmodel._platform import VARIANT, dr
 
+from .doctor import cpu_count, cpu_name, diagnose
+
 __all__ = ["CONFIDENCE", "MAX_RUNS", "MAX_SECONDS", "MIN_RUNS", "TARGET_HALF_WIDTH", "cpu_count", "cpu_name",
            "budget", "environment", "first_shade", "median_ci", "tie_margin", "tied", "time_mode", "time_modes",
            "time_opengl", "TIE_MARGIN", "TIMING_NOTE"]
@@ -317,32 +319,16 @@ def opengl_status() -> tuple[bool, str]:
 
 # ---- The machine ---------------------------------------------------------------------------------
 
-def cpu_name() -> str:
-    """The processor's model name (``/proc/cpuinfo``, else ``platform``)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def cpu_count() -> int:
-    """The cores this process may run on (its affinity mask where the OS has one)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
 def environment() -> dict:
-    """Hardware, backend and versions, as plain data for the report."""
-    import drjit
-    import mitsuba
-    import numpy
-
+    """Hardware, backend, versions and the checks of ``shadecmp doctor``
+    (:func:`compare.doctor.diagnose`, without the browser and output checks), as plain data
+    for the report: ``hardware``, ``backend``, ``opengl`` and ``versions`` in one line each,
+    and ``checks`` (``title``, ``status``, ``lines`` of each check)."""
+    result = diagnose(None, browser=False)
+    by_name = {c["name"]: c for c in result["checks"]}
     backend = ("CUDA" if VARIANT.startswith("cuda") else "LLVM (CPU)") + f", Mitsuba variant {VARIANT}"
     gl_ok, gl_line = opengl_status()
+    versions = {k.lower().replace(".", ""): v for k, v in by_name["versions"]["data"]["versions"].items()}
     return {"hardware": f"{cpu_name()}, {cpu_count()} cores, {platform.system()} {platform.machine()}",
-            "backend": backend, "opengl": gl_line,
-            "versions": {"shadecmp": lm.__version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
-                         "numpy": numpy.__version__, "python": platform.python_version()}}
+            "backend": backend, "opengl": gl_line, "versions": versions,
+            "checks": [{"title": c["title"], "status": c["status"], "lines": c["lines"]} for c in result["checks"]]}

@@ -84,6 +84,15 @@ def bundled_libllvm() -> str | None:
     return None
 
 
+def hook_file() -> str | None:
+    """The start-up hook's file (:data:`HOOK`) in this interpreter's site-packages, or None."""
+    for site_dir in _site_dirs():
+        path = os.path.join(site_dir, HOOK)
+        if os.path.isfile(path):
+            return path
+    return None
+
+
 def configure(environ=os.environ) -> str | None:
     """Point ``DRJIT_LIBLLVM_PATH`` at :func:`bundled_libllvm` unless it is set already
     (by the user, or by the start-up hook); return the variable's value (None if unset)."""

@@ -31,6 +31,7 @@ VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb")
 """The Mitsuba variants localmodel and reference run in."""
 
 _DRJIT_IMPORTED_BEFORE = "drjit" in sys.modules
+_ENV_BEFORE = os.environ.get(_llvm.ENV)          # as the start-up hook or the user left it (shadecmp doctor)
 _USER_LIBLLVM = os.environ.get(_llvm.ENV) if _llvm.bundled_libllvm() != os.environ.get(_llvm.ENV) else None
 _llvm.configure()
 

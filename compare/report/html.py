@@ -37,7 +37,10 @@ The ``report`` dict (plain data; only ``title`` is required, empty sections are 
     plots: [{title, file, caption?}]                # PNG/SVG files already inside the folder
     references: [{tier, integrator, spp, stderr, seconds, notes: [str]}]
     reproduce: {command: str, scene_text: str}
-    environment: {hardware: str, backend: str, versions: {name: version}}
+    environment: {hardware: str, backend: str, opengl: str, versions: {name: version},
+                  checks?: [{title, status: "ok" | "warn" | "fail", lines: [str]}]}
+                                                    # checks: shadecmp doctor's (compare.doctor),
+                                                    # shown instead of the four lines
     sections_order: [section name]                  # these first, in this order; the rest follow
                                                     # in the default order (SECTIONS)
 """
@@ -381,10 +384,13 @@ def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "
     if reproduce.get("command") or reproduce.get("scene_text"):
         sections["reproduce"] = {"command": reproduce.get("command"), "scene_text": reproduce.get("scene_text")}
     environment = report.get("environment") or {}
-    if any(environment.get(k) for k in ("hardware", "backend", "versions")):
+    if any(environment.get(k) for k in ("hardware", "backend", "versions", "checks")):
         sections["environment"] = {"hardware": environment.get("hardware"), "backend": environment.get("backend"),
                                    "opengl": environment.get("opengl"),
-                                   "versions": dict(environment.get("versions") or {})}
+                                   "versions": dict(environment.get("versions") or {}),
+                                   "checks": [{"title": str(c["title"]), "status": str(c.get("status", "ok")),
+                                               "lines": [str(x) for x in c.get("lines") or []]}
+                                              for c in environment.get("checks") or []]}
 
     _copy_assets(folder)
     html = _jinja().get_template("report.html.j2").render(
