@@ -7,7 +7,10 @@
 The cell is self-contained and offline: the viewer's script and style and the images'
 data are inline (deflated half floats, read when an image is first shown); nothing is
 fetched. Flip with a click or, once the viewer has the focus (click the image), keys 1–9;
-exposure, zoom, pan and the pixel readout work as on the report page. A ``Reference``
+exposure, zoom, pan, the pixel readout, the A/B split (``s``), the difference view (``d``)
+and the region statistics (``r`` or Shift+drag) work as on the report page; B, the
+split's and difference's second image and ΔE00's reference, is ``reference`` (default
+the first image; Shift+1–9 picks another). A ``Reference``
 and a ``SceneComparison`` also show themselves (``_repr_png_``, and the comparison's
 ``_repr_html_``: summary, picture and tables).
 """
@@ -66,7 +69,7 @@ def _entries(item, label) -> list[dict]:
     return [{"label": label, "linear": a}]
 
 
-def show(*images, labels: Sequence[str] | None = None, pixel_type: str = "float16") -> Viewer:
+def show(*images, labels: Sequence[str] | None = None, reference: int = 0, pixel_type: str = "float16") -> Viewer:
     """The report's flip viewer of ``images`` in a notebook cell.
 
     Parameters
@@ -76,6 +79,9 @@ def show(*images, labels: Sequence[str] | None = None, pixel_type: str = "float1
         are shown as grey; a comparison contributes all its images.
     labels : sequence of str, optional
         One per array (default: "image 1", "image 2", ...; a Reference's tier).
+    reference : int
+        Which image (0-based, over all images shown) is B at first: the split's right
+        side, the difference's subtrahend and the reference of the region's ΔE00.
     pixel_type : "float16" or "float32"
         What the readout reads: float16 (3 significant digits, the default) or float32.
 
@@ -99,4 +105,8 @@ def show(*images, labels: Sequence[str] | None = None, pixel_type: str = "float1
 
     for e, key in zip(entries, unique_names([e.get("key") or e["label"] for e in entries], "image")):
         e["key"] = key
+    if not 0 <= reference < len(entries):
+        raise ValueError(f"show: reference must index one of the {len(entries)} images, got {reference}")
+    for i, e in enumerate(entries):
+        e["reference"] = i == reference
     return Viewer(entries, pixel_type)

@@ -62,7 +62,8 @@ def build_report(folder: Path, pixel_type: str = "float32") -> dict:
         "images": [
             {"key": "phong", "label": "Phong", "linear": phong, "note": "per-pixel lighting"},
             {"key": "gouraud", "label": "Gouraud", "linear": gouraud},
-            {"key": "reference", "label": "Reference", "linear": reference, "note": "NaN where undefined"},
+            {"key": "reference", "label": "Reference", "linear": reference, "note": "NaN where undefined",
+             "reference": True},
         ],
         "error_maps": [{"label": "|Phong − reference|", "file": "error_phong.png", "caption": "ΔE00"}],
         "tables": [{
@@ -552,6 +553,246 @@ def test_the_first_image_of_a_500_pixel_report_is_drawn_soon_after_the_page_open
     assert pixel(browser, 250, 250)[:3] != [0, 0, 0]
 
 
+# ---- The A/B split, the difference view, the region (issue 27) ---------------------------------
+
+def drawn_as(driver, key):
+    """Wait until the viewer has drawn the view ``key`` ("split 0 2", "diff 0 2 signed", ...)."""
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    WebDriverWait(driver, 15).until(lambda d: d.execute_script(
+        "return document.getElementById('viewer').dataset.drawnKey") == key)
+
+
+def at_pixel(driver, element, row, col):
+    """An ActionChains offset (from ``element``'s centre) to the centre of image pixel (row, col)."""
+    s = driver.execute_script("return shadecmpViewer.scale")
+    rect = driver.execute_script("var r = arguments[0].getBoundingClientRect(); return [r.width, r.height];", element)
+    canvas = driver.execute_script("var r = document.getElementById('viewer-canvas').getBoundingClientRect();"
+                                   "var e = arguments[0].getBoundingClientRect(); return [r.left - e.left, r.top - e.top];",
+                                   element)
+    return int(canvas[0] + (col + 0.5) * s - rect[0] / 2), int(canvas[1] + (row + 0.5) * s - rect[1] / 2)
+
+
+def test_the_split_shows_a_left_and_b_right_of_a_divider_dragged_by_mouse_and_keys(browser, report_dir):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import Select
+
+    open_report(browser, report_dir)
+    browser.execute_script("document.getElementById('viewer').scrollIntoView()")
+    phong, gouraud, reference = synthetic_images()
+    assert browser.execute_script("return shadecmpViewer.b") == 2          # the image marked reference
+    keys(browser, "s")
+    drawn_as(browser, "split 0 2")
+    split = browser.execute_script("return shadecmpViewer.split")
+    assert split == W // 2
+    assert browser.find_element("id", "viewer-current").text == "A: 1 Phong"
+    assert browser.find_element("id", "viewer-current-b").text == "B: 3 Reference"
+
+    def columns_show(cut):
+        for row in (6, 20):
+            for col in (0, cut - 1, cut, W - 1):
+                img = phong if col < cut else reference
+                assert pixel(browser, row, col) == expected_rgb8(img[row, col]) + [255], (row, col, cut)
+
+    columns_show(split)
+    divider = browser.find_element("id", "viewer-divider")
+    s = browser.execute_script("return shadecmpViewer.scale")
+    ActionChains(browser).move_to_element(divider).click_and_hold().move_by_offset(int(-5 * s), 0).release().perform()
+    assert browser.execute_script("return shadecmpViewer.split") == split - 5
+    drawn_as(browser, "split 0 2")
+    columns_show(split - 5)
+    left = browser.execute_script("return parseFloat(document.getElementById('viewer-canvas').style.left)")
+    assert abs(float(divider.value_of_css_property("left")[:-2]) - (left + (split - 5) * s)) < 1
+    keys(browser, Keys.ARROW_RIGHT, Keys.ARROW_RIGHT)                       # one image pixel each
+    assert browser.execute_script("return shadecmpViewer.split") == split - 3
+    columns_show(split - 3)
+    Select(browser.find_element("id", "viewer-b")).select_by_value("1")    # B: Gouraud
+    drawn_as(browser, "split 0 1")
+    assert pixel(browser, 6, W - 1) == expected_rgb8(gouraud[6, W - 1]) + [255]
+    ActionChains(browser).key_down(Keys.SHIFT).send_keys("3").key_up(Keys.SHIFT).perform()   # Shift+3: B
+    drawn_as(browser, "split 0 2")
+    keys(browser, "x")                                                      # swap A and B
+    drawn_as(browser, "split 2 0")
+    assert pixel(browser, 6, 0) == expected_rgb8(reference[6, 0]) + [255]
+    keys(browser, "s")
+    drawn_as(browser, "flip 2")
+    assert not browser.find_element("id", "viewer-divider").is_displayed()
+
+
+def test_the_difference_view_maps_a_minus_b_at_the_exposure_onto_its_colour_bar(browser, report_dir):
+    """|A − B| of each pixel's largest channel through viridis over [0, 2^-EV], A − B through
+    cool-warm over [-2^-EV, 2^-EV]; the maps checked against matplotlib's own (within the
+    8-bit rounding of 33 control points), NaN in either image is the checker, and the
+    readout gives A − B per channel."""
+    import matplotlib
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    open_report(browser, report_dir)
+    browser.execute_script("document.getElementById('viewer').scrollIntoView()")
+    phong, _, reference = synthetic_images()
+    d = phong.astype(np.float64) - reference.astype(np.float64)
+    big = np.take_along_axis(d, np.abs(d).argmax(axis=2)[..., None], axis=2)[..., 0]   # by hand: the largest channel
+
+    def expected(name, t):
+        return [round(255 * v) for v in matplotlib.colormaps[name](float(np.clip(t, 0, 1)))[:3]]
+
+    def close(got, want, tol=5):
+        assert max(abs(a - b) for a, b in zip(got[:3], want)) <= tol, (got, want)
+
+    keys(browser, "d")
+    drawn_as(browser, "diff 0 2")
+    bar = browser.find_element("id", "viewer-colorbar")
+    assert bar.is_displayed() and float(bar.get_attribute("data-max")) == 1.0 and float(bar.get_attribute("data-min")) == 0
+    assert browser.find_element("id", "viewer-current").text == "|A − B|: 1 Phong − 3 Reference"
+    for row, col in ((6, 10), (20, 30), (12, 0), (23, 31)):
+        close(pixel(browser, row, col), expected("viridis", abs(big[row, col])))
+    assert pixel(browser, 1, 1)[:3] == list(NAN_A) and pixel(browser, 10, 20)[:3] == list(NAN_B)
+    keys(browser, "+", "+", "+", "+")                                       # +2 EV: the bar ends at 1/4
+    drawn_as(browser, "diff 0 2")
+    assert float(bar.get_attribute("data-max")) == 0.25
+    assert bar.find_element("css selector", ".viewer-colorbar-max").text == "0.250"
+    for row, col in ((6, 10), (20, 30), (12, 0)):
+        close(pixel(browser, row, col), expected("viridis", 4 * abs(big[row, col])))
+    bar_px = browser.execute_script(
+        "var c = document.querySelector('#viewer .viewer-colorbar-canvas'), d = c.getContext('2d')"
+        ".getImageData(0, 5, c.width, 1).data; return Array.from(d);")
+    bar_rgb = np.asarray(bar_px).reshape(-1, 4)[:, :3]
+    for x in (0, 64, 128, 255):
+        close(list(bar_rgb[x]), expected("viridis", (x + 0.5) / 256))
+
+    keys(browser, "d")                                                      # signed
+    drawn_as(browser, "diff 0 2 signed")
+    assert float(bar.get_attribute("data-min")) == -0.25
+    assert browser.find_element("id", "viewer-current").text == "A − B: 1 Phong − 3 Reference"
+    for row, col in ((6, 10), (20, 30), (12, 0), (23, 31)):
+        close(pixel(browser, row, col), expected("coolwarm", (4 * big[row, col] + 1) / 2))
+    assert big[12, 0] < 0 and pixel(browser, 12, 0)[2] > pixel(browser, 12, 0)[0]   # negative: the blue side
+
+    viewport = browser.find_element("id", "viewer-viewport")
+    row, col = 20, 30
+    ActionChains(browser).move_to_element_with_offset(viewport, *at_pixel(browser, viewport, row, col)).perform()
+    text = browser.find_element("id", "viewer-readout").text
+    assert f"row {row}, col {col}" in text and "A − B: R " in text
+    assert f"R {d[row, col, 0]:#.5g}  G {d[row, col, 1]:#.5g}  B {d[row, col, 2]:#.5g}" in text, text
+    keys(browser, "d")
+    drawn_as(browser, "flip 0")
+    assert not bar.is_displayed()
+    assert [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")] == []
+
+
+def region_by_hand(images, b, x0, y0, x1, y1):
+    """Each image's mean, 95th percentile (numpy's linear) and max per channel over the
+    pixels of the rectangle with no NaN, and ΔE00 against image b (colour-science)."""
+    from colour_by_hand import de2000_by_hand
+
+    rows = []
+    ref = images[b][y0:y1 + 1, x0:x1 + 1].reshape(-1, 3).astype(np.float64)
+    for i, img in enumerate(images):
+        v = img[y0:y1 + 1, x0:x1 + 1].reshape(-1, 3).astype(np.float64)
+        ok = np.isfinite(v).all(axis=1)
+        row = {"pixels": int(ok.sum()), "mean": v[ok].mean(axis=0), "p95": np.percentile(v[ok], 95, axis=0),
+               "max": v[ok].max(axis=0), "de2000": None}
+        if i != b:
+            both = ok & np.isfinite(ref).all(axis=1)
+            e = de2000_by_hand(v[both], ref[both])
+            row["de2000"] = {"pixels": int(both.sum()), "mean": e.mean(), "p95": np.percentile(e, 95), "max": e.max()}
+        rows.append(row)
+    return rows
+
+
+def assert_region(got, want):
+    assert len(got["rows"]) == len(want)
+    for g, w in zip(got["rows"], want):
+        assert g["pixels"] == w["pixels"]
+        for k in ("mean", "p95", "max"):
+            np.testing.assert_allclose(g[k], w[k], rtol=1e-12, atol=1e-15, err_msg=f"{g['label']} {k}")
+        if w["de2000"] is None:
+            assert g["de2000"] is None
+        else:
+            assert g["de2000"]["pixels"] == w["de2000"]["pixels"]
+            for k in ("mean", "p95", "max"):
+                assert abs(g["de2000"][k] - w["de2000"][k]) < 1e-6, (g["label"], k, g["de2000"], w["de2000"])
+
+
+def test_a_dragged_region_gives_each_images_statistics_and_de2000_as_numpy_and_colour_science(browser, report_dir):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    open_report(browser, report_dir)
+    browser.execute_script("document.getElementById('viewer').scrollIntoView()")
+    images = list(synthetic_images())
+    viewport = browser.find_element("id", "viewer-viewport")
+
+    def region_done(previous):
+        WebDriverWait(browser, 30).until(lambda d: d.execute_script(
+            "return document.getElementById('viewer').dataset.region") not in (None, previous))
+        return browser.execute_script("return document.getElementById('viewer').dataset.region")
+
+    # Shift+drag from pixel (row 2, col 3) to (row 13, col 25): the rectangle includes NaN pixels of the reference
+    s = browser.execute_script("return shadecmpViewer.scale")
+    start = at_pixel(browser, viewport, 2, 3)
+    (ActionChains(browser).key_down(Keys.SHIFT).move_to_element_with_offset(viewport, *start).click_and_hold()
+     .move_by_offset(int(22 * s), int(11 * s)).release().key_up(Keys.SHIFT).perform())
+    run = region_done(None)
+    got = browser.execute_script("return shadecmpViewer.region")
+    assert (got["x0"], got["y0"], got["x1"], got["y1"], got["reference"]) == (3, 2, 25, 13, 2)
+    want = region_by_hand(images, 2, 3, 2, 25, 13)
+    assert want[2]["pixels"] == 12 * 23 - 2 * 5 - 1               # NaN: rows 2-3 of cols 3-7, and (10, 20)
+    assert_region(got, want)
+    table = browser.find_element("id", "viewer-region-stats").text
+    assert "Region: columns 3–25, rows 2–13" in table and "(B)" in table
+    assert f"{want[0]['de2000']['mean']:#.3g} / {want[0]['de2000']['p95']:#.3g} / {want[0]['de2000']['max']:#.3g}" in table
+
+    # r, then a plain drag; B changed: ΔE00 against the new B
+    keys(browser, "r")
+    ActionChains(browser).move_to_element_with_offset(viewport, *at_pixel(browser, viewport, 20, 30)).click_and_hold() \
+        .move_by_offset(int(-9 * s), int(-4 * s)).release().perform()
+    run = region_done(run)
+    assert_region(browser.execute_script("return shadecmpViewer.region"), region_by_hand(images, 2, 21, 16, 30, 20))
+    browser.execute_script("shadecmpViewer.selectB(1)")
+    run = region_done(run)
+    assert_region(browser.execute_script("return shadecmpViewer.region"), region_by_hand(images, 1, 21, 16, 30, 20))
+    keys(browser, Keys.ESCAPE)
+    assert browser.execute_script("return shadecmpViewer.region") is None
+    assert not browser.find_element("id", "viewer-region-stats").is_displayed()
+
+
+def test_the_viewers_de2000_is_colour_sciences_and_sharmas(browser, report_dir):
+    """The page's CIEDE2000 (viewer-colour.js) against colour-science on linear sRGB
+    colours (test_metrics' pipeline, written out in colour_by_hand) and against Sharma, Wu
+    & Dalal's published pairs in L*a*b*."""
+    from colour_by_hand import de2000_by_hand
+    from test_metrics import SHARMA_2005
+
+    open_report(browser, report_dir)
+    rng = np.random.default_rng(7)
+    a = np.concatenate([rng.uniform(0, 1, (150, 3)), rng.uniform(0, 4, (30, 3)) ** 2, rng.uniform(0, 0.003, (20, 3)),
+                        [[0, 0, 0], [1, 1, 1], [0.18, 0.18, 0.18], [1, 0, 0], [0, 1, 0], [0, 0, 1]]])
+    b = np.concatenate([np.clip(a[:100] + rng.normal(0, 0.02, (100, 3)), 0, None), rng.uniform(0, 1, (len(a) - 100, 3))])
+    got = np.asarray(browser.execute_script(
+        "var A = arguments[0], B = arguments[1]; return A.map(function (x, i) { return shadecmpColour.deltaE00(x, B[i]); });",
+        a.tolist(), b.tolist()))
+    want = de2000_by_hand(a, b)
+    assert np.abs(got - want).max() < 1e-9, np.abs(got - want).max()
+    lab = browser.execute_script("return shadecmpColour.linearRGB_to_Lab(1, 1, 1)")
+    assert abs(lab[0] - 100) < 1e-9 and abs(lab[1]) < 1e-9 and abs(lab[2]) < 1e-9
+    pairs = SHARMA_2005[:, 1:7].tolist()
+    got = browser.execute_script("return arguments[0].map(function (p) { return "
+                                 "shadecmpColour.deltaE00Lab(p.slice(0, 3), p.slice(3)); });", pairs)
+    assert np.abs(np.asarray(got) - SHARMA_2005[:, 7]).max() < 5e-5
+
+
+def test_percentiles_follow_numpys_linear_interpolation(browser, report_dir):
+    open_report(browser, report_dir)
+    for n in (1, 2, 7, 100, 101):
+        x = np.sort(np.random.default_rng(n).normal(size=n))
+        for q in (0, 5, 50, 95, 99.5, 100):
+            got = browser.execute_script("return shadecmpColour.percentile(arguments[0], arguments[1])", x.tolist(), q)
+            assert got == pytest.approx(np.percentile(x, q), rel=1e-14, abs=1e-15), (n, q)
+
+
 # ---- In a notebook cell: compare.show --------------------------------------------------------
 
 def test_a_notebook_cell_holds_its_viewer_whole_and_its_keys_act_only_with_the_focus(browser, tmp_path):
@@ -598,3 +839,39 @@ def test_a_notebook_cell_holds_its_viewer_whole_and_its_keys_act_only_with_the_f
     assert roots[1].find_element("css selector", ".viewer-exposure-value").text == "+0.0 EV"
     assert [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")] == []
     assert [u for u in requested(browser) if not u.startswith(("file://", "data:"))] == []
+
+
+def test_a_notebook_cells_viewer_has_the_split_difference_and_region_too(browser, tmp_path):
+    """compare.show(..., reference=k): B is image k at first; with the focus, d shows the
+    difference and Shift+drag a region, in that cell only."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    import compare
+
+    phong, gouraud, reference = synthetic_images()
+    with pytest.raises(ValueError, match="reference must index one of the 2 images"):
+        compare.show(phong, gouraud, reference=2)
+    cell = compare.show(phong, gouraud, reference, labels=["Phong", "Gouraud", "Reference"], reference=2,
+                        pixel_type="float32")
+    page = tmp_path / "cell.html"
+    page.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'><title>cell</title></head><body>"
+                    + cell.html + "</body></html>", "utf-8")
+    browser.get(page.as_uri())
+    root = browser.find_element("css selector", ".viewer")
+    assert root.get_attribute("data-reference") == "2"
+    WebDriverWait(browser, 15).until(lambda d: root.get_attribute("data-drawn") == "0")
+    viewport = root.find_element("css selector", ".viewer-viewport")
+    ActionChains(browser).move_to_element(viewport).click().perform()
+    keys(browser, "d")
+    WebDriverWait(browser, 15).until(lambda d: root.get_attribute("data-drawn-key") == "diff 0 2")
+    s = float(root.get_attribute("data-scale"))
+    canvas = root.find_element("css selector", ".viewer-canvas")
+    (ActionChains(browser).key_down(Keys.SHIFT)
+     .move_to_element_with_offset(canvas, int((4.5 - W / 2) * s), int((5.5 - H / 2) * s)).click_and_hold()
+     .move_by_offset(int(6 * s), int(3 * s)).release().key_up(Keys.SHIFT).perform())
+    WebDriverWait(browser, 15).until(lambda d: root.get_attribute("data-region"))
+    text = root.find_element("css selector", ".viewer-region-stats").text
+    assert "columns 4–10, rows 5–8" in text and "ΔE00 against B (Reference)" in text
+    assert [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "WARNING")] == []

@@ -9,7 +9,9 @@ A report folder holds::
     index.html            the page (Jinja2, every text autoescaped)
     assets/style.css      the page's style (system fonts, no web fonts)
     assets/viewer.css     the flip viewer's style (also inlined by notebook cells)
-    assets/viewer.js      the flip viewer: keys 1-9, exposure in linear space, zoom, pixel readout
+    assets/viewer.js      the flip viewer: keys 1-9, exposure in linear space, zoom, pixel readout,
+                          an A/B split, the difference view, region statistics with ΔE00
+                          (templates/viewer-colour.js and templates/viewer.js, one file)
     images/<key>.js       one viewer image: linear RGB, little-endian float16 (or float32),
                           deflated (zlib) and base64-encoded (:func:`viewer_payload`)
     images/<key>.png      the same image sRGB-encoded, 8-bit, exposure 0 (thumbnails, people)
@@ -25,7 +27,9 @@ The ``report`` dict (plain data; only ``title`` is required, empty sections are 
     title: str
     subtitle: str
     summary: [str]                                  # sentences shown first
-    images: [{key, label, linear, note?}]           # the flip viewer; keys 1-9 pick the first nine
+    images: [{key, label, linear, note?, reference?}]   # the flip viewer; keys 1-9 pick the first nine;
+                                                    # reference: B of the split and difference views
+                                                    # and ΔE00's reference at first (default the first)
         key:    file name stem, [A-Za-z0-9_.-]+ (default: the label, slugified)
         linear: (H, W, 3) linear RGB, any float dtype, NaN allowed; all images the same H, W
     error_maps: [{label, file, caption?}]           # PNG/SVG files already inside the folder
@@ -73,6 +77,9 @@ SECTION_TITLES = {
 }
 TEMPLATES = Path(__file__).with_name("templates")
 ASSETS = ("style.css", "viewer.css", "viewer.js")
+VIEWER_SCRIPTS = ("viewer-colour.js", "viewer.js")
+"""The sources of ``assets/viewer.js`` (and of a notebook cell's script), in order: the
+colour science and statistics, then the viewer."""
 _KEY = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -258,9 +265,10 @@ def _check_images(images: list[dict]) -> list[tuple[str, str, np.ndarray]]:
     return out
 
 
-def _image_entry(i: int, key: str, label: str, stored: np.ndarray, note) -> dict:
+def _image_entry(i: int, key: str, label: str, stored: np.ndarray, note, reference=False) -> dict:
     finite = stored[np.isfinite(stored)]
     return {"index": i, "digit": str(i + 1) if i < 9 else "", "key": key, "label": label, "note": note,
+            "reference": bool(reference),
             "width": stored.shape[1], "height": stored.shape[0],
             "nan_pixels": int(np.isnan(stored).any(axis=2).sum()),
             "min": float(finite.min()) if finite.size else None, "max": float(finite.max()) if finite.size else None}
@@ -280,7 +288,8 @@ def _viewer_images(folder: str, images: list[dict], pixel_type: str) -> list[dic
               + json.dumps(payload) + ";\n")
         atomic_write(os.path.join(folder, "images", key + ".js"), js)
         write_image(os.path.join(folder, "images", key + ".png"), lin)
-        out.append(_image_entry(i, key, label, decode_payload(payload), images[i].get("note"))
+        out.append(_image_entry(i, key, label, decode_payload(payload), images[i].get("note"),
+                                images[i].get("reference"))
                    | {"js": "images/" + quote(key) + ".js", "png": "images/" + quote(key) + ".png", "payload": None})
     return out
 
@@ -293,7 +302,8 @@ def inline_images(images: list[dict], pixel_type: str = "float16") -> list[dict]
     out = []
     for i, (key, label, lin) in enumerate(_check_images(images)):
         payload = viewer_payload(lin, pixel_type)
-        out.append(_image_entry(i, key, label, decode_payload(payload), images[i].get("note"))
+        out.append(_image_entry(i, key, label, decode_payload(payload), images[i].get("note"),
+                                images[i].get("reference"))
                    | {"js": None, "payload": json.dumps(payload),
                       "png": "data:image/png;base64," + base64.b64encode(png_bytes(lin)).decode("ascii")})
     return out
@@ -310,9 +320,15 @@ def _jinja():
     return env
 
 
+def viewer_script() -> str:
+    """The viewer's script: :data:`VIEWER_SCRIPTS` joined."""
+    return "\n".join((TEMPLATES / name).read_text("utf-8") for name in VIEWER_SCRIPTS)
+
+
 def _assets() -> dict:
-    """``assets/style.css`` and ``assets/viewer.js``: relative path → bytes."""
-    return {f"assets/{name}": (TEMPLATES / name).read_bytes() for name in ASSETS}
+    """``assets/style.css``, ``assets/viewer.css`` and ``assets/viewer.js``: relative path → bytes."""
+    return {f"assets/{name}": viewer_script().encode("utf-8") if name == "viewer.js" else (TEMPLATES / name).read_bytes()
+            for name in ASSETS}
 
 
 INDEX_FILES = ("index.html", *(f"assets/{name}" for name in ASSETS))
@@ -426,7 +442,7 @@ def notebook_fragment(view: dict, *, pixel_type: str = "float16") -> str:
     css = "\n".join((TEMPLATES / name).read_text("utf-8") for name in NOTEBOOK_CSS)
     return _jinja().get_template("notebook.html.j2").render(
         uid=uid, title=view.get("title"), subtitle=view.get("subtitle"), summary=[str(s) for s in view.get("summary") or []],
-        strip=strip, images=images, tables=tables, css=css, js=(TEMPLATES / "viewer.js").read_text("utf-8"))
+        strip=strip, images=images, tables=tables, css=css, js=viewer_script())
 
 
 def viewer_fragment(images: list[dict], *, pixel_type: str = "float16") -> str:
