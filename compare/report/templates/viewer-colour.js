@@ -7,7 +7,9 @@
  *   srgb8(c)                  linear value -> sRGB-encoded 8-bit code (IEC 61966-2-1), clipped
  *   RGB_to_XYZ_matrix()       linear sRGB -> CIE XYZ (white Y = 1), derived from the primaries
  *   linearRGB_to_Lab(r, g, b) linear sRGB -> CIE L*a*b* (D65, 2 degree observer)
- *   deltaE00Lab(L1, L2)       CIEDE2000 of two L*a*b* triples (Sharma, Wu & Dalal 2005)
+ *   linearRGB_to_Lab_array(px)  the same for interleaved pixels
+ *   deltaE00Lab(L1, L2)       CIEDE2000 of two L*a*b* triples (Sharma, Wu & Dalal 2005);
+ *                             deltaE00Of(L1, a1, b1, L2, a2, b2) the same on six numbers
  *   deltaE00(rgb1, rgb2)      the same for two linear sRGB triples
  *   percentile(sorted, q)     numpy's default ("linear") percentile of sorted values
  *   colormap(name, t)         [r, g, b] 8-bit of a colour map at t in [0, 1]
@@ -68,6 +70,16 @@
 
   function labF(t) { return t > EPS ? Math.cbrt(t) : (KAPPA * t + 16) / 116; }
 
+  /** Linear sRGB pixels (interleaved R, G, B) -> interleaved L*, a*, b* (a Float64Array). */
+  function linearRGB_to_Lab_array(px) {
+    var out = new Float64Array(px.length);
+    for (var i = 0; i < px.length; i += 3) {
+      var lab = linearRGB_to_Lab(px[i], px[i + 1], px[i + 2]);
+      out[i] = lab[0]; out[i + 1] = lab[1]; out[i + 2] = lab[2];
+    }
+    return out;
+  }
+
   /** Linear sRGB (white 1) -> [L*, a*, b*] (D65), L* in [0, 100] for [0, 1]. */
   function linearRGB_to_Lab(r, g, b) {
     var M = RGB_to_XYZ_matrix();
@@ -89,8 +101,10 @@
   }
 
   /** ΔE00 of two L*a*b* triples (k_L = k_C = k_H = 1). */
-  function deltaE00Lab(lab1, lab2) {
-    var L1 = lab1[0], a1 = lab1[1], b1 = lab1[2], L2 = lab2[0], a2 = lab2[1], b2 = lab2[2];
+  function deltaE00Lab(lab1, lab2) { return deltaE00Of(lab1[0], lab1[1], lab1[2], lab2[0], lab2[1], lab2[2]); }
+
+  /** The same on six numbers (no arrays: a region's loop calls it for every pixel). */
+  function deltaE00Of(L1, a1, b1, L2, a2, b2) {
     // eq. 2-5: a' with the G correction, C' and h'
     var Cab = (Math.hypot(a1, b1) + Math.hypot(a2, b2)) / 2, Cab7 = Math.pow(Cab, 7);
     var G = 0.5 * (1 - Math.sqrt(Cab7 / (Cab7 + POW25_7)));
@@ -168,6 +182,7 @@
 
   window.shadecmpColour = {
     srgb8: srgb8, RGB_to_XYZ_matrix: RGB_to_XYZ_matrix, linearRGB_to_Lab: linearRGB_to_Lab,
-    deltaE00Lab: deltaE00Lab, deltaE00: deltaE00, percentile: percentile, colormap: colormap, MAPS: MAPS
+    linearRGB_to_Lab_array: linearRGB_to_Lab_array, deltaE00Lab: deltaE00Lab, deltaE00Of: deltaE00Of,
+    deltaE00: deltaE00, percentile: percentile, colormap: colormap, MAPS: MAPS
   };
 })();

@@ -440,10 +440,17 @@
       return { mean: n ? sum / n : NaN, p95: C.percentile(sorted, 95), max: n ? sorted[n - 1] : NaN };
     }
 
+    function labOf(i) {            // an image's L*a*b*, made once (the region's ΔE00)
+      if (!images[i].lab) images[i].lab = C.linearRGB_to_Lab_array(images[i].px);
+      return images[i].lab;
+    }
+
     function regionStats(r) {
       var ref = images[state.b].px, rows = [], wr = r.x1 - r.x0 + 1, count = wr * (r.y1 - r.y0 + 1);
+      var refLab = labOf(state.b);
       images.forEach(function (im, i) {
         var px = im.px, ch = [new Float64Array(count), new Float64Array(count), new Float64Array(count)];
+        var lab = i === state.b ? null : labOf(i);
         var sums = [0, 0, 0], n = 0, de = i === state.b ? null : new Float64Array(count), nd = 0, deSum = 0;
         for (var y = r.y0; y <= r.y1; y++) for (var x = r.x0; x <= r.x1; x++) {
           var o = 3 * (y * W + x), v0 = px[o], v1 = px[o + 1], v2 = px[o + 2];
@@ -452,7 +459,7 @@
           if (de) {
             var q0 = ref[o], q1 = ref[o + 1], q2 = ref[o + 2];
             if (q0 !== q0 || q1 !== q1 || q2 !== q2 || !isFinite(q0 + q1 + q2)) continue;
-            var e = C.deltaE00([v0, v1, v2], [q0, q1, q2]);
+            var e = C.deltaE00Of(lab[o], lab[o + 1], lab[o + 2], refLab[o], refLab[o + 1], refLab[o + 2]);
             de[nd++] = e; deSum += e;
           }
         }
