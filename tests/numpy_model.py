@@ -1,7 +1,7 @@
 """An independent float64 numpy evaluation of DESIGN.md section 3, for the tests.
 
 Written from the specification (OpenGL 2.1 section 2.14.1), not from
-``localmodel/lighting.py``: one point at a time in vectorised numpy, no term left out.
+``localmodel/lighting/``: one point at a time in vectorised numpy, no term left out.
 It reads the scene as plain data (:meth:`Scene.to_dict`: the light's ``position``,
 ``frame``, ``transform`` and ``spot_direction``, the camera's eye, center and up) and
 builds the matrices itself, from the GL/GLU man pages, with none of
@@ -73,7 +73,13 @@ def glu_look_at(eye, center, up):
     return M @ gl_translate(-eye[0], -eye[1], -eye[2])
 
 
-_CALLS = {"translate": gl_translate, "rotate": gl_rotate, "scale": gl_scale}
+def gl_mult_matrix(*m):
+    """glMultMatrix(3G) of 16 numbers given row by row (GL's array is column-major: the
+    transpose of this list)."""
+    return np.array(m, dtype=np.float64).reshape(4, 4)
+
+
+_CALLS = {"translate": gl_translate, "rotate": gl_rotate, "scale": gl_scale, "matrix": gl_mult_matrix}
 
 
 def gl_calls(ops):
