@@ -300,6 +300,47 @@ def independent_errors(shininess, spin_angle, level, mode):
             "de2000_mean": float(np.mean(de2000_by_hand(image[mask], ref.image[mask])))}
 
 
+def test_the_dashboard_address_is_printed_only_when_the_scheduler_serves_one(serial, small_file, tmp_path):
+    # a scheduler without a dashboard still reports its HTTP server's port as "dashboard";
+    # with every task finished before, the study needs no worker: only the set-up runs
+    distributed = pytest.importorskip("distributed")
+    import importlib.util
+    import urllib.request
+
+    from compare.studies.execute import served_dashboard
+
+    _, serial_out, _ = serial
+    for k, address in enumerate((None, "127.0.0.1:0")):
+        cluster = distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
+                                           dashboard_address=address)
+        try:
+            port = cluster.scheduler.http_server.port
+            out = tmp_path / f"out{k}"
+            shutil.copytree(serial_out, out)
+            lines = []
+            summary = run_study(small_file, out, scheduler=cluster.scheduler_address, cache_dir=False,
+                                progress=False, report=False, log=lines.append)
+            assert summary["tasks"]["reused"] == SMALL_TASKS
+            shown = [line for line in lines if line.startswith("Dask dashboard")]
+            if address is None:
+                with pytest.raises(urllib.error.HTTPError) as e:            # the port answers, /status does not
+                    urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=5)
+                assert e.value.code == 404
+                assert shown == [] and summary["dashboard"] is None
+            else:
+                link = f"http://127.0.0.1:{port}/status"
+                assert urllib.request.urlopen(link, timeout=5).status == 200
+                placeholder = importlib.util.find_spec("bokeh") is None     # Dask's page asking for bokeh
+                assert shown == [f"Dask dashboard: {link}"
+                                 + (" (Dask's placeholder page: the scheduler needs bokeh for its dashboard)"
+                                    if placeholder else "")]
+                assert summary["dashboard"] == link
+                with distributed.Client(cluster.scheduler_address) as client:
+                    assert served_dashboard(client)[0] == link
+        finally:
+            cluster.close()
+
+
 @pytest.mark.slow
 def test_local_cluster_with_2_workers_gives_the_serial_results(serial, small_file, tmp_path, capsys):
     _, serial_out, _ = serial

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+import urllib.request
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -19,7 +20,7 @@ from .store import ResultStore
 from . import worker
 from .worker import default_workers, ensure_variant, execute, resolve_variant, worker_plugin
 
-__all__ = ["Outcome", "run_study"]
+__all__ = ["Outcome", "run_study", "served_dashboard"]
 
 @dataclass
 class Outcome:
@@ -33,6 +34,34 @@ class Outcome:
     dashboard: str | None = None
     executor: str = ""
     workers: int = 0
+
+
+def served_dashboard(client, timeout: float = 3.0) -> tuple[str | None, str]:
+    """The address of the cluster's dashboard if its scheduler serves one (else None), and a
+    note for the line that prints it ("" or why the page is only Dask's placeholder).
+
+    A Dask scheduler always runs its HTTP server (``/health``, metrics) and reports its port
+    as the ``dashboard`` service, also when it was started without a dashboard
+    (``dashboard_address=None``, ``dask scheduler --no-dashboard``): the port alone says
+    nothing. The page at the link does: 404 (or no answer within ``timeout`` seconds) without
+    a dashboard, 200 with one, and with Dask's placeholder page (it asks for bokeh) when the
+    scheduler lacks bokeh."""
+    if not client.scheduler_info().get("services", {}).get("dashboard"):
+        return None, ""
+    try:
+        link = client.dashboard_link
+    except (KeyError, ValueError):      # a distributed.dashboard.link template it cannot fill
+        return None, ""
+    if not link or not link.startswith(("http://", "https://")):
+        return None, ""
+    try:
+        with urllib.request.urlopen(link, timeout=timeout) as page:
+            body = page.read(4096)
+    except (OSError, ValueError):       # HTTPError (404: no dashboard), refused, timed out
+        return None, ""
+    if b"Dask needs bokeh" in body:
+        return link, " (Dask's placeholder page: the scheduler needs bokeh for its dashboard)"
+    return link, ""
 
 
 def _check(task: Task, result: dict, versions: dict) -> str | None:
@@ -342,9 +371,9 @@ def run_study(study: Study | str | os.PathLike | Mapping, out: str | os.PathLike
                 w, r = next(iter(bad.items()))
                 raise StudyError("--variant", "", f"worker {w} cannot run {used}: {r.get('exception') or r}")
             outcome.workers = len(client.scheduler_info().get("workers", {}))
-            if client.scheduler_info().get("services", {}).get("dashboard"):
-                outcome.dashboard = client.dashboard_link
-                log(f"Dask dashboard: {outcome.dashboard}")
+            outcome.dashboard, note = served_dashboard(client)
+            if outcome.dashboard:
+                log(f"Dask dashboard: {outcome.dashboard}{note}")
         plan = plan_study(study, used)          # every scene validated before anything runs
 
         # ---- What is finished already ----
