@@ -1,15 +1,18 @@
-"""Which quadric simplifier for the level-of-detail sweep: fast-simplification, pyfqmr or
-meshoptimizer, measured side by side in one run.
+"""Which quadric simplifier for the level-of-detail sweep: fast-simplification (shadecmp's
+default), meshoptimizer (the ``lod`` extra) and pyfqmr, measured side by side in one run.
 
-For two test meshes (a bumpy icosphere and GLUT's teapot at a fine grid, welded) and each
-target share (1 %, 5 %, 25 %), every simplifier (at its default settings; meshoptimizer with
-target_error = 1 so that the count decides, as in ``localmodel.lod``) reduces the same welded mesh; we record
-the wall time (median of 3), the triangle count reached, the geometric error (distances
-between the two surfaces, sampled: mean and max of both directions, in units of the
-mesh's bounding radius) and whether two runs give identical output. Needs the three
-packages (only meshoptimizer is a dependency of shadecmp):
+For three test meshes (a bumpy icosphere; GLUT's teapot at a fine grid, welded at
+bit-identical positions only, and welded as ``localmodel.lod`` welds, closing the seams
+between its patches) and each target share (1 %, 5 %, 25 %), every simplifier reduces the
+same welded mesh: fast-simplification and meshoptimizer exactly as ``localmodel.lod`` calls
+them, pyfqmr at its defaults. We record the wall time (median of 5, the three interleaved), the triangle count
+reached, the geometric error (distances between the two surfaces, sampled: mean and max of
+both directions, in units of the mesh's bounding radius) and whether two runs give
+identical output. Ratios are what count: the three run interleaved in one process. Needs
+the three packages (fast-simplification is a dependency of shadecmp, meshoptimizer its
+``lod`` extra):
 
-    pip install fast-simplification pyfqmr meshoptimizer
+    pip install -e ".[lod]" pyfqmr
     python benchmarks/lod_simplifiers.py
 """
 
@@ -29,11 +32,6 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from meshes import bumpy  # noqa: E402  (the tests' small meshes: one icosphere for both)
 
 
-def fast_simplification_(P, F, n):
-    import fast_simplification
-    return fast_simplification.simplify(P, F, target_count=n, agg=7.0)   # its default
-
-
 def pyfqmr_(P, F, n):
     import pyfqmr
     s = pyfqmr.Simplify()
@@ -43,16 +41,10 @@ def pyfqmr_(P, F, n):
     return v, f
 
 
-def meshoptimizer_(P, F, n):
-    import meshoptimizer as mo
-    idx = np.ascontiguousarray(F.astype(np.uint32).ravel())
-    out = np.zeros_like(idx)
-    count = mo.simplify(out, idx, np.ascontiguousarray(P, np.float32), target_index_count=3 * n,
-                        target_error=1.0)
-    return P, out[:count].reshape(-1, 3)
+REPEATS = 5
 
-
-SIMPLIFIERS = {"fast-simplification": fast_simplification_, "pyfqmr": pyfqmr_, "meshoptimizer": meshoptimizer_}
+SIMPLIFIERS = {"fast-simplification": lod._BACKENDS["fast-simplification"], "pyfqmr": pyfqmr_,
+               "meshoptimizer": lod._BACKENDS["meshoptimizer"]}
 
 
 # ---- Distance between surfaces ----
@@ -101,31 +93,40 @@ def distance(x, P, F, k=24):
 def main():
     rng = np.random.default_rng(1)
     tp = geometry.teapot(1.0, 41)
-    meshes = {"bumpy icosphere (81,920 triangles)": bumpy(6)}
+    meshes = {"bumpy icosphere (81,920)": bumpy(6)}
     P, F, _ = lod.weld(tp.positions, tp.faces)
     P, F = lod._clean(P, F)
-    meshes[f"teapot grid 41, welded ({len(F):,} triangles)"] = (P, F)
-    print(f"{'mesh':44s} {'share':>5s} {'simplifier':20s} {'target':>7s} {'reached':>7s} {'ms':>8s} "
-          f"{'mean err':>9s} {'max err':>9s} {'same twice':>10s}")
+    meshes[f"teapot 41, bit-welded ({len(F):,})"] = (P, F)
+    P, F = lod._clean(*lod.weld_near(tp.positions, tp.faces))
+    meshes[f"teapot 41, weld_near ({len(F):,})"] = (P, F)
+    base = "fast-simplification"
+    print(f"{'mesh':38s} {'share':>5s} {'simplifier':20s} {'target':>7s} {'reached':>7s} {'ms':>7s} "
+          f"{'mean err':>9s} {'max err':>9s} {'same':>5s}   ratios to {base}: time, mean err, max err")
     for name, (P, F) in meshes.items():
         radius = np.linalg.norm(P - (P.min(0) + P.max(0)) / 2, axis=1).max()
         x_orig = _sample(P, F, 40000, rng)
         for share in (0.01, 0.05, 0.25):
             n = int(round(share * len(F)))
-            for sname, fn in SIMPLIFIERS.items():
-                times, outs = [], []
-                for _ in range(3):
+            times = {s: [] for s in SIMPLIFIERS}
+            outs = {s: [] for s in SIMPLIFIERS}
+            for _ in range(REPEATS):                      # interleaved: load on the machine hits all alike
+                for sname, fn in SIMPLIFIERS.items():
                     t = time.perf_counter()
                     v, f = fn(P.copy(), F.copy(), n)
-                    times.append(time.perf_counter() - t)
-                    outs.append((np.asarray(v, np.float64), np.asarray(f, np.int64)))
-                v, f = lod._clean(*outs[0])
-                same = all(np.array_equal(outs[0][0], o[0]) and np.array_equal(outs[0][1], o[1]) for o in outs)
+                    times[sname].append(time.perf_counter() - t)
+                    outs[sname].append((np.asarray(v, np.float64), np.asarray(f, np.int64)))
+            rows = {}
+            for sname in SIMPLIFIERS:
+                o = outs[sname]
+                v, f = lod._clean(*o[0])
+                same = all(np.array_equal(o[0][0], x[0]) and np.array_equal(o[0][1], x[1]) for x in o)
                 x_s = _sample(v, f, 40000, rng)
                 d = np.concatenate([distance(x_orig, v, f), distance(x_s, P, F)]) / radius
-                print(f"{name:44s} {share:5.0%} {sname:20s} {n:7d} {len(f):7d} {statistics.median(times) * 1e3:8.1f} "
-                      f"{d.mean():9.2e} {d.max():9.2e} {str(same):>10s}")
-
+                rows[sname] = (len(f), statistics.median(times[sname]), d.mean(), d.max(), same)
+            t0, m0, x0 = rows[base][1], rows[base][2], rows[base][3]
+            for sname, (count, t, mean, worst, same) in rows.items():
+                print(f"{name:38s} {share:5.0%} {sname:20s} {n:7d} {count:7d} {t * 1e3:7.1f} {mean:9.2e} {worst:9.2e} "
+                      f"{str(same):>5s}   {t / t0:5.2f} {mean / m0:5.2f} {worst / x0:5.2f}")
 
 if __name__ == "__main__":
     main()

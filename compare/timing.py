@@ -35,6 +35,7 @@ import time
 from collections.abc import Sequence
 
 import localmodel as lm
+from localmodel import lod
 from localmodel._platform import VARIANT, dr
 
 __all__ = ["CONFIDENCE", "MAX_RUNS", "MAX_SECONDS", "MIN_RUNS", "TARGET_HALF_WIDTH", "cpu_count", "cpu_name",
@@ -345,4 +346,5 @@ def environment() -> dict:
     return {"hardware": f"{cpu_name()}, {cpu_count()} cores, {platform.system()} {platform.machine()}",
             "backend": backend, "opengl": gl_line,
             "versions": {"shadecmp": lm.__version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
-                         "numpy": numpy.__version__, "python": platform.python_version()}}
+                         "numpy": numpy.__version__, "python": platform.python_version(),
+                         "simplifier": lod.simplifier_version()}}      # the mesh levels' (localmodel.lod)

@@ -2,7 +2,7 @@
 and by real fixed-function OpenGL (Mesa's llvmpipe through ``compare.opengl.render_gl``).
 
 Both draw the same triangles (``scene.objects[k].mesh``: freeglut's teapot with its
-clockwise winding and provoking vertices, or the meshoptimizer output of a level of
+clockwise winding and provoking vertices, or the simplifier's output of a level of
 detail). The rules are those of ``test_conformance_gl``, with localmodel's visibility
 rasterized at the context's ``GL_SUBPIXEL_BITS``: the pixels covered by one renderer only,
 and those both cover with a different triangle, are each at most ``TOL_COVERAGE`` of the
@@ -80,7 +80,16 @@ CASES = {
     "teapot-ply-as-user-mesh": lambda f: localmodel.load_scene(str(_teapot_ply(f))),
     "bumpy-ply-simplified-2pct": lambda f: lod.with_detail(localmodel.load_scene(str(_bumpy_ply(f))), 0, 102),
     "bumpy-ply-simplified-20pct": lambda f: lod.with_detail(localmodel.load_scene(str(_bumpy_ply(f))), 0, 1024),
+    # the default simplifier's level (moved vertices) whichever one with_detail uses here
+    "bumpy-fast-simplification-5pct": lambda f: _fast_level(f, 256),
 }
+
+
+def _fast_level(tmp_path_factory, triangles):
+    s = lod.simplify(geometry.from_arrays(*bumpy(4)), triangles, using="fast-simplification")
+    path = tmp_path_factory.mktemp("fast") / "level.ply"
+    write_ply(path, s.positions, s.faces, s.normals)
+    return localmodel.load_scene(str(path))
 
 
 @pytest.fixture(scope="module")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 
 import numpy as np
@@ -12,56 +13,131 @@ from localmodel import geometry, lod
 
 from meshes import bumpy, icosphere, sheet, write_ply
 
+HERE = lod.available_simplifiers()
+# each simplification test runs with every simplifier; one not installed here is skipped
+# (meshoptimizer is the lod extra: pip install -e ".[lod]" needs a C++ compiler)
+SIMPLIFIER = pytest.mark.parametrize("using", [
+    pytest.param(s, marks=pytest.mark.skipif(s not in HERE, reason=f"{s} is not installed")) for s in lod.SIMPLIFIERS])
+
 
 def mesh_of(P, F, weighting="average"):
     return geometry.from_arrays(P, F, weighting=weighting)
 
 
+@SIMPLIFIER
 @pytest.mark.parametrize("share", [0.01, 0.1, 0.5])
-def test_simplify_reaches_the_count_from_below_with_original_vertices(share):
-    m = mesh_of(*bumpy(4))                                  # 5,120 triangles
+def test_simplify_reaches_the_count_from_below_near_the_original(share, using):
+    m = mesh_of(*bumpy(4))                                  # 5,120 triangles, bounding radius about 1.08
     n = int(round(share * len(m.faces)))
-    s = lod.simplify(m, n)
+    s = lod.simplify(m, n, using=using)
     assert 0.95 * n <= len(s.faces) <= n
-    # meshoptimizer keeps vertices in place: every simplified vertex is an original one
-    orig = {tuple(p) for p in m.positions}
-    assert all(tuple(p) for p in s.positions) and all(tuple(p) in orig for p in s.positions)
+    if using == "meshoptimizer":
+        # meshoptimizer keeps vertices in place: every simplified vertex is an original one
+        orig = {tuple(p) for p in m.positions}
+        assert all(tuple(p) in orig for p in s.positions)
+    else:
+        # fast-simplification moves each kept vertex to its quadric's optimum: near the surface
+        # (within a tenth of the radius of an original vertex; the mesh's edges are about 0.05)
+        d = np.linalg.norm(s.positions[:, None, :] - m.positions[None, :, :], axis=-1).min(axis=1)
+        assert d.max() < 0.1 and not np.isin(s.positions, m.positions).all(axis=1).all()
     assert s.faces.min() >= 0 and s.faces.max() < len(s.positions)
     assert len(np.unique(s.faces.ravel())) == len(s.positions)       # no unused vertex
 
 
-def test_simplify_keeps_the_outside_out_and_recomputes_normals_by_the_rule():
+@SIMPLIFIER
+def test_simplify_keeps_the_outside_out_and_recomputes_normals_by_the_rule(using):
     P, F = icosphere(3)
     for weighting in ("average", "area", "angle"):
-        s = lod.simplify(mesh_of(P, F, weighting), 200, weighting)
+        s = lod.simplify(mesh_of(P, F, weighting), 200, weighting, using=using)
         centroid = s.positions[s.faces].mean(axis=1)
         assert (np.einsum("ij,ij->i", s.face_normals, centroid) > 0).all()   # counter-clockwise outside
         np.testing.assert_array_equal(s.normals, geometry.vertex_normals(s.positions, s.faces, weighting))
 
 
-def test_simplify_is_deterministic_and_the_full_count_is_the_mesh_itself():
+@SIMPLIFIER
+def test_simplify_is_deterministic_and_the_full_count_is_the_mesh_itself(using):
     m = mesh_of(*bumpy(3))
-    a = lod.simplify(m, 300)
+    a = lod.simplify(m, 300, using=using)
     lod._CACHE.clear()
-    b = lod.simplify(mesh_of(*bumpy(3)), 300)
+    b = lod.simplify(mesh_of(*bumpy(3)), 300, using=using)
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.faces, b.faces)
-    assert lod.simplify(m, len(m.faces)) is m and lod.simplify(m, 10 ** 9) is m
+    assert lod.simplify(m, len(m.faces), using=using) is m and lod.simplify(m, 10 ** 9, using=using) is m
     with pytest.raises(ValueError):
-        lod.simplify(m, 3)
+        lod.simplify(m, 3, using=using)
 
 
-def test_simplify_welds_split_corners_first():
+@SIMPLIFIER
+def test_simplify_welds_split_corners_first(using):
     # every triangle with its own three vertices (as an STL-like PLY): welded, it simplifies
     P, F = icosphere(3)
     split = geometry.Mesh(P[F].reshape(-1, 3), np.zeros((3 * len(F), 3)), np.arange(3 * len(F)).reshape(-1, 3))
-    s = lod.simplify(split, 128)
+    s = lod.simplify(split, 128, using=using)
     assert len(s.faces) <= 128 and len(s.positions) < 100
 
 
-def test_simplify_an_open_mesh():
-    s = lod.simplify(mesh_of(*sheet(16)), 64)
+def _split_and_nudged(P, F, scale, seed=0):
+    """Every corner its own vertex, each moved by about ``scale`` (relative): patches evaluated
+    one by one meet like this."""
+    rng = np.random.default_rng(seed)
+    Q = P[F].reshape(-1, 3) * (1 + scale * rng.standard_normal((3 * len(F), 1)))
+    return Q, np.arange(3 * len(F)).reshape(-1, 3)
+
+
+def test_weld_near_merges_corners_that_differ_in_the_last_bits_only():
+    P, F = icosphere(3)                                      # 642 vertices, 1,280 triangles, closed
+    Q, G = _split_and_nudged(P, F, 1e-13)
+    assert len(lod.weld(Q, G)[0]) > 3000                     # bit-identical weld: still torn apart
+    W, H = lod.weld_near(Q, G)
+    assert len(W) == len(P)
+    edges, uses = np.unique(np.sort(np.concatenate([H[:, [0, 1]], H[:, [1, 2]], H[:, [2, 0]]]), axis=1),
+                            axis=0, return_counts=True)
+    assert (uses == 2).all()                                 # closed again: every edge has two faces
+    assert np.isin(W, Q).all()                               # positions are input positions
+    # corners a thousandth of the radius apart are a real gap: kept apart
+    assert len(lod.weld_near(*_split_and_nudged(P, F, 1e-3))[0]) == 3 * len(F)
+
+
+@SIMPLIFIER
+def test_simplify_crosses_seams_of_last_bit_differences(using):
+    # torn at every edge by last-bit differences, a closed sphere: without weld_near
+    # meshoptimizer stops at once (1,280 triangles) and fast-simplification leaves 64 separate
+    # triangles; welded, both give a closed mesh at the count
+    Q, G = _split_and_nudged(*icosphere(3), 1e-13)
+    s = lod.simplify(geometry.Mesh(Q, np.zeros_like(Q), G), 64, using=using)
+    assert 60 <= len(s.faces) <= 64
+    _, uses = np.unique(np.sort(np.concatenate([s.faces[:, [0, 1]], s.faces[:, [1, 2]], s.faces[:, [2, 0]]]), axis=1),
+                        axis=0, return_counts=True)
+    assert (uses == 2).all()
+
+
+@SIMPLIFIER
+def test_simplify_an_open_mesh(using):
+    s = lod.simplify(mesh_of(*sheet(16)), 64, using=using)
     assert 48 <= len(s.faces) <= 64
+
+
+def test_the_simplifier_is_meshoptimizer_where_installed_else_fast_simplification(monkeypatch):
+    monkeypatch.delenv("SHADECMP_SIMPLIFIER", raising=False)
+    assert "fast-simplification" in HERE                     # a dependency: always there
+    assert lod.simplifier() == ("meshoptimizer" if "meshoptimizer" in HERE else "fast-simplification")
+    name = lod.simplifier()
+    assert lod.simplifier_version() == f"{name} {importlib.metadata.version(name)}"
+    monkeypatch.setenv("SHADECMP_SIMPLIFIER", "fast-simplification")
+    assert lod.simplifier() == "fast-simplification"
+    assert lod.simplifier_version().startswith("fast-simplification ")
+    monkeypatch.setenv("SHADECMP_SIMPLIFIER", "qslim")
+    with pytest.raises(ValueError, match="expected one of meshoptimizer, fast-simplification, found 'qslim'"):
+        lod.simplifier()
+    assert lod.simplifier_version().startswith("none (SHADECMP_SIMPLIFIER")
+
+
+@pytest.mark.skipif(len(HERE) < 2, reason="needs both simplifiers")
+def test_each_simplifier_has_its_own_cached_levels():
+    m = mesh_of(*bumpy(3))
+    a, b = (lod.simplify(m, 300, using=s) for s in lod.SIMPLIFIERS)
+    assert a is not b and not np.array_equal(a.positions[:10], b.positions[:10])
+    assert lod.simplify(m, 300, using=lod.SIMPLIFIERS[0]) is a
 
 
 def test_default_counts_are_log_spaced_from_one_percent_to_all():

@@ -19,6 +19,8 @@ import time
 
 import pytest
 
+from localmodel import lod
+
 from compare.studies import worker
 from compare.studies import RUN_FIELDS, TIMING_FIELDS, StudyError, load_study, plan_study, run_study
 
@@ -227,6 +229,12 @@ def test_task_keys_cover_every_setting_and_only_those(tmp_path):
     assert lvl[("reference", "exact", None, None)] == k0[("reference", "exact", None, None)]   # one per level
     assert lvl[("evaluate", "exact", "phong", 7)] != k0[("evaluate", "exact", "phong", 6)]
     assert keys(base, "cuda_ad_rgb")[("reference", "exact", None, None)] != k0[("reference", "exact", None, None)]
+    # another mesh simplifier could draw other levels: its name and version are in every key
+    with pytest.MonkeyPatch.context() as mp:
+        others = [s for s in lod.available_simplifiers() if s != lod.simplifier()]
+        if others:
+            mp.setenv("SHADECMP_SIMPLIFIER", others[0])
+            assert keys(base)[("evaluate", "exact", "phong", 6)] != k0[("evaluate", "exact", "phong", 6)]
     assert keys(base.replace('modes = ["phong"]', 'modes = ["phong"]\nruns = 3'))[("evaluate", "exact", "phong", 6)] \
         != k0[("evaluate", "exact", "phong", 6)]
     assert keys(base.replace("width\" = 32", "width\" = 33"))[("reference", "exact", None, None)] \

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 
+from localmodel import lod
 from localmodel._files import content_key
 
 from ..analysis import with_level
@@ -112,7 +113,7 @@ def plan_study(study: Study, variant: str = "llvm_ad_rgb") -> Plan:
     """
     from reference.cache import versions as _versions
 
-    vers = {**_versions(), "variant": variant, "study_format": FORMAT}
+    vers = {**_versions(), "simplifier": lod.simplifier_version(), "variant": variant, "study_format": FORMAT}
     tasks: dict[str, Task] = {}
 
     def add(kind, spec, payload, deps, entry):

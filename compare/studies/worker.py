@@ -80,6 +80,7 @@ def execute(payload: dict, *deps, cache_dir=None, trace: str | None = None) -> d
     """
     _trace(trace, "start", payload)
     ensure_variant(payload["variant"])
+    from localmodel import lod
     from localmodel._files import content_key, plain
     from reference.cache import versions as _versions
 
@@ -87,7 +88,8 @@ def execute(payload: dict, *deps, cache_dir=None, trace: str | None = None) -> d
     from ..timing import opengl_status
     from .plan import FORMAT, scene_content
 
-    out = {"kind": payload["kind"], "key": payload["key"], "versions": {**_versions(), "study_format": FORMAT},
+    out = {"kind": payload["kind"], "key": payload["key"],
+           "versions": {**_versions(), "simplifier": lod.simplifier_version(), "study_format": FORMAT},
            "run": _worker_info()}
     if payload["kind"] == "model_error":
         exact, physical = deps[0]["reference"], deps[1]["reference"]
