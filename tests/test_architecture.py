@@ -34,12 +34,6 @@ CATALOGUES = {
 }
 """Modules allowed past :data:`MAX_LINES`: data catalogues, by path, with the reason."""
 
-BEING_SPLIT = {
-    "localmodel/lighting.py": "localmodel's lighting/raster split (issue 23) lands separately",
-    "localmodel/raster.py": "localmodel's lighting/raster split (issue 23) lands separately",
-    "localmodel/scene.py": "the scene package (issue 23) lands separately",
-}
-"""Modules another change of issue 23 splits: expected to fail here until it lands."""
 
 RENDERERS = ("drjit", "mitsuba", "matplotlib", "colour")
 
@@ -130,15 +124,9 @@ def circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 # ---- Circles --------------------------------------------------------------------------------------
 
-CIRCLES_BEING_CUT = {
-    "reference": "reference.cache <-> reference.tiers is cut by the reference cache's change (issue 23)",
-}
-"""Packages whose circle another change of issue 23 cuts: expected to fail here until it lands."""
 
 
-@pytest.mark.parametrize("package", [
-    pytest.param(p, marks=[pytest.mark.xfail(strict=False, reason=CIRCLES_BEING_CUT[p])] if p in CIRCLES_BEING_CUT
-                 else []) for p in PACKAGES])
+@pytest.mark.parametrize("package", PACKAGES)
 def test_no_import_circle_among_localmodel_reference_and_compare(package):
     found = [c for c in circles(import_graph(REPO)) if any(m.partition(".")[0] == package for m in c)]
     assert not found, "import circles (imports inside functions count):\n" + "\n".join(" <-> ".join(c) for c in found)
@@ -175,8 +163,7 @@ def _sizes() -> list:
     out = []
     for path in sorted(modules(REPO).values()):
         rel = path.relative_to(REPO).as_posix()
-        marks = [pytest.mark.xfail(strict=False, reason=BEING_SPLIT[rel])] if rel in BEING_SPLIT else []
-        out.append(pytest.param(rel, id=rel, marks=marks))
+        out.append(pytest.param(rel, id=rel))
     return out
 
 
@@ -236,6 +223,5 @@ def test_the_probe_sees_a_renderer_when_one_is_loaded():
     assert "colour" in loaded_after("import compare.metrics\ncompare.metrics.SRGB_COLOURSPACE")
 
 
-@pytest.mark.xfail(strict=False, reason="localmodel/__init__ made lazy by the integrator")
 def test_shadecmp_scenes_loads_no_renderer():
     assert loaded_after(_main("scenes")) == []

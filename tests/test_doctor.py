@@ -100,7 +100,7 @@ def test_doctor_on_this_machine_finds_everything_and_exits_0(tmp_path, cache_wit
     assert (browser["chromium"], browser["chromedriver"]) == (CHROMIUM, CHROMEDRIVER) and browser["selenium"]
 
     cache = checks["cache"]["data"]
-    files = sorted(cache_with_two_entries.glob("*.npz"))
+    files = sorted(cache_with_two_entries.glob("*.entry"))
     assert len(files) == 2 and cache["entries"] == 2 and cache["writable"] and cache["ours"]
     assert cache["bytes"] == sum(f.stat().st_size for f in files) and cache["path"] == str(cache_with_two_entries)
 
