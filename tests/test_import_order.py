@@ -50,9 +50,10 @@ ORDERS = {
 
 
 def clean_env(**extra) -> dict:
-    """This process's environment without DRJIT_LIBLLVM_PATH (set here by the hook), so that
-    each subprocess starts as a user's interpreter would."""
-    env = {k: v for k, v in os.environ.items() if k != _llvm.ENV}
+    """This process's environment without DRJIT_LIBLLVM_PATH (set here by the hook) and
+    PYTHONPATH (a checkout put first), so that each subprocess starts as a user's
+    interpreter would."""
+    env = {k: v for k, v in os.environ.items() if k not in (_llvm.ENV, "PYTHONPATH")}
     env.update(extra)
     return env
 
