@@ -10,6 +10,12 @@ same triangle strips (turned into triangles with the strip's winding and provoki
 vertex kept), with 32-bit indices instead of freeglut's wrapping 16-bit ones. Strip
 triangles that repeat an index (the pole caps of the sphere) are dropped, as GL draws
 nothing for them.
+
+The disk and the cylinder take GLU's parameters (``gluDisk(q, 0, radius, slices, loops)``,
+``gluCylinder(q, radius, radius, height, slices, stacks)``, normals ``GLU_OUTSIDE``, in
+GLU's frame) but not GLU's vertex order; the rectangle has no GL counterpart. These three
+and a subdivided cube are the shapes of Mitsuba scenes (:mod:`localmodel.scene.mitsuba`),
+each with a tessellation argument that a sweep refines.
 """
 
 from __future__ import annotations
@@ -162,12 +168,111 @@ _CUBE_VI = np.array([[0, 1, 2, 3], [0, 3, 4, 5], [0, 5, 6, 1], [1, 6, 7, 2], [7,
 
 
 @lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
-def cube(size: float = 1.0) -> Mesh:
-    """``glutSolidCube(size)``: 24 vertices with face normals, quads split (0,1,2), (0,2,3)."""
-    pos = _CUBE_V[_CUBE_VI.reshape(-1)] * size
-    nrm = np.repeat(_CUBE_N, 4, axis=0)
-    base = 4 * np.arange(6)[:, None]
-    faces = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]], axis=1).reshape(-1, 3)
+def cube(size: float = 1.0, divisions: int = 1) -> Mesh:
+    """``glutSolidCube(size)``: 24 vertices with face normals, quads split (0,1,2), (0,2,3).
+
+    ``divisions`` > 1 (not GLUT's) splits each face into a ``divisions`` × ``divisions``
+    grid of such quads: 6·(divisions + 1)² vertices, 12·divisions² triangles, the face's
+    corners 0, 1, 2, 3 at grid points (0, 0), (d, 0), (d, d), (0, d).
+    """
+    if divisions < 1:
+        raise ValueError("cube needs divisions >= 1")
+    if divisions == 1:
+        pos = _CUBE_V[_CUBE_VI.reshape(-1)] * size
+        nrm = np.repeat(_CUBE_N, 4, axis=0)
+        base = 4 * np.arange(6)[:, None]
+        faces = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]], axis=1).reshape(-1, 3)
+        return Mesh(pos, nrm, faces.astype(np.int64))
+    corners = _CUBE_V[_CUBE_VI] * size                            # (6, 4, 3)
+    t = np.arange(divisions + 1) / divisions
+    u, v = np.meshgrid(t, t, indexing="ij")                         # u along corner 0 → 1, v along 0 → 3
+    c0, c1, c3 = corners[:, None, None, 0], corners[:, None, None, 1], corners[:, None, None, 3]
+    pos = c0 + u[None, ..., None] * (c1 - c0) + v[None, ..., None] * (c3 - c0)
+    nrm = np.broadcast_to(_CUBE_N[:, None, None, :], pos.shape)
+    quad = _grid_quads(divisions, divisions)
+    per_face = (divisions + 1) ** 2
+    faces = (np.arange(6)[:, None, None] * per_face + quad[None]).reshape(-1, 3)
+    return Mesh(pos.reshape(-1, 3), nrm.reshape(-1, 3).copy(), faces.astype(np.int64))
+
+
+def _grid_quads(nu: int, nv: int) -> np.ndarray:
+    """Triangles of an (nu + 1) × (nv + 1) vertex grid (vertex i·(nv + 1) + j at (u_i, v_j)):
+    each cell (i, j) → (a, b, c), (a, c, d) with a = (i, j), b = (i+1, j), c = (i+1, j+1),
+    d = (i, j+1); counter-clockwise where u × v points to the front."""
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a = (i * (nv + 1) + j).ravel()
+    b, c, d = a + nv + 1, a + nv + 2, a + 1
+    return np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], 1).reshape(-1, 3).astype(np.int64)
+
+
+@lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
+def rectangle(width: float = 1.0, height: float = 1.0, divisions: int = 1) -> Mesh:
+    """A ``width`` × ``height`` rectangle centred at the origin in the z = 0 plane, front
+    +z (Mitsuba's ``rectangle`` is ``rectangle(2, 2)``), as a ``divisions`` ×
+    ``divisions`` grid of quads split (a, b, c), (a, c, d): (divisions + 1)² vertices with
+    normal (0, 0, 1), 2·divisions² triangles."""
+    if divisions < 1:
+        raise ValueError("rectangle needs divisions >= 1")
+    t = np.linspace(-0.5, 0.5, divisions + 1)
+    x, y = np.meshgrid(t * width, t * height, indexing="ij")
+    pos = np.stack([x, y, np.zeros_like(x)], axis=-1).reshape(-1, 3)
+    nrm = np.broadcast_to([0.0, 0.0, 1.0], pos.shape).copy()
+    return Mesh(pos, nrm, _grid_quads(divisions, divisions))
+
+
+@lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
+def disk(radius: float = 1.0, slices: int = 16, loops: int = 1) -> Mesh:
+    """``gluDisk(q, 0, radius, slices, loops)``'s surface: the disk x² + y² ≤ radius² in the
+    z = 0 plane, front +z (Mitsuba's ``disk`` is ``disk(1)``).
+
+    Vertex 0 is the centre; ring l = 1 … ``loops`` (radius·l/loops) has ``slices`` vertices
+    at angles 2πj/slices counter-clockwise from +x. Triangles: the centre's fan (0, ring₁[j],
+    ring₁[j+1]), then each band's quads split (inner j, outer j, outer j+1), (inner j, outer
+    j+1, inner j+1). 1 + slices·loops vertices with normal (0, 0, 1), slices·(2·loops − 1)
+    triangles.
+    """
+    if slices < 3 or loops < 1:
+        raise ValueError("disk needs slices >= 3 and loops >= 1")
+    theta = 2.0 * np.pi * np.arange(slices) / slices
+    r = radius * np.arange(1, loops + 1) / loops
+    ring = np.stack([r[:, None] * np.cos(theta), r[:, None] * np.sin(theta), np.zeros((loops, slices))], -1)
+    pos = np.concatenate([[[0.0, 0.0, 0.0]], ring.reshape(-1, 3)])
+    nrm = np.broadcast_to([0.0, 0.0, 1.0], pos.shape).copy()
+    j = np.arange(slices)
+    nxt = (j + 1) % slices
+    tris = [np.stack([np.zeros(slices, np.int64), 1 + j, 1 + nxt], 1)]
+    for band in range(loops - 1):
+        inner, outer = 1 + band * slices, 1 + (band + 1) * slices
+        tris.append(np.stack([inner + j, outer + j, outer + nxt], 1))
+        tris.append(np.stack([inner + j, outer + nxt, inner + nxt], 1))
+    return Mesh(pos, nrm, np.concatenate(tris).astype(np.int64))
+
+
+@lru_cache(maxsize=16)  # meshes are read-only: a sweep reuses them
+def cylinder(radius: float = 1.0, height: float = 1.0, slices: int = 16, stacks: int = 1) -> Mesh:
+    """``gluCylinder(q, radius, radius, height, slices, stacks)``'s surface: the open tube
+    x² + y² = radius², 0 ≤ z ≤ height, no caps, normals outward (Mitsuba's ``cylinder`` is
+    ``cylinder(1, 1)``).
+
+    Ring k = 0 … ``stacks`` (z = height·k/stacks) has ``slices`` vertices at angles
+    2πj/slices counter-clockwise from +x, vertex k·slices + j, with normal (cos, sin, 0);
+    each quad (k, j) → ((k, j), (k, j+1), (k+1, j+1)) and ((k, j), (k+1, j+1), (k+1, j)),
+    counter-clockwise seen from outside. slices·(stacks + 1) vertices, 2·slices·stacks
+    triangles.
+    """
+    if slices < 3 or stacks < 1:
+        raise ValueError("cylinder needs slices >= 3 and stacks >= 1")
+    theta = 2.0 * np.pi * np.arange(slices) / slices
+    z = height * np.arange(stacks + 1) / stacks
+    c, s = np.cos(theta), np.sin(theta)
+    pos = np.stack([np.broadcast_to(radius * c, (stacks + 1, slices)), np.broadcast_to(radius * s, (stacks + 1, slices)),
+                    np.broadcast_to(z[:, None], (stacks + 1, slices))], -1).reshape(-1, 3)
+    nrm = np.broadcast_to(np.stack([c, s, np.zeros(slices)], -1), (stacks + 1, slices, 3)).reshape(-1, 3).copy()
+    k, j = np.meshgrid(np.arange(stacks), np.arange(slices), indexing="ij")
+    a = (k * slices + j).ravel()
+    b = (k * slices + (j + 1) % slices).ravel()
+    c_, d = b + slices, a + slices
+    faces = np.stack([np.stack([a, b, c_], 1), np.stack([a, c_, d], 1)], 1).reshape(-1, 3)
     return Mesh(pos, nrm, faces.astype(np.int64))
 
 

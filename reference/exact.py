@@ -14,8 +14,11 @@ in float64 on the true surface, in object space:
   [0, 1]² is sought again on the other patches; the normal is the patch's analytic one
   (:func:`localmodel.teapot.outward_normals`), and facing follows freeglut's clockwise
   winding (GL's front faces are the teapot's inside);
-- triangles (cube, reference meshes, refined meshes): the ray-plane intersection and
-  barycentrics.
+- disk: the ray-plane equation z = 0, closed form;
+- cylinder: the ray-quadric equation x² + y² = r², closed form (the stable root nearest
+  Mitsuba's hit, one Newton step), the normal (x, y, 0)/r;
+- triangles (cube, rectangle, reference meshes, refined meshes): the ray-plane
+  intersection and barycentrics.
 
 The lighting is :func:`localmodel.shade_points` in float64 with the unit true normal.
 Hits that do not converge to the true surface (rays grazing a proxy that the true
@@ -128,6 +131,50 @@ def _sphere(surface: Surface, o, d, t0):
     before = np.abs(np.linalg.norm(oo + t0[:, None] * dd, axis=1) - r) / r
     after = np.abs(np.linalg.norm(p, axis=1) - r) / r
     return t, p, ok & np.isfinite(t), before, after
+
+
+def _disk(surface: Surface, o, d, t0):
+    """Closed-form ray-plane hit on the disk z = 0 (object space); the hit must lie within
+    the radius (to 1e-9 relative: Mitsuba's float32 hit found it)."""
+    r = surface.params["radius"]
+    oo, dd = _to_object(surface, o, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -oo[:, 2] / dd[:, 2]
+    p = oo + t[:, None] * dd
+    before = np.abs((oo + t0[:, None] * dd)[:, 2]) / r
+    after = np.abs(p[:, 2]) / r
+    ok = np.isfinite(t) & (np.hypot(p[:, 0], p[:, 1]) <= r * (1.0 + 1e-6))
+    n = np.broadcast_to([0.0, 0.0, 1.0], p.shape)
+    return t, n, ok, before, after
+
+
+def _cylinder(surface: Surface, o, d, t0):
+    """Closed-form ray-cylinder hit on x² + y² = r², 0 ≤ z ≤ height (object space), the
+    root nearest ``t0``, polished by one Newton step; the outward normal (x, y, 0)/r."""
+    r, h = surface.params["radius"], surface.params["height"]
+    oo, dd = _to_object(surface, o, d)
+    a = dd[:, 0] ** 2 + dd[:, 1] ** 2
+    b = oo[:, 0] * dd[:, 0] + oo[:, 1] * dd[:, 1]
+    c = oo[:, 0] ** 2 + oo[:, 1] ** 2 - r * r
+    disc = b * b - a * c
+    q = -(b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = q / a, c / q
+    t1 = np.where(np.isfinite(t1), t1, np.inf)
+    t2 = np.where(np.isfinite(t2), t2, np.inf)
+    t = np.where(np.abs(t1 - t0) <= np.abs(t2 - t0), t1, t2)
+    p = oo + t[:, None] * dd
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = (p[:, 0] ** 2 + p[:, 1] ** 2 - r * r) / (2.0 * (p[:, 0] * dd[:, 0] + p[:, 1] * dd[:, 1]))
+    t = np.where(np.isfinite(step), t - step, t)
+    p = oo + t[:, None] * dd
+    p0 = oo + t0[:, None] * dd
+    before = np.abs(np.hypot(p0[:, 0], p0[:, 1]) - r) / r
+    after = np.abs(np.hypot(p[:, 0], p[:, 1]) - r) / r
+    slack = 1e-6 * max(r, h)
+    ok = (disc >= 0.0) & np.isfinite(t) & (p[:, 2] >= -slack) & (p[:, 2] <= h + slack)
+    n = np.stack([p[:, 0], p[:, 1], np.zeros(len(p))], axis=1) / r
+    return t, n, ok, before, after
 
 
 def _torus_sdf(p, R, r):
@@ -296,6 +343,12 @@ def trace(scene: Scene, samples: int = 1, surfs: list[Surface] | None = None) ->
         if s.kind == "sphere":
             ts, p_obj, ok, before, after = _sphere(s, oo, dd, tt)
             n = _normal_to_eye(s, p_obj)
+            x = oo + ts[:, None] * dd
+            fr = np.einsum("ij,ij->i", n, x) <= 0.0
+            residual[s.index] = (float(before.max()), float(after[ok].max()) if ok.any() else 0.0)
+        elif s.kind in ("disk", "cylinder"):
+            ts, n_obj, ok, before, after = (_disk if s.kind == "disk" else _cylinder)(s, oo, dd, tt)
+            n = _normal_to_eye(s, n_obj)
             x = oo + ts[:, None] * dd
             fr = np.einsum("ij,ij->i", n, x) <= 0.0
             residual[s.index] = (float(before.max()), float(after[ok].max()) if ok.any() else 0.0)

@@ -13,7 +13,11 @@
   the centre of the lit objects' bounds, so that OpenGL's diffuse term is matched at D0;
   directional light → ``directional`` of irradiance π·d_i;
 - ambient → a uniform ``constant`` environment of radiance a_global + Σ a_i·att_i(D0);
-- emission → an ``area`` emitter of radiance e_m on the object.
+- emission → an ``area`` emitter of radiance e_m on the object;
+- an object's own physical BSDF (:attr:`localmodel.Object.physical`, e.g. a glTF
+  material's ``principled``) replaces its material's mapping, and a light's own emitter
+  (:attr:`localmodel.Light.physical`, e.g. a smooth spot profile) replaces its emitter,
+  placed by the GL light (:func:`placed_emitter`); the mapping records both.
 
 Unlit objects (``lit = false``) are not part of the light transport: they neither block
 nor reflect light; a sample whose first hit is one shows its colour, as in OpenGL.
@@ -38,6 +42,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,7 +61,7 @@ PATHS_PER_LAUNCH = 1 << 22
 """Most paths traced in one kernel launch (~4 M): the progress bar's step. Memory does not
 bound it: a launch is one lane per ray looping over its paths."""
 
-CONVEX = ("sphere", "planar")
+CONVEX = ("sphere", "planar", "disk")
 
 FLOAT_FLOOR = 2.0 ** -16
 """Relative error of Mitsuba's float32 radiance (hit points, normals and arithmetic rounded to
@@ -68,12 +73,28 @@ def _rgb(v) -> list[float]:
 
 
 def _bounds(s: Surface) -> tuple[np.ndarray, np.ndarray]:
-    if s.proxy is None:
+    """Eye-space bounds of a surface (of its analytic shape's local box, or its proxy)."""
+    if s.proxy is None and s.kind == "sphere":
         r = s.params["radius"] * float(np.linalg.norm(s.modelview[:3, :3], 2))
         c = s.modelview[:3, 3]
         return c - r, c + r
+    if s.proxy is None:             # disk (z = 0) or cylinder (0 <= z <= height), radius r
+        r = s.params["radius"]
+        h = s.params["height"] if s.kind == "cylinder" else 0.0
+        box = np.array([[x, y, z, 1.0] for x in (-r, r) for y in (-r, r) for z in (0.0, h)])
+        P = (box @ s.modelview.T)[:, :3]
+        return P.min(axis=0), P.max(axis=0)
     P = eye_mesh(s)[0]
     return P.min(axis=0), P.max(axis=0)
+
+
+def _plain(v):
+    """A read-only plugin dict (mappings and tuples) as plain dicts and lists."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
 
 
 def _integrator_choice(scene: Scene, surfs: list[Surface]) -> tuple[str, str]:
@@ -132,7 +153,12 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
             if (k1, k2) != (0.0, 1.0):
                 notes.append(f"light {k}: OpenGL attenuation 1/({k0:g}+{k1:g}d+{k2:g}d²) becomes the "
                              f"physical 1/d², equal at D0 = {D0:.4g}")
-        if li.specular[:3] != li.diffuse[:3]:
+        if li.physical is not None:
+            entry["emitter"] = _plain(li.physical)      # its own emitter, placed by the GL light
+            if "direction" not in entry:
+                s_dir = li.eye_spot_direction(view)
+                entry["direction"] = _rgb(s_dir / np.linalg.norm(s_dir)) if any(s_dir) else [0.0, 0.0, -1.0]
+        elif li.specular[:3] != li.diffuse[:3]:
             notes.append(f"light {k}: specular colour {_rgb(li.specular)} differs from the diffuse "
                          f"{_rgb(li.diffuse)}; one physical emitter has the diffuse colour")
         env += np.array(li.ambient[:3]) * att
@@ -148,6 +174,9 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
                  "lobe": scene.options.specular, "energy_factor": float(factor),
                  "emission": _rgb(m.emission)}
         materials.append(entry)
+        if obj.physical is not None:
+            entry["bsdf"] = _plain(obj.physical)        # its own BSDF instead of the material's mapping
+            continue
         if scene.options.specular == "blinn" and any(sp):
             notes.append(f"object {s.index}: the (s+8)/(8π) Blinn lobe is normalised only approximately: "
                          "near normal incidence it reflects up to 7.5 % more than it receives "
@@ -181,7 +210,24 @@ def _spectrum(v):
     return {"type": "rgb", "value": [float(x) for x in v]}
 
 
+def placed_emitter(li: dict) -> dict:
+    """A light's own emitter (``li["emitter"]``, :attr:`localmodel.Light.physical`) placed
+    by its GL light, in eye space: ``to_world`` is the frame at the light's position
+    (the origin for a directional light) whose +z is its spot direction (a directional
+    light's: the direction its light travels), so that Mitsuba's ``point``, ``spot`` and
+    ``directional`` (all of which emit along local +z, from the local origin) sit where
+    the GL light does. Its intensity, irradiance and profile are the dict's own."""
+    d = np.asarray(li["direction"], dtype=np.float64)
+    o = np.asarray(li.get("position", [0.0, 0.0, 0.0]), dtype=np.float64)
+    up = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 * np.linalg.norm(d) else np.array([1.0, 0.0, 0.0])
+    to_world = mi.ScalarTransform4f().look_at(origin=mi.ScalarPoint3f(*o), target=mi.ScalarPoint3f(*(o + d)),
+                                             up=mi.ScalarVector3f(*up))
+    return dict(li["emitter"]) | {"to_world": to_world}
+
+
 def _light_emitter(li: dict):
+    if "emitter" in li:
+        return placed_emitter(li)
     if li["type"] == "directional":
         if not any(li["irradiance"]):
             return None
@@ -201,8 +247,10 @@ def material_bsdf(material: dict, two_sided: bool) -> dict:
     ``glphong`` is exactly the Lambertian ρd/π, and the built-in is the same BSDF with
     fewer instructions and a zero-variance cosine sampling weight ρd), wrapped in
     ``twosided`` for two-sided lighting as ``glphong``'s ``two_sided`` does; ``glphong``
-    otherwise.
+    otherwise; the object's own BSDF (``material["bsdf"]``) where it has one.
     """
+    if "bsdf" in material:
+        return material["bsdf"]
     if not any(material["specular"]):
         bsdf = {"type": "diffuse", "reflectance": _spectrum(material["diffuse"])}
         return {"type": "twosided", "bsdf": bsdf} if two_sided else bsdf

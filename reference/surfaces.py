@@ -14,9 +14,17 @@ render the surface, not the triangles. Each object becomes a :class:`Surface`:
   fine proxy mesh of the same patches (a uniform grid whose chords stay within
   ``tolerance_px`` of the patches, by the bound on their second derivatives) finds each
   hit, and the exact tier solves it again on the patch by Newton steps in (t, u, v).
-- ``planar`` (the cube): its triangles are the exact surface.
+- ``disk``: Mitsuba's analytic ``disk`` finds each hit, and the exact tier solves the
+  ray-plane equation in object space in float64;
+- ``cylinder``: Mitsuba's analytic ``cylinder`` when the modelview keeps the tube's cross
+  section a circle (x and y axes orthogonal, of equal length, normal to z), else a fine
+  proxy mesh (as the ellipsoid's); the exact tier solves the ray-quadric equation
+  x² + y² = r² in object space in float64 either way, 0 ≤ z ≤ height;
+- ``planar`` (the cube and the rectangle): their triangles (one quad per face, whatever
+  the object's ``divisions``) are the exact surface.
 - ``mesh``: a ``mesh`` object with a finer ``reference`` mesh, which stands for the
-  surface.
+  surface, or with ``surface = "mesh"``: its own triangles are the surface (a Mitsuba
+  scene's meshes, as Mitsuba renders them).
 - ``subdivision``: a ``mesh`` object without one. Its *finest mesh* stands for the
   surface: the mesh as given (``mesh_data``, not a simplified level) refined by Loop
   subdivision to its limit surface (:mod:`reference.subdivision`), with enough levels that
@@ -64,10 +72,12 @@ class Surface:
     Attributes
     ----------
     index : int           the object's index in ``scene.objects``
-    kind : str            "sphere" | "torus" | "teapot" | "planar" | "mesh" | "subdivision" | "undefined"
+    kind : str            "sphere" | "torus" | "teapot" | "disk" | "cylinder" | "planar" | "mesh" |
+                          "subdivision" | "undefined"
     modelview : ndarray   object → eye (float64 4×4)
     params : dict         the shape's parameters (radius; inner, outer; ...)
-    proxy : Mesh or None  object-space triangles to intersect; None: Mitsuba's sphere
+    proxy : Mesh or None  object-space triangles to intersect; None: Mitsuba's analytic sphere,
+                          disk or cylinder
     segments : tuple      the proxy's tessellation (slices, stacks) / (sides, rings) / (grid,)
                           of a teapot / (Loop levels,) of a subdivision, or ()
     sagitta : float       largest distance of the proxy from the true surface, object units
@@ -106,6 +116,15 @@ def _is_similarity(m3: np.ndarray, rtol: float = 1e-9) -> bool:
     g = m3.T @ m3
     s = np.trace(g) / 3.0
     return s > 0 and np.allclose(g, s * np.eye(3), rtol=0.0, atol=rtol * s)
+
+
+def _round_tube(m3: np.ndarray, rtol: float = 1e-9) -> bool:
+    """Whether ``m3`` keeps a cylinder's cross-section a circle, as Mitsuba's analytic
+    ``cylinder`` needs: x and y images orthogonal, of equal length, both normal to z's."""
+    x, y, z = m3[:, 0], m3[:, 1], m3[:, 2]
+    s = float(x @ x)
+    return s > 0 and abs(x @ y) <= rtol * s and abs(y @ y - s) <= rtol * s and \
+        abs(x @ z) <= rtol * math.sqrt(s * (z @ z)) and abs(y @ z) <= rtol * math.sqrt(s * (z @ z))
 
 
 def _pixels_per_unit(scene: Scene, mv: np.ndarray, bound: float) -> float:
@@ -162,7 +181,24 @@ def surfaces(scene: Scene, tolerance_px: float = TOLERANCE_PX) -> list[Surface]:
                                note=f"teapot: Bézier patches, proxy grid {grid} (within {sag * ppu:.2g} px), "
                                     "hits solved on the patches by Newton"))
         elif obj.shape == "cube":
-            out.append(Surface(k, "planar", mv, p, obj.mesh, note="cube: its faces are exact"))
+            out.append(Surface(k, "planar", mv, p, geometry.cube(p["size"]), note="cube: its faces are exact"))
+        elif obj.shape == "rectangle":
+            out.append(Surface(k, "planar", mv, p, geometry.rectangle(p["width"], p["height"]),
+                               note="rectangle: its two triangles are exact"))
+        elif obj.shape == "disk":
+            out.append(Surface(k, "disk", mv, p, None, note="analytic disk (Mitsuba), hits solved on its plane"))
+        elif obj.shape == "cylinder":
+            r, h = p["radius"], p["height"]
+            if _round_tube(mv[:3, :3]):
+                out.append(Surface(k, "cylinder", mv, p, None, note="analytic cylinder (Mitsuba), hits solved exactly"))
+                continue
+            ppu = _pixels_per_unit(scene, mv, math.hypot(r, h))
+            n, sag = _segments(r, ppu, tolerance_px, p["slices"])
+            out.append(Surface(k, "cylinder", mv, p, geometry.cylinder(r, h, n, 1), (n, 1), sag, sag * ppu,
+                               note=f"elliptic cylinder: proxy {n} slices, hits solved exactly"))
+        elif obj.surface == "mesh":
+            out.append(Surface(k, "mesh", mv, p, obj.mesh_data,
+                               note=f"mesh: its own {len(obj.mesh_data.faces)} triangles are the surface"))
         elif obj.reference is not None:
             ref = geometry.load_mesh(obj.reference, obj.vertex_normals)
             out.append(Surface(k, "mesh", mv, p, ref,
@@ -250,12 +286,14 @@ def _eye_mesh(surface: Surface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def mitsuba_shape(surface: Surface, bsdf=None, emitter=None):
     """A Mitsuba shape of the surface in eye space, with an optional BSDF and area emitter.
 
-    Spheres without a proxy become Mitsuba's analytic ``sphere``; everything else a
-    ``mi.Mesh`` of the proxy with its (unit, eye-space) vertex normals.
+    Spheres, disks and cylinders without a proxy become Mitsuba's analytic ``sphere``,
+    ``disk`` and ``cylinder`` (its unit shape scaled to the object's radius and height);
+    everything else a ``mi.Mesh`` of the proxy with its (unit, eye-space) vertex normals.
     """
     if surface.proxy is None:
         r = surface.params["radius"]
-        d = {"type": "sphere", "to_world": mi.ScalarTransform4f(surface.modelview @ np.diag([r, r, r, 1.0]))}
+        h = surface.params.get("height", 1.0) if surface.kind == "cylinder" else r
+        d = {"type": surface.kind, "to_world": mi.ScalarTransform4f(surface.modelview @ np.diag([r, r, h, 1.0]))}
         if bsdf is not None:
             d["bsdf"] = bsdf
         if emitter is not None:

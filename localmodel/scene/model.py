@@ -170,6 +170,11 @@ class Object:
     """The Mitsuba BSDF (a read-only plugin dict) the physical tier uses for this object
     instead of the mapping of its GL material, e.g. a glTF material's ``principled`` or an
     XML scene's own BSDF; None: the mapping (:mod:`reference.physical`)."""
+    surface: str | None = None
+    """A mesh's true surface for the references: ``"subdivision"`` (its Loop limit surface,
+    or its ``reference`` mesh when it has one) or ``"mesh"`` (its own triangles with their
+    interpolated vertex normals, as the renderer of the file it came from draws them);
+    None for the other shapes."""
 
     @property
     def back_material(self) -> Material:
@@ -187,9 +192,15 @@ class Object:
         if self.shape == "torus":
             return geometry.torus(p["inner"], p["outer"], p["sides"], p["rings"])
         if self.shape == "cube":
-            return geometry.cube(p["size"])
+            return geometry.cube(p["size"], int(p.get("divisions", 1)))
         if self.shape == "teapot":
             return geometry.teapot(p["size"], int(p["grid"]))
+        if self.shape == "disk":
+            return geometry.disk(p["radius"], int(p["slices"]), int(p["loops"]))
+        if self.shape == "cylinder":
+            return geometry.cylinder(p["radius"], p["height"], int(p["slices"]), int(p["stacks"]))
+        if self.shape == "rectangle":
+            return geometry.rectangle(p["width"], p["height"], int(p["divisions"]))
         if "triangles" in p:
             return lod.simplify(self.mesh_data, int(p["triangles"]), self.vertex_normals)
         return self.mesh_data

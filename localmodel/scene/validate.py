@@ -285,6 +285,10 @@ def _light(source: str, path: str, d: Any, index: int, options: Options) -> Ligh
         attenuation=r.vector("attenuation", Light.attenuation, (3,)),
         physical=_plugin(r, "physical", "an emitter"),
     )
+    for key in ("position", "direction", "to_world"):
+        if light.physical is not None and key in light.physical:
+            r.fail(f"physical.{key}", "the GL light places its physical emitter (position, spot_direction, "
+                                      "transform, frame): give the emitter's type, intensity and profile only")
     for k, a in enumerate(light.attenuation):
         if a < 0:
             r.fail(f"attenuation[{k}]", f"must be >= 0 (got {a})")
@@ -353,11 +357,14 @@ def _transform(r: _Reader, key: str) -> tuple:
 _SHAPES = {
     "sphere": {"radius": 1.0, "slices": 16, "stacks": 16},
     "torus": {"inner": 0.3, "outer": 0.6, "sides": 16, "rings": 16},
-    "cube": {"size": 1.0},
+    "cube": {"size": 1.0, "divisions": 1},
     "teapot": {"size": 1.0, "grid": teapot_data.GLUT_GRID},
+    "disk": {"radius": 1.0, "slices": 16, "loops": 1},
+    "cylinder": {"radius": 1.0, "height": 1.0, "slices": 16, "stacks": 1},
+    "rectangle": {"width": 1.0, "height": 1.0, "divisions": 1},
     "mesh": {},
 }
-_MESH_KEYS = ["path", "positions", "normals", "faces", "triangles"]
+_MESH_KEYS = ["path", "positions", "normals", "faces", "triangles", "surface"]
 _OBJECT_KEYS = ["shape", "transform", "lit", "color", "material", "back", "vertex_normals", "reference", "physical"]
 
 
@@ -384,6 +391,21 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
         params["rings"] = r.integer("rings", 16, 3)
     elif shape == "cube":
         params["size"] = r.number("size", 1.0, positive)
+        if r.has("divisions"):      # GLUT's cube has none: only a cube that asks for it is refined
+            params["divisions"] = r.integer("divisions", 1, 1)
+    elif shape == "disk":
+        params["radius"] = r.number("radius", 1.0, positive)
+        params["slices"] = r.integer("slices", 16, 3)
+        params["loops"] = r.integer("loops", 1, 1)
+    elif shape == "cylinder":
+        params["radius"] = r.number("radius", 1.0, positive)
+        params["height"] = r.number("height", 1.0, positive)
+        params["slices"] = r.integer("slices", 16, 3)
+        params["stacks"] = r.integer("stacks", 1, 1)
+    elif shape == "rectangle":
+        params["width"] = r.number("width", 1.0, positive)
+        params["height"] = r.number("height", 1.0, positive)
+        params["divisions"] = r.integer("divisions", 1, 1)
     elif shape == "teapot":
         params["size"] = r.number("size", 1.0, positive)
         params["grid"] = r.integer("grid", teapot_data.GLUT_GRID, 2)
@@ -391,16 +413,28 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
         if count > MAX_MESH_VERTICES:
             r.fail("grid", f"grid = {params['grid']} gives {count} vertices; at most {MAX_MESH_VERTICES} "
                            "(2^28, so that face indices fit 32 bits)")
-    if shape in ("sphere", "torus"):
-        a, b = ("slices", "stacks") if shape == "sphere" else ("sides", "rings")
-        count = params[a] * (params[b] - 1) + 2 if shape == "sphere" else params[a] * params[b]
+    if shape in ("sphere", "torus", "disk", "cylinder"):
+        a, b = {"sphere": ("slices", "stacks"), "torus": ("sides", "rings"), "disk": ("slices", "loops"),
+                "cylinder": ("slices", "stacks")}[shape]
+        count = {"sphere": params[a] * (params[b] - 1) + 2, "torus": params[a] * params[b],
+                 "disk": 1 + params[a] * params[b], "cylinder": params[a] * (params[b] + 1)}[shape]
         if count > MAX_MESH_VERTICES:
             r.fail(a, f"{a} = {params[a]} and {b} = {params[b]} give {count} vertices; at most "
                       f"{MAX_MESH_VERTICES} (2^28, so that face indices fit 32 bits)")
+    if "divisions" in params:
+        n = params["divisions"]
+        count = (6 if shape == "cube" else 1) * (n + 1) ** 2
+        if count > MAX_MESH_VERTICES:
+            r.fail("divisions", f"divisions = {n} gives {count} vertices; at most {MAX_MESH_VERTICES} "
+                                "(2^28, so that face indices fit 32 bits)")
     vertex_normals = r.choice("vertex_normals", "average", ("average", "area", "angle"))
     mesh_data = None
+    surface = None
     if shape == "mesh":
         mesh_data = _mesh(r, vertex_normals, base_dir)
+        surface = r.choice("surface", "subdivision", ("subdivision", "mesh"))
+        if surface == "mesh" and r.has("reference"):
+            r.fail("surface", "surface = \"mesh\" (the triangles are the true surface) contradicts a reference mesh")
         if r.has("triangles"):
             full = len(mesh_data.faces)
             n = r.integer("triangles", full, lod.MIN_TRIANGLES)
@@ -423,7 +457,7 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
     return Object(shape=shape, params=tuple(params.items()), transform=transform,
                   lit=r.boolean("lit", True), color=r.color("color", (1.0, 1.0, 1.0, 1.0)),
                   material=material, back=back, vertex_normals=vertex_normals, reference=reference,
-                  mesh_data=mesh_data, physical=_plugin(r, "physical", "a BSDF"))
+                  mesh_data=mesh_data, physical=_plugin(r, "physical", "a BSDF"), surface=surface)
 
 
 def _check_extent(r: _Reader, shape: str, params: dict, mesh, transform: tuple, camera: Camera) -> None:
@@ -444,6 +478,12 @@ def _check_extent(r: _Reader, shape: str, params: dict, mesh, transform: tuple, 
             size = params["inner"] + params["outer"]
         elif shape == "cube":
             size = params["size"] * math.sqrt(3.0) / 2.0
+        elif shape == "disk":
+            size = params["radius"]
+        elif shape == "cylinder":
+            size = math.hypot(params["radius"], params["height"])
+        elif shape == "rectangle":
+            size = math.hypot(params["width"], params["height"]) / 2.0
         elif shape == "teapot":    # the control points' convex hull holds the surface
             size = float(np.linalg.norm(teapot_data.patches(params["size"]), axis=-1).max())
         else:
