@@ -47,9 +47,15 @@ __all__ = [
     "compare_scene",
 ]
 
-TESSELLATION = {"sphere": ("slices", "stacks"), "torus": ("sides", "rings"), "teapot": ("grid",)}
-"""The fields a tessellation level sets, per shape (GLUT's parameterisation; the teapot's
-``grid`` is freeglut's grid per Bézier patch)."""
+TESSELLATION = {"sphere": ("slices", "stacks"), "torus": ("sides", "rings"), "teapot": ("grid",),
+                "disk": ("slices", "loops"), "cylinder": ("slices", "stacks"), "rectangle": ("divisions",),
+                "cube": ("divisions",)}
+"""The fields a tessellation level sets, per shape (GLUT's and GLU's parameterisation; the
+teapot's ``grid`` is freeglut's grid per Bézier patch). A cube is refined only when it has
+``divisions`` (GLUT's cube has none; Mitsuba scenes' cubes do)."""
+
+_LEAST = {"slices": 3, "stacks": 2, "sides": 3, "rings": 3, "grid": 2, "loops": 1, "divisions": 1}
+"""The smallest value of each tessellation field (a level below it sets it to this)."""
 
 ROW_ERRORS = (*(m.name for m in METRICS.values() if m.scalar), "max_error_pixel", "pixels", "noise_rmse",
               "significant", "significant_share")
@@ -65,7 +71,8 @@ MIN_CONVERGED_SPP = 256
 def tessellated_objects(scene: lm.Scene) -> list[int]:
     """Indices of the lit spheres, tori and teapots: the objects a tessellation sweep
     refines (unlit markers keep their own tessellation)."""
-    return [k for k, o in enumerate(scene.objects) if o.lit and o.shape in TESSELLATION]
+    return [k for k, o in enumerate(scene.objects) if o.lit and o.shape in TESSELLATION
+            and (o.shape != "cube" or "divisions" in dict(o.params))]
 
 
 def level_kind(scene: lm.Scene) -> str | None:
@@ -81,7 +88,8 @@ def level_name(scene: lm.Scene) -> str | None:
     """What the scene's levels count: ``"slices = stacks"``, ``"sides = rings"``,
     ``"grid"`` (a teapot's, per Bézier patch), several of them joined by ", ", or
     ``"triangles"`` (meshes); None when there is nothing to refine."""
-    names = {"sphere": "slices = stacks", "torus": "sides = rings", "teapot": "grid"}
+    names = {"sphere": "slices = stacks", "torus": "sides = rings", "teapot": "grid", "disk": "slices = loops",
+             "cylinder": "slices = stacks", "rectangle": "divisions", "cube": "divisions"}
     kinds = [names[scene.objects[k].shape] for k in tessellated_objects(scene)]
     if kinds:
         return ", ".join(dict.fromkeys(kinds))
@@ -100,10 +108,11 @@ def with_tessellation(scene: lm.Scene, level: int) -> lm.Scene:
         obj = doc["objects"][k]
         for key in TESSELLATION[scene.objects[k].shape]:
             value = obj.get(key)
+            value_at = max(int(level), _LEAST[key])
             if isinstance(value, str) and value.startswith("$"):
-                params[value[1:]] = float(level)
+                params[value[1:]] = float(value_at)
             else:
-                obj[key] = int(level)
+                obj[key] = value_at
     return scene.edited(doc, **params)
 
 
@@ -134,6 +143,8 @@ def default_levels(scene: lm.Scene, quick: bool = False) -> list[int]:
         return sorted(set(counts) | {scene_level(scene)})
     shapes = {scene.objects[k].shape for k in tessellated_objects(scene)}
     low, top = (3, 64) if shapes == {"teapot"} else (4, 800 if "torus" in shapes else 400)
+    if shapes & {"rectangle", "cube"}:     # divisions² quads per face: a flat face needs few
+        low, top = 1, 64
     levels = {int(round(x)) for x in np.geomspace(low, top, 6 if quick else 11)}
     levels.add(scene_level(scene))
     return sorted(levels)
@@ -534,8 +545,11 @@ def _add_level_views(comparison: SceneComparison, extras: dict, exact: Reference
 
 
 def _scene_summary(scene: lm.Scene) -> dict:
+    o = scene.origin
     return {"name": scene.name, "source": scene.source, "description": scene.document.get("description", ""),
-            "parameters": dict(scene.parameters), "text": scene_text(scene)}
+            "parameters": dict(scene.parameters), "text": scene_text(scene),
+            "origin": {"format": o.format, "path": o.path, "chosen": list(o.chosen),
+                       "mapping": [dict(r) for r in o.mapping], "notes": list(o.notes)}}
 
 
 def scene_text(scene: lm.Scene) -> str:
@@ -549,7 +563,7 @@ def scene_text(scene: lm.Scene) -> str:
     path = None
     if src.startswith("builtin:"):
         path = resources.files("localmodel") / "scenes" / f"{src.split(':', 1)[1]}.toml"
-    elif os.path.isfile(src) and src.lower().endswith(".toml"):
+    elif os.path.isfile(src) and src.lower().endswith((".toml", ".xml")):
         path = src                   # a mesh file (.ply, .obj) is shown as the scene made of it
     params = ", ".join(f"{k} = {v:g}" for k, v in scene.parameters.items())
     head = f"# {src}" + (f"; parameters: {params}" if params else "") + "\n"

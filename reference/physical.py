@@ -55,7 +55,8 @@ from .exact import Hits, unit_rays
 from .plugins.glphong import clamp_energy
 from .surfaces import Surface, eye_mesh, mitsuba_shape
 
-__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH"]
+__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH", "Transport",
+           "glpath_transport", "mapped_transport", "placed_emitter"]
 
 PATHS_PER_LAUNCH = 1 << 22
 """Most paths traced in one kernel launch (~4 M): the progress bar's step. Memory does not
@@ -330,6 +331,42 @@ def make_integrator(mapping: dict):
 
 
 @dataclass(eq=False)
+class Transport:
+    """What the paths of a physical reference trace: a Mitsuba scene and an estimator.
+
+    ``first(ray, si)``: the part of a ray's radiance that is the same for every path
+    (``mi.Spectrum``), computed once per ray, or None; ``path(sampler, ray, si)``: one
+    path's (random) radiance. ``si``: the rays' first hits in ``scene`` (computed once when
+    ``hits`` is true, else None). ``to_scene``: the 4×4 rigid map from GL's eye space to the
+    scene's frame (None: the scene is in eye space). ``label`` names it on the progress bar.
+    """
+
+    scene: object
+    path: object
+    first: object = None
+    to_scene: np.ndarray | None = None
+    hits: bool = True
+    label: str = ""
+
+
+def glpath_transport(mscene, integrator, to_scene: np.ndarray | None = None, label: str = "") -> Transport:
+    """``glpath`` along the rays: its deterministic first vertex once per ray
+    (:meth:`~reference.plugins.glpath.GLPathIntegrator.first_direct`), the rest per path
+    (``sample_beyond``)."""
+    return Transport(mscene, lambda sampler, ray, si: integrator.sample_beyond(mscene, sampler, ray, si),
+                     lambda ray, si: integrator.first_direct(mscene, ray, si), to_scene, True, label)
+
+
+def mapped_transport(surfs: list[Surface], mapping: dict) -> Transport | None:
+    """The GL scene's physical mapping (:func:`mitsuba_scene`, eye space) traced by
+    ``glpath`` (:func:`make_integrator`); None without an emitter."""
+    mscene = mitsuba_scene(surfs, mapping)
+    if mscene is None:
+        return None
+    return glpath_transport(mscene, make_integrator(mapping), label=mapping["integrator"])
+
+
+@dataclass(eq=False)
 class PhysicalResult:
     """Per-sample mean radiance and variance of the mean (numpy (N, 3) float64), the
     (H, W) pixels with a traced (lit) sample, paths per sample ray of each component,
@@ -406,15 +443,15 @@ class _Estimate:
         self.hi = dr.opaque(mi.Color3f, -math.inf, rays)
         self._deterministic = None     # unknown until paths are in
 
-    def trace(self, integrator, mscene, sampler, ray, si, m: int) -> None:
+    def trace(self, transport: Transport, sampler, ray, si, m: int) -> None:
         """Add ``m`` paths per ray along ``ray`` (first hits ``si``; ``sampler`` seeded):
-        their random part, ``glpath``'s ``sample_beyond``."""
+        their random part, ``transport.path``."""
 
         def cond(i, total, total_sq, lo, hi, sampler):
             return i < dr.opaque(jit.UInt32, m)
 
         def body(i, total, total_sq, lo, hi, sampler):
-            L = integrator.sample_beyond(mscene, sampler, ray, si)
+            L = transport.path(sampler, ray, si)
             sampler.advance()
             x = _Array3f64(L)   # float32 radiance: x·x is exact in float64
             return i + 1, total + x, total_sq + x * x, dr.minimum(lo, L), dr.maximum(hi, L), sampler
@@ -491,12 +528,14 @@ def paths_needed(n: int, reached: float, target: float) -> int:
 def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, *,
                     spp: int | None = None, stderr: float | None = None, seed: int = 0,
                     max_spp: int = 1024, min_spp: int = 16, quantile: float | None = None,
-                    progress: bool | None = None) -> PhysicalResult:
+                    progress: bool | None = None, transport: Transport | None = None) -> PhysicalResult:
     """Trace paths along the exact tier's rays until a fixed ``spp`` or a standard error.
 
-    ``glpath`` (:func:`make_integrator`) samples every light at every vertex, so one
-    estimate covers all emitters; its moments are kept per ray in float64 on the device
-    and the images come to the host once, at the end.
+    ``transport`` says what is traced (default :func:`mapped_transport`: the GL scene's
+    mapping, where ``glpath`` samples every light at every vertex, so one estimate covers
+    all emitters; a file that is its own physical truth brings its own,
+    :func:`reference.scene_file.transport`). The moments are kept per ray in float64 on
+    the device and the images come to the host once, at the end.
 
     With ``spp``, exactly ``spp`` paths per ray. With ``stderr``, rendering goes in
     rounds: the first traces :data:`PILOT_SPP` paths (``min_spp`` if fewer), and a
@@ -518,25 +557,29 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
     lit_px = is_traced.reshape(hits.height, hits.width, -1).any(axis=2)
     adaptive = spp is None and stderr is not None
     target = spp if spp is not None else max_spp
-    mscene = mitsuba_scene(surfs, mapping) if len(traced) else None
+    if transport is None and len(traced):
+        transport = mapped_transport(surfs, mapping)
     history = []
     e = None
 
-    if mscene is not None:
-        integrator = make_integrator(mapping)
+    if transport is not None and len(traced):
         error = _PixelError(hits, traced, lit_px, quantile)
         o_j, d_j, tmax = unit_rays(scene.camera, hits.samples)
         idx_j = to_jit(jit.UInt32, traced)
-        ray = mi.Ray3f(dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j),
-                       dr.gather(mi.Float, tmax, idx_j))
-        # ---- The camera rays' first hits and their direct light, once for every path ----
-        si = mscene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
-        fixed = _Array3f64(integrator.first_direct(mscene, ray, si))
-        dr.eval(ray, si, fixed)
+        o, d = dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j)
+        if transport.to_scene is not None:        # GL's eye space → the scene's own frame (rigid)
+            T = mi.Transform4f(transport.to_scene)
+            o, d = T @ o, T @ d
+        ray = mi.Ray3f(o, d, dr.gather(mi.Float, tmax, idx_j))
+        # ---- The camera rays' first hits and what is the same for every path, once ----
+        mscene = transport.scene
+        si = mscene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True) if transport.hits else None
+        fixed = _Array3f64(transport.first(ray, si)) if transport.first is not None else None
+        dr.eval(*(x for x in (ray, si, fixed) if x is not None))
         sampler = mi.load_dict({"type": "independent"})
         e = _Estimate(len(traced), fixed)
         launch = 0
-        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']})",
+        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({transport.label or mapping['integrator']})",
                    disable=None if progress is None else not progress, leave=False)
 
         def render(paths: int) -> None:
@@ -548,7 +591,7 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                 m = max(1, min(paths - done, PATHS_PER_LAUNCH // len(traced)))
                 sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, len(traced))
                 launch += 1
-                e.trace(integrator, mscene, sampler, ray, si, m)
+                e.trace(transport, sampler, ray, si, m)
                 done += m
                 bar.update(e.n - bar.n)
 

@@ -4,7 +4,8 @@
   (:mod:`reference.exact`); against it a shading mode's error is its shading error alone.
 - ``physical``: the scene as light transport in Mitsuba 3 (:mod:`reference.physical`);
   exact against physical is the model error (shadows, interreflection, occluded
-  ambient, 1/d² falloff, normalised lobes).
+  ambient, 1/d² falloff, normalised lobes). A Mitsuba XML scene is its own physical truth:
+  its physical tier renders the file (:mod:`reference.scene_file`).
 
 Both use GL's sample rays: pixel centres (``samples = 1``) or the k×k strata of
 ``localmodel.render(..., samples=k)``, box filtered.
@@ -24,6 +25,7 @@ from localmodel import Scene, load_scene
 from localmodel.visibility import geometry_key, pixel_objects
 
 from . import cache as _cache
+from . import scene_file
 from .exact import shade_exact, trace
 from .physical import physical_mapping, pixel_stderr, render_physical, stderr_summary
 from .surfaces import surfaces
@@ -151,6 +153,7 @@ def forget() -> None:
     with _TRACED_LOCK:
         _TRACED.clear()
     physical.forget()
+    scene_file.forget()
 
 
 def _resolve(per_sample: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
@@ -245,10 +248,16 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         variance, spp_used, integrator, stderr_info = None, None, "exact local model (float64)", {}
         mapping = _exact_mapping(surfs, hits)
     else:
-        mapping = physical_mapping(scene, surfs)
+        transport = None
+        if scene_file.is_file_scene(scene):         # the file is its own physical truth
+            mapping = scene_file.file_mapping(scene)
+            transport = scene_file.transport(scene, mapping)
+        else:
+            mapping = physical_mapping(scene, surfs)
         mapping["surfaces"] = [_surface_entry(s) for s in surfs]
         res = render_physical(scene, surfs, hits, mapping, spp=spp, stderr=stderr, seed=seed,
-                              max_spp=max_spp, min_spp=min_spp, quantile=quantile, progress=progress)
+                              max_spp=max_spp, min_spp=min_spp, quantile=quantile, progress=progress,
+                              transport=transport)
         image = _resolve(res.mean, W, H, samples)
         k2 = samples * samples
         variance = res.variance.reshape(H, W, k2, 3).sum(axis=2) / (k2 * k2)

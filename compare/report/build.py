@@ -521,6 +521,12 @@ def scene_page(c: SceneComparison) -> tuple[dict, list[dict], list[dict]]:
                              time_column("kernel ms", "kernel_ms")], sweep["rows"], mark_best=False))
     if c.stability:
         tables += _stability_tables(c.stability)
+    origin = c.scene.get("origin") or {}
+    if origin.get("mapping"):
+        tables.append(table(f"How the {origin['format']} file became GL (docs: the format's mapping table)",
+                            [Column("element", "element"), Column("GL", "gl"), Column("rule", "rule"),
+                             Column("exact", lambda r: "exact" if r["exact"] else "approximation")],
+                            origin["mapping"], "; ".join(origin.get("notes", [])) or None, mark_best=False))
     report = {"title": f"shadecmp: {c.name}", "subtitle": c.scene.get("description", ""), "summary": summary(c),
               "images": _images(c), "error_maps": [{"label": m["label"], "file": m["file"]} for m in maps],
               "tables": tables, "plots": [{"title": f["title"], "file": f["file"], "caption": f["caption"]}

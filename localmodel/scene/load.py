@@ -17,6 +17,7 @@ from typing import Any
 
 from ..errors import SceneError
 from .builders import mesh_scene_document
+from .mitsuba import read_mitsuba
 from .model import Origin, Scene
 from .toml import parse_toml, read_toml
 from .validate import build
@@ -49,6 +50,7 @@ READERS: dict[str, Callable[[str, Mapping[str, float]], Scene]] = {
     ".toml": _read_toml_scene,
     ".ply": _read_mesh_scene,
     ".obj": _read_mesh_scene,
+    ".xml": read_mitsuba,
 }
 """The reader of each file extension (lower case): ``reader(path, parameters) -> Scene``.
 A file whose extension is not here is read as TOML."""
@@ -61,10 +63,12 @@ def load_scene(source: "str | os.PathLike | Mapping[str, Any]", **parameters: fl
     ----------
     source
         Path to a scene file (TOML, or any format in :data:`READERS`: a PLY or OBJ mesh
-        alone gets a default camera, lights and material, :func:`mesh_scene_document`), a
+        alone gets a default camera, lights and material, :func:`mesh_scene_document`; a
+        Mitsuba 3 XML scene is read by :func:`~localmodel.scene.mitsuba.read_mitsuba`), a
         dict of the TOML structure, or a built-in name (:func:`builtin_scenes`).
     **parameters
-        Values for the scene's ``[parameters]`` (each must be declared there).
+        Values for the scene's ``[parameters]`` (each must be declared there; an XML
+        scene's are its numeric ``<default>`` values).
 
     Returns
     -------
