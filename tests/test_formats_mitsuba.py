@@ -328,8 +328,12 @@ def test_glpath_where_chosen_has_the_expectation_of_the_files_own_integrator(lig
     other = dict(mapping, estimator="integrator")
     own = render_physical(scene, surfs, hits, other, spp=256, transport=scene_file.transport(scene, other))
     lit = chosen.lit_pixels.reshape(-1)
-    z = (chosen.mean - own.mean) / np.sqrt(chosen.variance + own.variance)
-    z = z.reshape(-1, 3)[lit]
+    den = np.sqrt(chosen.variance + own.variance)[lit]
+    diff = (chosen.mean - own.mean)[lit]
+    dark = den == 0                       # both lights occluded: both estimators are 0 on every path
+    assert dark.any() and not diff[dark].any() and not chosen.mean[lit][dark].any()
+    z = diff[~dark] / den[~dark]
+    assert z.size > 1000
     assert 0.7 < float(np.mean(z ** 2)) < 1.4 and float(np.abs(z).max()) < 6.0
     assert float(np.median(own.variance.reshape(-1, 3)[lit])) > 100 * float(np.median(chosen.variance.reshape(-1, 3)[lit]))
 

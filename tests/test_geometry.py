@@ -46,6 +46,64 @@ def test_cube_has_face_normals_and_freeglut_quad_split():
     np.testing.assert_array_equal(m.faces[:2], [[0, 1, 2], [0, 2, 3]])
 
 
+@pytest.mark.parametrize("divisions", [2, 5])
+def test_a_subdivided_cube_is_a_grid_on_each_face_of_the_same_cube(divisions):
+    m = geometry.cube(2.0, divisions)
+    assert len(m.positions) == 6 * (divisions + 1) ** 2 and len(m.faces) == 12 * divisions ** 2
+    assert outward(m).all()
+    assert np.abs(m.positions).max() == 1.0
+    # every vertex on a face of [-1, 1]³, with that face's normal
+    np.testing.assert_allclose((m.positions * m.normals).sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(m.face_normals, m.normals[m.faces[:, 2]], atol=1e-12)
+    area = 0.5 * np.linalg.norm(np.cross(*(m.positions[m.faces[:, k]] - m.positions[m.faces[:, 0]] for k in (1, 2))), axis=1)
+    assert area.sum() == pytest.approx(24.0)
+
+
+@pytest.mark.parametrize("divisions", [1, 3])
+def test_rectangle_is_a_grid_of_quads_in_the_z0_plane_facing_plus_z(divisions):
+    m = geometry.rectangle(3.0, 2.0, divisions)
+    assert len(m.positions) == (divisions + 1) ** 2 and len(m.faces) == 2 * divisions ** 2
+    np.testing.assert_allclose(m.face_normals, np.broadcast_to([0, 0, 1], (len(m.faces), 3)), atol=1e-12)
+    np.testing.assert_array_equal(m.normals, np.broadcast_to([0.0, 0.0, 1.0], m.positions.shape))
+    assert m.positions[:, 0].min() == -1.5 and m.positions[:, 1].max() == 1.0 and not m.positions[:, 2].any()
+    area = 0.5 * np.linalg.norm(np.cross(*(m.positions[m.faces[:, k]] - m.positions[m.faces[:, 0]] for k in (1, 2))), axis=1)
+    assert area.sum() == pytest.approx(6.0)
+
+
+@pytest.mark.parametrize("slices, loops", [(3, 1), (16, 4)])
+def test_disk_has_glus_slices_and_loops_inside_the_circle_facing_plus_z(slices, loops):
+    m = geometry.disk(0.5, slices, loops)
+    assert len(m.positions) == 1 + slices * loops and len(m.faces) == slices * (2 * loops - 1)
+    np.testing.assert_allclose(m.face_normals, np.broadcast_to([0, 0, 1], (len(m.faces), 3)), atol=1e-12)
+    r = np.linalg.norm(m.positions[:, :2], axis=1)
+    np.testing.assert_allclose(np.sort(np.unique(np.round(r, 12))), 0.5 * np.arange(loops + 1) / loops, atol=1e-12)
+    # the triangles tile the inscribed polygon: area (n/2)·r²·sin(2π/n)
+    area = 0.5 * np.linalg.norm(np.cross(*(m.positions[m.faces[:, k]] - m.positions[m.faces[:, 0]] for k in (1, 2))), axis=1)
+    assert area.sum() == pytest.approx(slices / 2 * 0.25 * np.sin(2 * np.pi / slices))
+
+
+@pytest.mark.parametrize("slices, stacks", [(3, 1), (24, 5)])
+def test_cylinder_is_glus_open_tube_with_outward_radial_normals(slices, stacks):
+    m = geometry.cylinder(0.4, 2.0, slices, stacks)
+    assert len(m.positions) == slices * (stacks + 1) and len(m.faces) == 2 * slices * stacks
+    assert outward(m).all()
+    np.testing.assert_allclose(np.linalg.norm(m.positions[:, :2], axis=1), 0.4, atol=1e-12)
+    np.testing.assert_allclose(m.normals[:, :2] * 0.4, m.positions[:, :2], atol=1e-12)
+    assert not m.normals[:, 2].any()
+    np.testing.assert_allclose(np.unique(m.positions[:, 2]), 2.0 * np.arange(stacks + 1) / stacks, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape, keys", [("disk", {"slices": 8, "loops": 3}), ("cylinder", {"stacks": 2}),
+                                         ("rectangle", {"divisions": 4}), ("cube", {"divisions": 3})])
+def test_the_new_shapes_are_scene_objects_whose_mesh_is_their_geometry(shape, keys):
+    s = lm.load_scene({"objects": [{"shape": shape, **keys}]})
+    (o,) = s.objects
+    want = {"disk": lambda: geometry.disk(1.0, 8, 3), "cylinder": lambda: geometry.cylinder(1.0, 1.0, 16, 2),
+            "rectangle": lambda: geometry.rectangle(1.0, 1.0, 4), "cube": lambda: geometry.cube(1.0, 3)}[shape]()
+    np.testing.assert_array_equal(o.mesh.positions, want.positions)
+    np.testing.assert_array_equal(o.mesh.faces, want.faces)
+
+
 def test_strip_triangles_keep_the_strip_provoking_vertex_last():
     # freeglut's middle stacks are strips (a, b, c, d, ...): triangle k ends in vertex k + 2
     m = geometry.sphere(1.0, 4, 3)

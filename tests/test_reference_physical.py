@@ -126,6 +126,51 @@ def test_point_and_spot_lights_are_calibrated_at_D0(kind):
         assert dark.sum() > 100 and np.all(phys.image[dark] == 0)
 
 
+def test_an_objects_own_bsdf_replaces_its_materials_mapping_in_the_physical_tier():
+    """Object.physical (e.g. a glTF material's principled): the physical tier renders that
+    BSDF; GL keeps the material. A Lambertian ρ under a directional light of GL diffuse
+    d_i gives ρ·d_i·cosθ, so physical/exact is ρ/Kd on every lit pixel."""
+    rho = np.array([0.2, 0.3, 0.4])
+    obj = ball(diffuse=[0.7, 0.7, 0.7]) | {"physical": {"type": "diffuse",
+                                                        "reflectance": {"type": "rgb", "value": rho.tolist()}}}
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.9, 0.8, 0.7]}], [obj])
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    lit = lit_interior(phys, exact)
+    assert lit.sum() > 500
+    np.testing.assert_allclose(phys.image[lit] / exact.image[lit], np.broadcast_to(rho / 0.7, (lit.sum(), 3)), rtol=2e-5)
+    assert phys.mapping["materials"][0]["bsdf"]["type"] == "diffuse"
+
+
+@pytest.mark.parametrize("kind", ["point", "spot"])
+def test_a_lights_own_emitter_replaces_its_mapping_placed_by_the_gl_light(kind):
+    """Light.physical (e.g. a glTF spot's profile): the physical tier renders that emitter
+    at the GL light's position, along its spot direction, with the emitter's own
+    intensity: ρ/π·I·cosθ/d² (by hand here) inside Mitsuba's cone, 0 outside it."""
+    pos, axis = np.array([0.5, 2.0, -1.0]), np.array([-0.1, -1.0, -0.9])
+    light = {"position": [*pos, 1.0], "diffuse": [1.0, 1.0, 1.0], "attenuation": [1.0, 0.0, 0.0]}
+    own = {"type": kind, "intensity": {"type": "rgb", "value": [3.0, 2.0, 1.0]}}
+    if kind == "spot":
+        light |= {"spot_direction": axis.tolist(), "spot_cutoff": 30.0}
+        own |= {"cutoff_angle": 20.0, "beam_width": 20.0}
+    scene = scene_of([light | {"physical": own}], [ball(diffuse=[0.8, 0.8, 0.8])], size=64)
+    exact = reference.render(scene, "exact", cache=False)
+    phys = reference.render(scene, "physical", cache=False, progress=False)
+    assert phys.mapping["lights"][0]["emitter"]["type"] == kind
+    hit, P, N = sphere_hits(scene.camera, CENTRE, 1.0)
+    L = pos - P
+    d = np.linalg.norm(L, axis=2)
+    cos = np.maximum(np.einsum("hwk,hwk->hw", N, L) / d, 0.0)
+    want = 0.8 / np.pi * np.array([3.0, 2.0, 1.0]) * (cos / d ** 2)[..., None]
+    inside = (exact.coverage == 1) & (cos > 0.05)
+    if kind == "spot":
+        angle = np.degrees(np.arccos(np.einsum("hwk,k->hw", -L / d[..., None], axis / np.linalg.norm(axis))))
+        want = np.where((angle < 20.0)[..., None], want, 0.0)
+        inside &= np.abs(angle - 20.0) > 0.5            # away from the cone's edge, where one pixel straddles it
+        assert (inside & (angle < 20.0)).sum() > 50 and (inside & (angle > 20.0)).sum() > 50
+    np.testing.assert_allclose(phys.image[inside], want[inside], rtol=2e-5, atol=1e-7)
+
+
 def test_both_tiers_light_the_boundary_of_a_90_degree_cone_alike():
     # GL 2.1 §2.14.1: spot = (−L·ŝ)^e where −L·ŝ ≥ cos(cutoff), so the cone's boundary is lit.
     # A spot at x = 0 pointing along +x with cutoff 90 lights the half-space x ≥ 0; with an

@@ -1079,3 +1079,41 @@ def test_a_matrix_transform_is_glMultMatrix_row_by_row_and_must_be_affine():
         load_scene({"objects": [{"shape": "sphere", "transform": [{"matrix": projective}]}]})
     with pytest.raises(SceneError, match=r"matrix: must be a list of 16 numbers"):
         load_scene({"objects": [{"shape": "sphere", "transform": [{"matrix": [1.0, 2.0]}]}]})
+
+
+# ---- Shapes of other formats: disk, cylinder, rectangle, a subdivided cube; a mesh's surface --------
+
+@pytest.mark.parametrize("keys, field, rule", [
+    ({"shape": "disk", "slices": 2}, "objects[0].slices", "must be an integer >= 3"),
+    ({"shape": "disk", "loops": 0}, "objects[0].loops", "must be an integer >= 1"),
+    ({"shape": "disk", "radius": -1.0}, "objects[0].radius", "must be > 0"),
+    ({"shape": "cylinder", "height": 0.0}, "objects[0].height", "must be > 0"),
+    ({"shape": "cylinder", "stacks": 0}, "objects[0].stacks", "must be an integer >= 1"),
+    ({"shape": "rectangle", "divisions": 0}, "objects[0].divisions", "must be an integer >= 1"),
+    ({"shape": "rectangle", "depth": 1.0}, "objects[0].depth", "unknown key"),
+    ({"shape": "cube", "divisions": 1.5}, "objects[0].divisions", "must be an integer"),
+    ({"shape": "rectangle", "divisions": 20000}, "objects[0].divisions", "at most 268435456"),
+    ({"shape": "disk", "slices": 20000, "loops": 20000}, "objects[0].slices", "give 400000001 vertices"),
+])
+def test_the_new_shapes_check_their_parameters(keys, field, rule):
+    expect_error(scene(objects=[keys]), field, rule)
+
+
+def test_a_cube_keeps_glut_s_parameters_unless_it_asks_for_divisions():
+    glut, grid = load_scene(scene(objects=[{"shape": "cube"}, {"shape": "cube", "divisions": 2}])).objects
+    assert dict(glut.params) == {"size": 1.0} and dict(grid.params) == {"size": 1.0, "divisions": 2}
+
+
+def test_a_mesh_says_which_surface_the_references_take():
+    mesh = {"shape": "mesh", "positions": TRIANGLE, "faces": [[0, 1, 2]]}
+    assert load_scene(scene(objects=[mesh])).objects[0].surface == "subdivision"
+    assert load_scene(scene(objects=[{**mesh, "surface": "mesh"}])).objects[0].surface == "mesh"
+    assert load_scene(scene(objects=[dict(SPHERE)])).objects[0].surface is None
+    expect_error(scene(objects=[{**mesh, "surface": "limit"}]), "objects[0].surface", "must be one of")
+    expect_error(scene(objects=[{"shape": "sphere", "surface": "mesh"}]), "objects[0].surface", "unknown key")
+
+
+@pytest.mark.parametrize("key", ["position", "direction", "to_world"])
+def test_a_lights_physical_emitter_is_placed_by_the_gl_light(key):
+    light = {"physical": {"type": "point", key: [0.0, 0.0, 1.0]}}
+    expect_error(scene(lights=[light]), f"lights[0].physical.{key}", "the GL light places its physical emitter")
