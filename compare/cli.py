@@ -86,7 +86,7 @@ def _output_file(path: str, option: str = "-o", extensions=(".png", ".exr")) -> 
 
 def _scene_arguments(p, samples: bool = True) -> None:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="set a scene parameter, e.g. --set spin_angle=45 (repeatable)")
+                   help="set a scene parameter (a TOML [parameters] entry, a Mitsuba XML <default>), e.g. --set spin_angle=45 (repeatable)")
     if samples:
         p.add_argument("--samples", type=int, default=1, metavar="K",
                        help="KxK stratified samples per pixel, box filtered (default 1: pixel centres)")
@@ -382,7 +382,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("render", help="render a scene with the local model (flat, Gouraud or Phong)")
-    r.add_argument("scene", help="a TOML scene file or a built-in name (see `shadecmp scenes`)")
+    r.add_argument("scene", help="a scene file (TOML, Mitsuba XML, PLY, OBJ) or a built-in name "
+                                  "(see `shadecmp scenes`)")
     r.add_argument("--mode", choices=("flat", "gouraud", "phong"), default="phong")
     r.add_argument("-o", "--output", help="out.png (sRGB 8-bit) or out.exr (linear); default SCENE-MODE.png")
     r.add_argument("--precision", choices=("float32", "float64"), default="float32")
@@ -391,7 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     f = sub.add_parser("reference", help="render a reference: exact (local model on the true surface) "
                                          "or physical (Mitsuba path tracing)")
-    f.add_argument("scene", help="a TOML scene file or a built-in name")
+    f.add_argument("scene", help="a scene file (TOML, Mitsuba XML, PLY, OBJ) or a built-in name")
     f.add_argument("--tier", choices=("exact", "physical"), default="exact")
     f.add_argument("-o", "--output", help="ref.exr (linear; NaN where undefined) or ref.png; the variance "
                                           "goes to ref.variance.exr and the metadata to ref.json")
@@ -406,7 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.set_defaults(func=cmd_reference)
 
     q = sub.add_parser("report", help="compare flat, Gouraud and Phong against the references: an HTML report")
-    q.add_argument("scenes", nargs="*", metavar="SCENE", help="TOML files or built-in names (default: every built-in)")
+    q.add_argument("scenes", nargs="*", metavar="SCENE", help="scene files (TOML, Mitsuba XML, PLY, OBJ) or built-in names "
+                                                                "(default: every built-in)")
     q.add_argument("-o", "--output", metavar="DIR", help="output folder (default reports/); one sub-folder per scene")
     q.add_argument("--tier", default="exact,physical", help="references: exact, or exact,physical (default); the "
                                                             "exact tier is the shading error's reference")

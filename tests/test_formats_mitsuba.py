@@ -86,6 +86,47 @@ BOX = """<scene version="3.0.0">
 """A box with coloured walls, an area light under its ceiling, a sphere and a cube,
 Mitsuba's ``path`` integrator (max_depth 5), a box pixel filter."""
 
+CBOX = """<scene version="3.0.0">
+  <default name="spp" value="64"/>
+  <default name="res" value="256"/>
+  <default name="max_depth" value="8"/>
+  <integrator type="path"><integer name="max_depth" value="$max_depth"/></integrator>
+  <sensor type="perspective">
+    <string name="fov_axis" value="smaller"/>
+    <float name="fov" value="39.3077"/>
+    <float name="near_clip" value="0.001"/>
+    <float name="far_clip" value="100"/>
+    <transform name="to_world"><lookat origin="0, 0, 3.9" target="0, 0, 0" up="0, 1, 0"/></transform>
+    <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
+    <film type="hdrfilm"><integer name="width" value="$res"/><integer name="height" value="$res"/>
+      <rfilter type="gaussian"/></film>
+  </sensor>
+  <bsdf type="diffuse" id="white"><rgb name="reflectance" value="0.885809, 0.698859, 0.666422"/></bsdf>
+  <bsdf type="diffuse" id="green"><rgb name="reflectance" value="0.105421, 0.37798, 0.076425"/></bsdf>
+  <bsdf type="diffuse" id="red"><rgb name="reflectance" value="0.570068, 0.0430135, 0.0443706"/></bsdf>
+  <shape type="rectangle" id="light">
+    <transform name="to_world"><rotate x="1" angle="90"/><scale x="0.23" y="0.19" z="0.19"/><translate y="0.99" z="0.01"/></transform>
+    <ref id="white"/>
+    <emitter type="area"><rgb name="radiance" value="18.387, 13.9873, 6.75357"/></emitter>
+  </shape>
+  <shape type="rectangle" id="floor"><transform name="to_world"><rotate x="1" angle="-90"/><translate y="-1"/></transform><ref id="white"/></shape>
+  <shape type="rectangle" id="ceiling"><transform name="to_world"><rotate x="1" angle="90"/><translate y="1"/></transform><ref id="white"/></shape>
+  <shape type="rectangle" id="back"><transform name="to_world"><translate z="-1"/></transform><ref id="white"/></shape>
+  <shape type="rectangle" id="green-wall"><transform name="to_world"><rotate y="1" angle="-90"/><translate x="1"/></transform><ref id="green"/></shape>
+  <shape type="rectangle" id="red-wall"><transform name="to_world"><rotate y="1" angle="90"/><translate x="-1"/></transform><ref id="red"/></shape>
+  <shape type="cube" id="small-box">
+    <transform name="to_world"><scale value="0.3"/><rotate y="1" angle="-17"/><translate x="0.335" y="-0.7" z="0.38"/></transform>
+    <ref id="white"/></shape>
+  <shape type="cube" id="large-box">
+    <transform name="to_world"><scale x="0.3" y="0.61" z="0.3"/><rotate y="1" angle="18.25"/><translate x="-0.33" y="-0.4" z="-0.28"/></transform>
+    <ref id="white"/></shape>
+</scene>
+"""
+"""The classic Cornell box as Mitsuba 3's own example scene (``mi.cornell_box()``) builds it,
+written as a user's XML file: five walls and an area light as rectangles, two boxes as
+cubes, three diffuse BSDFs, the ``path`` integrator (max_depth 8), a perspective sensor
+with ``fov_axis`` smaller, the default Gaussian pixel filter, the film size a ``<default>``."""
+
 
 def write(folder, name: str, text: str) -> str:
     path = os.path.join(str(folder), name)
@@ -710,3 +751,43 @@ def test_shadecmp_report_of_an_xml_scene_writes_a_full_report_with_the_mapping_t
     assert results["scene"]["text"].splitlines()[1].startswith("<scene")
     html = (folder / "index.html").read_text(encoding="utf-8")
     assert "How the mitsuba file became GL" in html and "positional" in html
+
+
+def test_a_cornell_box_as_a_user_writes_it_reports_end_to_end_with_its_mapping_table(tmp_path):
+    """``shadecmp report cbox.xml --set res=24``, in this process: the film size comes from
+    the file's ``<default>`` as set, all three modes and both tiers are in results.json,
+    the physical tier is the file's own ``path`` integrator (its area light needs the
+    file's emitter sampling), and the report's table has one row for the sensor, the
+    integrator, each of the 8 shapes, each of the 3 BSDFs, the area emitter and the light
+    model."""
+    from PIL import Image
+
+    from cli_in_process import run_main
+    from compare.cli import main
+
+    xml = write(tmp_path, "cbox.xml", CBOX)
+    out = tmp_path / "report"
+    run = run_main(main, ["report", xml, "--set", "res=24", "-o", out, "--quick", "--no-opengl"])
+    assert run.returncode == 0, run.stderr[-2000:]
+    folder = out / "cbox"
+    with open(folder / "results.json", encoding="utf-8") as f:
+        results = json.load(f)
+    assert {m["mode"] for m in results["modes"]} == {"flat", "gouraud", "phong"}
+    refs = {r["tier"]: r for r in results["references"]}
+    assert set(refs) == {"exact", "physical"} and "path" in refs["physical"]["integrator"]
+    assert "the file's path integrator" in refs["physical"]["mapping_why"]
+    assert results["scene"]["parameters"] == {"spp": 64.0, "res": 24.0, "max_depth": 8.0}
+    assert Image.open(folder / "images" / "physical.png").size == (24, 24)
+    origin = results["scene"]["origin"]
+    elements = [r["element"] for r in origin["mapping"]]
+    assert len(elements) == 15 and elements[-1] == "light model"
+    assert [e.split(" ")[0] for e in elements].count("shape") == 8
+    for name in ("light", "floor", "ceiling", "back", "green-wall", "red-wall", "small-box", "large-box"):
+        assert sum(f"shape '{name}' (" in e for e in elements) == 1, name
+    for name in ("white", "green", "red"):
+        assert sum(f"bsdf '{name}' (diffuse" in e for e in elements) == 1, name
+    (area,) = [r for r in origin["mapping"] if r["element"].startswith("emitter")]
+    assert not area["exact"] and "GL_LIGHT0–3" in area["gl"]
+    assert any("GaussianFilter" in n for n in origin["notes"])
+    html = (folder / "index.html").read_text(encoding="utf-8")
+    assert "How the mitsuba file became GL" in html and "small-box" in html and "area → GL lights" in html
