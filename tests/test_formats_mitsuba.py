@@ -791,3 +791,49 @@ def test_a_cornell_box_as_a_user_writes_it_reports_end_to_end_with_its_mapping_t
     assert any("GaussianFilter" in n for n in origin["notes"])
     html = (folder / "index.html").read_text(encoding="utf-8")
     assert "How the mitsuba file became GL" in html and "small-box" in html and "area → GL lights" in html
+
+
+# ---- Studies ---------------------------------------------------------------------------------------------
+
+def test_a_study_grids_the_files_defaults_and_its_physical_tier_renders_the_file(lights_xml, tmp_path):
+    """A study's grid over an XML ``<default>`` reads the file again per value, in the
+    worker too (its recipe is the file): each physical reference of the study is the one
+    ``reference.render`` gives of ``load_scene(xml, lx=value)`` (``glpath`` is
+    deterministic for point lights under ``direct``), and moving the light changes it."""
+    from compare.studies import StudyError, run_study
+
+    study = write(tmp_path, "study.toml", f"""
+        name = "xml"
+        modes = ["phong"]
+        tiers = ["exact", "physical"]
+        [reference]
+        spp = 4
+
+        [[scenes]]
+        scene = "{lights_xml}"
+        grid = {{ lx = [1.5, -1.0] }}
+        """)
+    summary = run_study(study, tmp_path / "out", workers=0, cache_dir=False, progress=False, log=None, report=False)
+    assert summary["tasks"]["failed"] == 0
+    with open(tmp_path / "out" / "results.json", encoding="utf-8") as f:
+        refs = [r for r in json.load(f)["references"] if r["tier"] == "physical"]
+    assert sorted(r["point"]["lx"] for r in refs) == [-1.0, 1.5]
+    images = {}
+    for r in refs:
+        with open(tmp_path / "out" / "tasks" / f"{r['key']}.json", encoding="utf-8") as f:
+            assert json.load(f)["mapping"]["source"] == lights_xml
+        got = np.load(tmp_path / "out" / "tasks" / f"{r['key']}.npz")["image"]
+        want = reference.render(localmodel.load_scene(lights_xml, lx=r["point"]["lx"]), "physical", spp=4,
+                                cache=False, progress=False)
+        np.testing.assert_allclose(got, want.image, rtol=1e-6, atol=1e-9)
+        images[r["point"]["lx"]] = got
+    assert np.abs(images[1.5] - images[-1.0]).max() > 0.05
+    edited = write(tmp_path, "edited.toml", f"""
+        name = "xml"
+        [[scenes]]
+        scene = "{lights_xml}"
+        edit = {{ "camera.width" = 32 }}
+        grid = {{ lx = [1.5, -1.0] }}
+        """)
+    with pytest.raises(StudyError, match=r"scenes\[0\]\.edit: scene lights is read again from its file"):
+        run_study(edited, tmp_path / "out2", workers=0, cache_dir=False, progress=False, log=None, report=False)

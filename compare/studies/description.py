@@ -287,22 +287,35 @@ def _target(scene, name: str) -> str:
 
 def apply_point(scene, values: Mapping, targets: Mapping, source: str, where: str):
     """``scene`` with ``values`` (name → value) applied through their targets; a new,
-    validated Scene. Loading errors become StudyErrors naming ``where``."""
-    import localmodel as lm
+    validated Scene. Loading errors become StudyErrors naming ``where``.
 
-    doc = scene.document
-    params = {}
+    The ``$parameters`` are set first (:meth:`~localmodel.Scene.with_parameters`: a
+    Mitsuba XML scene reads its file again with the new ``<default>`` values), then the
+    document paths and material fields are edited on that scene's document (of an XML
+    scene they change the GL scene; its physical tier stays the file)."""
+    import localmodel as lm
 
     def fail(rule):
         raise StudyError(source, where, rule)
 
+    params = {}
     for name, value in values.items():
-        kind = targets[name]
-        if kind == "parameter":
+        if targets[name] == "parameter":
             if not _is_number(value):
                 fail(f"{name}: a $parameter takes a number (got {value!r})")
             params[name] = float(value)
-        elif kind == "material":
+    try:
+        if params:
+            scene = scene.with_parameters(**params)
+    except lm.SceneError as e:
+        raise StudyError(source, where, str(e)) from None
+    edits = {k: v for k, v in values.items() if targets[k] != "parameter"}
+    if not edits:
+        return scene
+    doc = scene.document
+    for name, value in edits.items():
+        kind = targets[name]
+        if kind == "material":
             if name != "shininess" and _is_number(value):
                 value = [float(value)] * 3            # a number for a colour: grey
             lit = [o for o in doc["objects"] if o.get("lit", True) is not False]
@@ -318,7 +331,7 @@ def apply_point(scene, values: Mapping, targets: Mapping, source: str, where: st
             _set_path(doc, _parse_path(source, where, name), list(value) if isinstance(value, tuple) else value,
                       lambda rule, name=name: fail(f"{name}: {rule}"))
     try:
-        return scene.edited(doc, **params)
+        return scene.edited(doc)
     except lm.SceneError as e:
         raise StudyError(source, where, str(e)) from None
 
@@ -483,6 +496,10 @@ def load_study(source: str | os.PathLike | Mapping) -> Study:
                                               f"material field ({', '.join(MATERIAL_FIELDS)}), or a document path "
                                               "such as objects[0].material.shininess")
             targets[n] = t
+        if edit and scene.origin.physical is not None and any(t == "parameter" for t in targets.values()):
+            raise StudyError(src, f"{where}.edit", f"scene {scene.name} is read again from its file for each "
+                                                   "value of its grid's parameters, which would drop the edit: "
+                                                   "give the edited fields in the grid, or the file its own values")
         s_modes = _choices(src, f"{where}.modes", entry["modes"], MODES) if "modes" in entry else modes
         s_tiers = _choices(src, f"{where}.tiers", entry["tiers"], TIERS) if "tiers" in entry else tiers
         s_levels = _levels(src, f"{where}.tessellation", entry["tessellation"]) if "tessellation" in entry \

@@ -84,9 +84,15 @@ def scene_content(scene) -> dict:
 
 def scene_recipe(scene) -> dict:
     """What a worker needs to build ``scene`` again: its document, parameter values and,
-    for a built-in, its name (mesh paths made absolute for the rest)."""
+    for a built-in, its name; for a file that is its own physical truth (a Mitsuba XML
+    scene), the file (``file``: the worker reads it with the parameter values and applies
+    the document, so that its physical tier renders the file); mesh paths made absolute
+    for the rest."""
     doc = scene.document
     doc.setdefault("name", scene.name)
+    truth = scene.origin.physical
+    if truth is not None and "mitsuba" in truth:
+        return {"builtin": None, "file": truth["mitsuba"], "document": doc, "parameters": dict(scene.parameters)}
     if scene.source.startswith("builtin:"):
         return {"builtin": scene.source.split(":", 1)[1], "document": doc, "parameters": dict(scene.parameters)}
     base = scene.base_dir or os.getcwd()

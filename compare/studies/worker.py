@@ -65,7 +65,9 @@ def _build_scene(recipe: dict, level):
 
     from ..analysis import with_level
 
-    if recipe["builtin"]:
+    if recipe.get("file"):                      # its own physical truth: the file, then the document
+        scene = lm.load_scene(recipe["file"], **recipe["parameters"]).edited(recipe["document"])
+    elif recipe["builtin"]:
         scene = lm.load_scene(recipe["builtin"]).edited(recipe["document"], **recipe["parameters"])
     else:
         scene = lm.load_scene(recipe["document"], **recipe["parameters"])
