@@ -13,7 +13,11 @@
   the centre of the lit objects' bounds, so that OpenGL's diffuse term is matched at D0;
   directional light → ``directional`` of irradiance π·d_i;
 - ambient → a uniform ``constant`` environment of radiance a_global + Σ a_i·att_i(D0);
-- emission → an ``area`` emitter of radiance e_m on the object.
+- emission → an ``area`` emitter of radiance e_m on the object;
+- an object's own physical BSDF (:attr:`localmodel.Object.physical`, e.g. a glTF
+  material's ``principled``) replaces its material's mapping, and a light's own emitter
+  (:attr:`localmodel.Light.physical`, e.g. a smooth spot profile) replaces its emitter,
+  placed by the GL light (:func:`placed_emitter`); the mapping records both.
 
 Unlit objects (``lit = false``) are not part of the light transport: they neither block
 nor reflect light; a sample whose first hit is one shows its colour, as in OpenGL.
@@ -38,6 +42,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,13 +55,14 @@ from .exact import Hits, unit_rays
 from .plugins.glphong import clamp_energy
 from .surfaces import Surface, eye_mesh, mitsuba_shape
 
-__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH"]
+__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH", "Transport",
+           "glpath_transport", "mapped_transport", "placed_emitter"]
 
 PATHS_PER_LAUNCH = 1 << 22
 """Most paths traced in one kernel launch (~4 M): the progress bar's step. Memory does not
 bound it: a launch is one lane per ray looping over its paths."""
 
-CONVEX = ("sphere", "planar")
+CONVEX = ("sphere", "planar", "disk")
 
 FLOAT_FLOOR = 2.0 ** -16
 """Relative error of Mitsuba's float32 radiance (hit points, normals and arithmetic rounded to
@@ -68,12 +74,28 @@ def _rgb(v) -> list[float]:
 
 
 def _bounds(s: Surface) -> tuple[np.ndarray, np.ndarray]:
-    if s.proxy is None:
+    """Eye-space bounds of a surface (of its analytic shape's local box, or its proxy)."""
+    if s.proxy is None and s.kind == "sphere":
         r = s.params["radius"] * float(np.linalg.norm(s.modelview[:3, :3], 2))
         c = s.modelview[:3, 3]
         return c - r, c + r
+    if s.proxy is None:             # disk (z = 0) or cylinder (0 <= z <= height), radius r
+        r = s.params["radius"]
+        h = s.params["height"] if s.kind == "cylinder" else 0.0
+        box = np.array([[x, y, z, 1.0] for x in (-r, r) for y in (-r, r) for z in (0.0, h)])
+        P = (box @ s.modelview.T)[:, :3]
+        return P.min(axis=0), P.max(axis=0)
     P = eye_mesh(s)[0]
     return P.min(axis=0), P.max(axis=0)
+
+
+def _plain(v):
+    """A read-only plugin dict (mappings and tuples) as plain dicts and lists."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
 
 
 def _integrator_choice(scene: Scene, surfs: list[Surface]) -> tuple[str, str]:
@@ -132,7 +154,12 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
             if (k1, k2) != (0.0, 1.0):
                 notes.append(f"light {k}: OpenGL attenuation 1/({k0:g}+{k1:g}d+{k2:g}d²) becomes the "
                              f"physical 1/d², equal at D0 = {D0:.4g}")
-        if li.specular[:3] != li.diffuse[:3]:
+        if li.physical is not None:
+            entry["emitter"] = _plain(li.physical)      # its own emitter, placed by the GL light
+            if "direction" not in entry:
+                s_dir = li.eye_spot_direction(view)
+                entry["direction"] = _rgb(s_dir / np.linalg.norm(s_dir)) if any(s_dir) else [0.0, 0.0, -1.0]
+        elif li.specular[:3] != li.diffuse[:3]:
             notes.append(f"light {k}: specular colour {_rgb(li.specular)} differs from the diffuse "
                          f"{_rgb(li.diffuse)}; one physical emitter has the diffuse colour")
         env += np.array(li.ambient[:3]) * att
@@ -148,6 +175,9 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
                  "lobe": scene.options.specular, "energy_factor": float(factor),
                  "emission": _rgb(m.emission)}
         materials.append(entry)
+        if obj.physical is not None:
+            entry["bsdf"] = _plain(obj.physical)        # its own BSDF instead of the material's mapping
+            continue
         if scene.options.specular == "blinn" and any(sp):
             notes.append(f"object {s.index}: the (s+8)/(8π) Blinn lobe is normalised only approximately: "
                          "near normal incidence it reflects up to 7.5 % more than it receives "
@@ -181,7 +211,24 @@ def _spectrum(v):
     return {"type": "rgb", "value": [float(x) for x in v]}
 
 
+def placed_emitter(li: dict) -> dict:
+    """A light's own emitter (``li["emitter"]``, :attr:`localmodel.Light.physical`) placed
+    by its GL light, in eye space: ``to_world`` is the frame at the light's position
+    (the origin for a directional light) whose +z is its spot direction (a directional
+    light's: the direction its light travels), so that Mitsuba's ``point``, ``spot`` and
+    ``directional`` (all of which emit along local +z, from the local origin) sit where
+    the GL light does. Its intensity, irradiance and profile are the dict's own."""
+    d = np.asarray(li["direction"], dtype=np.float64)
+    o = np.asarray(li.get("position", [0.0, 0.0, 0.0]), dtype=np.float64)
+    up = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 * np.linalg.norm(d) else np.array([1.0, 0.0, 0.0])
+    to_world = mi.ScalarTransform4f().look_at(origin=mi.ScalarPoint3f(*o), target=mi.ScalarPoint3f(*(o + d)),
+                                             up=mi.ScalarVector3f(*up))
+    return dict(li["emitter"]) | {"to_world": to_world}
+
+
 def _light_emitter(li: dict):
+    if "emitter" in li:
+        return placed_emitter(li)
     if li["type"] == "directional":
         if not any(li["irradiance"]):
             return None
@@ -201,8 +248,10 @@ def material_bsdf(material: dict, two_sided: bool) -> dict:
     ``glphong`` is exactly the Lambertian ρd/π, and the built-in is the same BSDF with
     fewer instructions and a zero-variance cosine sampling weight ρd), wrapped in
     ``twosided`` for two-sided lighting as ``glphong``'s ``two_sided`` does; ``glphong``
-    otherwise.
+    otherwise; the object's own BSDF (``material["bsdf"]``) where it has one.
     """
+    if "bsdf" in material:
+        return material["bsdf"]
     if not any(material["specular"]):
         bsdf = {"type": "diffuse", "reflectance": _spectrum(material["diffuse"])}
         return {"type": "twosided", "bsdf": bsdf} if two_sided else bsdf
@@ -282,6 +331,42 @@ def make_integrator(mapping: dict):
 
 
 @dataclass(eq=False)
+class Transport:
+    """What the paths of a physical reference trace: a Mitsuba scene and an estimator.
+
+    ``first(ray, si)``: the part of a ray's radiance that is the same for every path
+    (``mi.Spectrum``), computed once per ray, or None; ``path(sampler, ray, si)``: one
+    path's (random) radiance. ``si``: the rays' first hits in ``scene`` (computed once when
+    ``hits`` is true, else None). ``to_scene``: the 4×4 rigid map from GL's eye space to the
+    scene's frame (None: the scene is in eye space). ``label`` names it on the progress bar.
+    """
+
+    scene: object
+    path: object
+    first: object = None
+    to_scene: np.ndarray | None = None
+    hits: bool = True
+    label: str = ""
+
+
+def glpath_transport(mscene, integrator, to_scene: np.ndarray | None = None, label: str = "") -> Transport:
+    """``glpath`` along the rays: its deterministic first vertex once per ray
+    (:meth:`~reference.plugins.glpath.GLPathIntegrator.first_direct`), the rest per path
+    (``sample_beyond``)."""
+    return Transport(mscene, lambda sampler, ray, si: integrator.sample_beyond(mscene, sampler, ray, si),
+                     lambda ray, si: integrator.first_direct(mscene, ray, si), to_scene, True, label)
+
+
+def mapped_transport(surfs: list[Surface], mapping: dict) -> Transport | None:
+    """The GL scene's physical mapping (:func:`mitsuba_scene`, eye space) traced by
+    ``glpath`` (:func:`make_integrator`); None without an emitter."""
+    mscene = mitsuba_scene(surfs, mapping)
+    if mscene is None:
+        return None
+    return glpath_transport(mscene, make_integrator(mapping), label=mapping["integrator"])
+
+
+@dataclass(eq=False)
 class PhysicalResult:
     """Per-sample mean radiance and variance of the mean (numpy (N, 3) float64), the
     (H, W) pixels with a traced (lit) sample, paths per sample ray of each component,
@@ -358,15 +443,15 @@ class _Estimate:
         self.hi = dr.opaque(mi.Color3f, -math.inf, rays)
         self._deterministic = None     # unknown until paths are in
 
-    def trace(self, integrator, mscene, sampler, ray, si, m: int) -> None:
+    def trace(self, transport: Transport, sampler, ray, si, m: int) -> None:
         """Add ``m`` paths per ray along ``ray`` (first hits ``si``; ``sampler`` seeded):
-        their random part, ``glpath``'s ``sample_beyond``."""
+        their random part, ``transport.path``."""
 
         def cond(i, total, total_sq, lo, hi, sampler):
             return i < dr.opaque(jit.UInt32, m)
 
         def body(i, total, total_sq, lo, hi, sampler):
-            L = integrator.sample_beyond(mscene, sampler, ray, si)
+            L = transport.path(sampler, ray, si)
             sampler.advance()
             x = _Array3f64(L)   # float32 radiance: x·x is exact in float64
             return i + 1, total + x, total_sq + x * x, dr.minimum(lo, L), dr.maximum(hi, L), sampler
@@ -443,12 +528,14 @@ def paths_needed(n: int, reached: float, target: float) -> int:
 def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, *,
                     spp: int | None = None, stderr: float | None = None, seed: int = 0,
                     max_spp: int = 1024, min_spp: int = 16, quantile: float | None = None,
-                    progress: bool | None = None) -> PhysicalResult:
+                    progress: bool | None = None, transport: Transport | None = None) -> PhysicalResult:
     """Trace paths along the exact tier's rays until a fixed ``spp`` or a standard error.
 
-    ``glpath`` (:func:`make_integrator`) samples every light at every vertex, so one
-    estimate covers all emitters; its moments are kept per ray in float64 on the device
-    and the images come to the host once, at the end.
+    ``transport`` says what is traced (default :func:`mapped_transport`: the GL scene's
+    mapping, where ``glpath`` samples every light at every vertex, so one estimate covers
+    all emitters; a file that is its own physical truth brings its own,
+    :func:`reference.scene_file.transport`). The moments are kept per ray in float64 on
+    the device and the images come to the host once, at the end.
 
     With ``spp``, exactly ``spp`` paths per ray. With ``stderr``, rendering goes in
     rounds: the first traces :data:`PILOT_SPP` paths (``min_spp`` if fewer), and a
@@ -470,25 +557,29 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
     lit_px = is_traced.reshape(hits.height, hits.width, -1).any(axis=2)
     adaptive = spp is None and stderr is not None
     target = spp if spp is not None else max_spp
-    mscene = mitsuba_scene(surfs, mapping) if len(traced) else None
+    if transport is None and len(traced):
+        transport = mapped_transport(surfs, mapping)
     history = []
     e = None
 
-    if mscene is not None:
-        integrator = make_integrator(mapping)
+    if transport is not None and len(traced):
         error = _PixelError(hits, traced, lit_px, quantile)
         o_j, d_j, tmax = unit_rays(scene.camera, hits.samples)
         idx_j = to_jit(jit.UInt32, traced)
-        ray = mi.Ray3f(dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j),
-                       dr.gather(mi.Float, tmax, idx_j))
-        # ---- The camera rays' first hits and their direct light, once for every path ----
-        si = mscene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
-        fixed = _Array3f64(integrator.first_direct(mscene, ray, si))
-        dr.eval(ray, si, fixed)
+        o, d = dr.gather(mi.Point3f, o_j, idx_j), dr.gather(mi.Vector3f, d_j, idx_j)
+        if transport.to_scene is not None:        # GL's eye space → the scene's own frame (rigid)
+            T = mi.Transform4f(transport.to_scene)
+            o, d = T @ o, T @ d
+        ray = mi.Ray3f(o, d, dr.gather(mi.Float, tmax, idx_j))
+        # ---- The camera rays' first hits and what is the same for every path, once ----
+        mscene = transport.scene
+        si = mscene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True) if transport.hits else None
+        fixed = _Array3f64(transport.first(ray, si)) if transport.first is not None else None
+        dr.eval(*(x for x in (ray, si, fixed) if x is not None))
         sampler = mi.load_dict({"type": "independent"})
         e = _Estimate(len(traced), fixed)
         launch = 0
-        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({mapping['integrator']})",
+        bar = tqdm(total=target, unit="spp", desc=f"physical reference ({transport.label or mapping['integrator']})",
                    disable=None if progress is None else not progress, leave=False)
 
         def render(paths: int) -> None:
@@ -500,7 +591,7 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                 m = max(1, min(paths - done, PATHS_PER_LAUNCH // len(traced)))
                 sampler.seed((seed * 0x9E3779B1 + launch) & 0xFFFFFFFF, len(traced))
                 launch += 1
-                e.trace(integrator, mscene, sampler, ray, si, m)
+                e.trace(transport, sampler, ray, si, m)
                 done += m
                 bar.update(e.n - bar.n)
 
