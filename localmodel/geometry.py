@@ -22,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 
-from . import teapot as teapot_data
+from . import teapot as teapot_data, wavefront
 from .errors import SceneError
 
 Weighting = Literal["average", "area", "angle"]
@@ -288,12 +288,16 @@ def from_arrays(positions, faces, normals=None, weighting: Weighting = "average"
 
 
 def load_mesh(path: str, weighting: Weighting = "average", source: str | None = None,
-              field: str = "mesh") -> Mesh:
-    """Read a PLY (ASCII or binary, via ``plyfile``) or OBJ file.
+              field: str = "mesh", part: int | None = None) -> Mesh:
+    """Read a PLY (ASCII or binary, via ``plyfile``) or OBJ file (via
+    :mod:`localmodel.wavefront`: tinyobjloader, numbers in float64).
 
     Polygons with more than three vertices are split into a fan (v0, vi, vi+1), so the
     provoking vertex of each piece is its last. OBJ corners with different normals at one
-    position become separate vertices. Missing normals are computed with ``weighting``.
+    position become separate vertices. Missing normals are computed with ``weighting``
+    (for an OBJ over the whole file, so that they are continuous across its materials).
+    ``part``: an OBJ's faces of one material only (an index into
+    :attr:`localmodel.wavefront.ObjFile.parts`), their vertices those the faces use.
     """
     src = source or path
     if not os.path.isfile(path):
@@ -301,11 +305,13 @@ def load_mesh(path: str, weighting: Weighting = "average", source: str | None = 
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".ply", ".obj"):
         raise SceneError(src, f"{field}.path", f"must end in .ply or .obj (got {ext or 'no extension'})")
+    if ext == ".obj":
+        return _load_obj(path, weighting, src, field, part)
     try:
         # a parser's warning (a value that overflows its type, an empty element) is an error here
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            pos, nrm, polys = _read_ply(path) if ext == ".ply" else _read_obj(path)
+            pos, nrm, polys = _read_ply(path)
         if isinstance(polys, np.ndarray):                  # (n, k): every polygon has k vertices
             if polys.shape[1] < 3:
                 raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: a face has {polys.shape[1]} vertices")
@@ -323,6 +329,10 @@ def load_mesh(path: str, weighting: Weighting = "average", source: str | None = 
         raise
     except Exception as e:  # noqa: BLE001 - any parser failure is a malformed file
         raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: {type(e).__name__}: {e}") from None
+    return _checked_mesh(path, pos, faces, nrm, weighting, src, field)
+
+
+def _checked_mesh(path, pos, faces, nrm, weighting, src, field) -> Mesh:
     if not len(faces):
         raise SceneError(src, f"{field}.path", f"mesh file {path} has no faces")
     try:
@@ -330,6 +340,34 @@ def load_mesh(path: str, weighting: Weighting = "average", source: str | None = 
     except SceneError as e:  # name the mesh file: the scene has no inline positions/faces here
         sub = e.field[len(field) + 1:] if e.field.startswith(f"{field}.") else e.field
         raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: {sub}: {e.rule}") from None
+
+
+def _load_obj(path: str, weighting: Weighting, src: str, field: str, part: int | None) -> Mesh:
+    try:
+        obj = wavefront.read_obj(path)
+    except wavefront.ObjSyntaxError as e:
+        where = f"{e.where}: " if e.where else ""
+        raise SceneError(src, f"{field}.path", f"malformed mesh file {path}: {where}{e.rule}") from None
+    if part is not None and not 0 <= part < len(obj.parts):
+        raise SceneError(src, f"{field}.path", f"{path} has {len(obj.parts)} material parts (asked for part {part})")
+    key = (id(obj), weighting, part)
+    if _OBJ_MESHES.get(key, (None,))[0] is obj:
+        return _OBJ_MESHES[key][1]
+    pos, nrm, faces, vertex = obj.part_triangles(part)
+    if part is not None and nrm is None and len(faces):
+        p0, _, f0, _ = obj.part_triangles(None)
+        nrm = _checked_mesh(path, p0, f0, None, weighting, src, field).normals[vertex]
+    mesh = _checked_mesh(path, pos, faces, nrm, weighting, src, field)
+    _OBJ_MESHES[key] = (obj, mesh)          # the file read keeps its id alive
+    while len(_OBJ_MESHES) > 32:
+        _OBJ_MESHES.pop(next(iter(_OBJ_MESHES)))
+    return mesh
+
+
+_OBJ_MESHES: dict = {}
+"""The meshes last made from OBJ files read (:func:`localmodel.wavefront.read_obj` keeps the
+files): a scene of several materials, validated again at each level of a sweep, reads its
+file once."""
 
 
 _PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
@@ -393,50 +431,3 @@ def _read_ply(path: str):
     if rows.dtype != object and rows.ndim == 2:                # mapped with a known length
         return pos, nrm, np.array(rows, dtype=np.int64)
     return pos, nrm, [list(map(int, row)) for row in rows]
-
-
-def _read_obj(path: str):
-    vs, vns, polys_raw = [], [], []
-    with open(path, encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, 1):
-            parts = line.split()
-            if not parts or parts[0].startswith("#"):
-                continue
-            if parts[0] == "v":
-                vs.append([float(x) for x in parts[1:4]])
-                if len(vs[-1]) != 3:
-                    raise ValueError(f"line {lineno}: a vertex needs 3 coordinates")
-            elif parts[0] == "vn":
-                vns.append([float(x) for x in parts[1:4]])
-            elif parts[0] == "f":
-                corners = []
-                for c in parts[1:]:
-                    fields = c.split("/")
-                    vi = int(fields[0])
-                    ni = int(fields[2]) if len(fields) >= 3 and fields[2] else None
-                    vi = vi - 1 if vi > 0 else len(vs) + vi
-                    if ni is not None:
-                        ni = ni - 1 if ni > 0 else len(vns) + ni
-                    corners.append((vi, ni))
-                polys_raw.append(corners)
-    if not vs:
-        raise ValueError("no vertices")
-    pos = np.array(vs, dtype=np.float64)
-    has_n = vns and all(ni is not None for poly in polys_raw for _, ni in poly)
-    if not has_n:
-        return pos, None, [[vi for vi, _ in poly] for poly in polys_raw]
-    nrm_table = np.array(vns, dtype=np.float64)
-    index, out_p, out_n, polys = {}, [], [], []
-    for poly in polys_raw:
-        row = []
-        for vi, ni in poly:
-            if not (0 <= vi < len(pos)) or not (0 <= ni < len(nrm_table)):
-                raise ValueError(f"face index out of range ({vi + 1}/{ni + 1})")
-            key = (vi, ni)
-            if key not in index:
-                index[key] = len(out_p)
-                out_p.append(pos[vi])
-                out_n.append(nrm_table[ni])
-            row.append(index[key])
-        polys.append(row)
-    return np.array(out_p), np.array(out_n), polys

@@ -100,8 +100,9 @@ def simplify(mesh: Mesh, triangles: int, weighting: Weighting = "average") -> Me
     ----------
     mesh : Mesh
     triangles : int
-        Target triangle count, at least :data:`MIN_TRIANGLES`. At or above the mesh's
-        own count the mesh is returned unchanged (its own normals kept). The result has
+        Target triangle count, at least :data:`MIN_TRIANGLES` (or the mesh's own count:
+        a mesh of fewer triangles is never simplified). At or above the mesh's own count
+        the mesh is returned unchanged (its own normals kept). The result has
         at most this many triangles where the mesh's topology allows (it usually lands
         within 1 % below); where it does not (many separate pieces), as few as it can.
     weighting : "average" | "area" | "angle"
@@ -114,10 +115,10 @@ def simplify(mesh: Mesh, triangles: int, weighting: Weighting = "average") -> Me
         normals by ``weighting``. Deterministic; cached by content.
     """
     triangles = int(triangles)
-    if triangles < MIN_TRIANGLES:
-        raise ValueError(f"triangles must be >= {MIN_TRIANGLES} (got {triangles})")
     if triangles >= len(mesh.faces):
         return mesh
+    if triangles < MIN_TRIANGLES:
+        raise ValueError(f"triangles must be >= {MIN_TRIANGLES} (got {triangles})")
     key = (mesh_key(mesh), triangles, weighting)
     if key in _CACHE:
         _CACHE.move_to_end(key)

@@ -261,11 +261,11 @@ def test_nan_vertices_and_out_of_range_faces_in_files_are_refused(tmp_path):
     p = _mesh_scene(tmp_path, b"v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", ".obj")
     with pytest.raises(SceneError) as info:
         lm.load_scene(str(p))
-    assert "positions[1]: must be finite" in info.value.rule
+    assert "m.obj: line 2: a vertex needs 3 finite numbers" in info.value.rule
     p = _mesh_scene(tmp_path, b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", ".obj")
     with pytest.raises(SceneError) as info:
         lm.load_scene(str(p))
-    assert "faces[0]: indices must be in [0, 2]" in info.value.rule
+    assert "m.obj: line 4: a face names a vertex that no 'v' line defines" in info.value.rule
     p = _mesh_scene(tmp_path, b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99999999999999999999999\n", ".obj")
     with pytest.raises(SceneError) as info:
         lm.load_scene(str(p))

@@ -146,7 +146,7 @@ def test_an_obj_file_and_bad_mesh_files(tmp_path):
     obj = tmp_path / "ball.obj"
     obj.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in P) + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
     assert len(lm.load_scene(str(obj)).objects[0].mesh.faces) == 80
-    with pytest.raises(lm.SceneError, match="not found"):
+    with pytest.raises(lm.SceneError, match="no such scene file"):
         lm.load_scene(str(tmp_path / "missing.ply"))
     bad = tmp_path / "bad.obj"
     bad.write_text("v 0 0 0\nv 0 0 0\nv 0 0 0\nf 1 2 3\n")

@@ -643,7 +643,10 @@ def test_mesh_file_with_nan_vertices_is_refused(tmp_path, kind):
     else:
         mesh = write(tmp_path, "nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
     p = mesh_scene_file(tmp_path, mesh.name)
-    expect_error(p, "objects[0].path", "must be finite", str(mesh), "positions[1]")
+    if kind == "ply":
+        expect_error(p, "objects[0].path", "must be finite", str(mesh), "positions[1]")
+    else:                       # the OBJ reader names the line
+        expect_error(p, "objects[0].path", "a vertex needs 3 finite numbers", str(mesh), "line 2")
 
 
 def test_inline_nan_positions_are_refused():
@@ -661,19 +664,22 @@ def test_inline_face_indices_out_of_range_are_refused(faces, bad):
 def test_obj_face_indices_out_of_range_are_refused(tmp_path):
     mesh = write(tmp_path, "far.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 9\n")
     p = mesh_scene_file(tmp_path, mesh.name)
-    expect_error(p, "objects[0].path", "indices must be in [0, 2]", str(mesh))
+    expect_error(p, "objects[0].path", "a face names a vertex that no 'v' line defines", str(mesh), "line 5")
 
 
 def test_obj_face_indices_out_of_range_with_normals_are_refused(tmp_path):
     mesh = write(tmp_path, "farn.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 4//1\n")
     p = mesh_scene_file(tmp_path, mesh.name)
-    expect_error(p, "objects[0].path", "face index out of range", str(mesh))
+    expect_error(p, "objects[0].path", "a face names a vertex that no 'v' line defines", str(mesh), "line 5")
+    mesh = write(tmp_path, "farn2.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//2\n")
+    p = mesh_scene_file(tmp_path, mesh.name)
+    expect_error(p, "objects[0].path", "a face names a normal that no 'vn' line defines", str(mesh), "line 5")
 
 
 def test_obj_index_zero_is_out_of_range(tmp_path):
     mesh = write(tmp_path, "zero.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n")
     p = mesh_scene_file(tmp_path, mesh.name)
-    expect_error(p, "objects[0].path", "indices must be in [0, 2]")
+    expect_error(p, "objects[0].path", "OBJ indices start at 1; 0 is not an index", "line 4")
 
 
 def test_ply_face_indices_out_of_range_are_refused(tmp_path):
@@ -689,7 +695,8 @@ def test_face_with_fewer_than_3_vertices_is_refused(tmp_path, kind):
     else:
         mesh = write(tmp_path, "edge.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2\n")
     p = mesh_scene_file(tmp_path, mesh.name)
-    expect_error(p, "objects[0].path", "a face has 2 vertices", str(mesh))
+    expect_error(p, "objects[0].path", "a face has 2 vertices" if kind == "ply" else "a face needs 3 or more corners",
+                 str(mesh))
 
 
 def test_inline_face_with_fewer_than_3_vertices_is_refused():

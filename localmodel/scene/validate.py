@@ -403,9 +403,12 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
         mesh_data = _mesh(r, vertex_normals, base_dir)
         if r.has("triangles"):
             full = len(mesh_data.faces)
-            n = r.integer("triangles", full, lod.MIN_TRIANGLES)
+            n = r.integer("triangles", full, 1)
             if n > full:
                 r.fail("triangles", f"must be at most the mesh's own {full} triangles (got {n})")
+            if n < min(lod.MIN_TRIANGLES, full):
+                r.fail("triangles", f"a mesh is simplified to at least {lod.MIN_TRIANGLES} triangles, or drawn "
+                                    f"with all of its own {full} (got {n})")
             if n < full:
                 params["triangles"] = n
     reference = r.table.get("reference")
