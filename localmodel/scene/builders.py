@@ -1,5 +1,7 @@
 """Scene documents that shadecmp builds itself: a mesh file given alone gets a camera that
-frames it, two lights and a material (:func:`mesh_scene_document`).
+frames it, two lights and a material (:func:`mesh_scene_document`); the readers of other
+formats take the same camera and lights from here where their file has none
+(:func:`default_camera`, :data:`DEFAULT_LIGHTS`), and say so (:attr:`Origin.chosen`).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ import numpy as np
 from .. import geometry
 from ..errors import SceneError
 
-__all__ = ["mesh_scene_document", "MESH_SCENE_FOVY", "MESH_SCENE_ELEVATION", "MESH_SCENE_MARGIN"]
+__all__ = ["mesh_scene_document", "default_camera", "inward_note", "DEFAULT_LIGHTS", "DEFAULT_MATERIAL", "MESH_SCENE_FOVY",
+           "MESH_SCENE_ELEVATION", "MESH_SCENE_MARGIN"]
 
 
 MESH_SCENE_FOVY = 30.0
@@ -23,55 +26,86 @@ MESH_SCENE_MARGIN = 1.1
 """The bounding sphere's radius times this fills the default camera's field of view."""
 
 
+DEFAULT_LIGHTS = (
+    {"position": [1.0, 1.0, 2.0, 0.0], "frame": "eye", "diffuse": [1.0, 1.0, 1.0], "specular": [1.0, 1.0, 1.0]},
+    {"position": [-1.0, 0.3, 0.5, 0.0], "frame": "eye", "diffuse": [0.3, 0.3, 0.3], "specular": [0.3, 0.3, 0.3]},
+)
+"""The lights shadecmp chooses for a file that has none: a white key light from the
+viewer's upper right and a 0.3 fill light from the left, directional, in the eye frame."""
+
+DEFAULT_MATERIAL = {"ambient": [0.2, 0.2, 0.2], "diffuse": [0.8, 0.8, 0.8], "specular": [0.5, 0.5, 0.5],
+                    "shininess": 40.0}
+"""The material shadecmp chooses for a mesh without one: OpenGL's default ambient and
+diffuse, with specular 0.5 and shininess 40 instead of GL's 0 and 0."""
+
+CHOSEN_NOTE = ("The camera frames the mesh's bounding sphere from 20 degrees above its +z axis (fovy 30, 10 % "
+               "margin); a white key light from the viewer's upper right and a 0.3 fill light from the left, both "
+               "directional in the eye frame")
+
+
+def default_camera(positions: np.ndarray, source: str, width: int = 512, height: int = 512) -> dict:
+    """The camera document that frames ``positions`` ((N, 3), world space): it looks at the
+    centre c of their bounding box from c + D·(0, sin 20°, cos 20°), up +y, ``fovy`` 30°,
+    D = 1.1·r / sin(15°) with r the largest distance of a point from c; near = D − 1.5·r,
+    far = D + 1.5·r. Raises :class:`SceneError` when every point is at one place."""
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    c = (lo + hi) / 2.0
+    r = float(np.linalg.norm(positions - c, axis=1).max())
+    if not r > 0.0:
+        raise SceneError(source, "objects[0].path", "the mesh has no extent (every vertex at one point)")
+    D = MESH_SCENE_MARGIN * r / math.sin(math.radians(MESH_SCENE_FOVY) / 2.0)
+    e = math.radians(MESH_SCENE_ELEVATION)
+    eye = c + D * np.array([0.0, math.sin(e), math.cos(e)])
+    return {"eye": [float(x) for x in eye], "center": [float(x) for x in c], "up": [0.0, 1.0, 0.0],
+            "fovy": MESH_SCENE_FOVY, "near": D - 1.5 * r, "far": D + 1.5 * r, "width": width, "height": height}
+
+
+def inward_note(positions: np.ndarray, faces: np.ndarray, eye, name: str) -> str | None:
+    """One sentence for the report when a mesh is a room seen from outside: its faces face
+    inwards (the area-weighted mean of n·(centroid − c) is negative, c the centre of its
+    bounding box: a closed or open box whose walls face into it, like the Cornell box) and
+    ``eye`` lies outside its bounding box; else None."""
+    p = positions[faces]
+    cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])         # area-weighted normals
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    c = (lo + hi) / 2.0
+    outward = float(np.sum(cross * (p.mean(axis=1) - c)))
+    inside = bool(np.all(np.asarray(eye) >= lo) and np.all(np.asarray(eye) <= hi))
+    if outward < 0.0 and not inside:
+        return (f"{name}'s faces face inwards (a room or box meant to be seen from inside, like the Cornell box), "
+                "but the camera shadecmp chose looks at it from outside, through its back walls: give a scene a "
+                "camera inside it (a TOML scene with [camera] and materials = \"file\", docs/format-obj.md)")
+    return None
+
+
 def mesh_scene_document(path: "str | os.PathLike") -> dict:
-    """The scene document :func:`load_scene` makes for a PLY or OBJ file given alone.
+    """The scene document :func:`load_scene` makes for a PLY file given alone (an OBJ file
+    given alone gets its MTL materials too, :func:`localmodel.scene.obj.obj_scene_document`;
+    for an OBJ this document is its mesh with the default material).
 
     - **object**: the mesh (``path`` absolute, its normals as the file gives them or
       ``"average"``), with ``triangles = "$triangles"``: the parameter ``triangles``
       (default: the file's triangle count) simplifies it (``--set triangles=N``);
-    - **camera**: looks at the centre c of the mesh's bounding box from
-      c + D·(0, sin 20°, cos 20°) (20° above the +z axis, OpenGL's viewing direction
-      reversed), up +y, ``fovy`` 30°, D = 1.1·r / sin(15°) with r the largest distance of
-      a vertex from c, so that the bounding sphere fills the view with a 10 % margin;
-      near = D − 1.5·r, far = D + 1.5·r; 512×512;
-    - **lights**: two directional lights in the eye frame (they follow the camera): a key
-      light GL_LIGHT0 from the viewer's upper right (1, 1, 2), white, and a fill light from
-      the left (−1, 0.3, 0.5), diffuse and specular 0.3; global ambient OpenGL's 0.2;
-    - **material**: OpenGL's default ambient 0.2 and diffuse 0.8, with specular 0.5 and
-      shininess 40 instead of GL's 0 and 0 (with no specular there is no highlight, and
+    - **camera**: :func:`default_camera` of its vertices, 512×512;
+    - **lights**: :data:`DEFAULT_LIGHTS` (they follow the camera); global ambient OpenGL's 0.2;
+    - **material**: :data:`DEFAULT_MATERIAL` (with no specular there is no highlight, and
       nothing for Gouraud shading to miss).
 
     Raises :class:`SceneError` for a missing or malformed file.
     """
     path = os.path.abspath(os.fspath(path))
     mesh = geometry.load_mesh(path, source=path, field="objects[0]")
-    lo, hi = mesh.positions.min(axis=0), mesh.positions.max(axis=0)
-    c = (lo + hi) / 2.0
-    r = float(np.linalg.norm(mesh.positions - c, axis=1).max())
-    if not r > 0.0:
-        raise SceneError(path, "objects[0].path", "the mesh has no extent (every vertex at one point)")
-    D = MESH_SCENE_MARGIN * r / math.sin(math.radians(MESH_SCENE_FOVY) / 2.0)
-    e = math.radians(MESH_SCENE_ELEVATION)
-    eye = c + D * np.array([0.0, math.sin(e), math.cos(e)])
+    camera = default_camera(mesh.positions, path)
     name = os.path.splitext(os.path.basename(path))[0] or "mesh"
     return {
         "name": name,
         "description": f"The mesh {os.path.basename(path)} ({len(mesh.faces)} triangles) with a default camera, "
                        "lights and material.",
-        "notes": ("Made by localmodel.load_scene from a mesh file alone (localmodel.scene.builders.mesh_scene_document): the "
-                  "camera frames the mesh's bounding sphere from 20 degrees above its +z axis (fovy 30, 10 % margin); "
-                  "a white key light from the viewer's upper right and a 0.3 fill light from the left, both "
-                  "directional in the eye frame; OpenGL's default ambient and diffuse with specular 0.5 and "
+        "notes": ("Made by localmodel.load_scene from a mesh file alone (localmodel.scene.builders.mesh_scene_document): "
+                  f"{CHOSEN_NOTE}; OpenGL's default ambient and diffuse with specular 0.5 and "
                   "shininess 40. The parameter 'triangles' simplifies the mesh (localmodel.lod)."),
         "parameters": {"triangles": float(len(mesh.faces))},
-        "camera": {"eye": [float(x) for x in eye], "center": [float(x) for x in c], "up": [0.0, 1.0, 0.0],
-                   "fovy": MESH_SCENE_FOVY, "near": D - 1.5 * r, "far": D + 1.5 * r, "width": 512, "height": 512},
-        "lights": [
-            {"position": [1.0, 1.0, 2.0, 0.0], "frame": "eye", "diffuse": [1.0, 1.0, 1.0], "specular": [1.0, 1.0, 1.0]},
-            {"position": [-1.0, 0.3, 0.5, 0.0], "frame": "eye", "diffuse": [0.3, 0.3, 0.3],
-             "specular": [0.3, 0.3, 0.3]},
-        ],
-        "objects": [{"shape": "mesh", "path": path, "triangles": "$triangles",
-                     "material": {"ambient": [0.2, 0.2, 0.2], "diffuse": [0.8, 0.8, 0.8],
-                                  "specular": [0.5, 0.5, 0.5], "shininess": 40.0}}],
+        "camera": camera,
+        "lights": [dict(light) for light in DEFAULT_LIGHTS],
+        "objects": [{"shape": "mesh", "path": path, "triangles": "$triangles", "material": dict(DEFAULT_MATERIAL)}],
     }

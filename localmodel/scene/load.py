@@ -18,6 +18,7 @@ from typing import Any
 from ..errors import SceneError
 from .builders import mesh_scene_document
 from .model import Origin, Scene
+from .obj import obj_scene_document
 from .toml import parse_toml, read_toml
 from .validate import build
 
@@ -45,10 +46,16 @@ def _read_mesh_scene(path: str, parameters: Mapping[str, float]) -> Scene:
     return build(mesh_scene_document(path), path, parameters, _folder(path), origin)
 
 
+def _read_obj_scene(path: str, parameters: Mapping[str, float]) -> Scene:
+    doc, told = obj_scene_document(path)
+    origin = Origin(format="obj", path=os.path.abspath(path), **told)
+    return build(doc, path, parameters, _folder(path), origin)
+
+
 READERS: dict[str, Callable[[str, Mapping[str, float]], Scene]] = {
     ".toml": _read_toml_scene,
     ".ply": _read_mesh_scene,
-    ".obj": _read_mesh_scene,
+    ".obj": _read_obj_scene,
 }
 """The reader of each file extension (lower case): ``reader(path, parameters) -> Scene``.
 A file whose extension is not here is read as TOML."""

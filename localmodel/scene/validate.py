@@ -14,7 +14,7 @@ import difflib
 import math
 import os
 from collections.abc import Callable, Mapping
-from dataclasses import fields
+from dataclasses import fields, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -23,6 +23,7 @@ import numpy as np
 from .. import geometry, lod, teapot as teapot_data, transforms
 from ..errors import SceneError
 from .model import GL_MAX_LIGHTS, Camera, Light, LightModel, Material, Object, Options, Origin, Scene, Vec
+from .obj import expand_file_materials, part_index, read_obj_file
 
 __all__ = ["build", "MAX_IMAGE_SIZE", "MAX_MESH_VERTICES", "MAX_EXTENT"]
 
@@ -170,6 +171,9 @@ def build(doc: dict, source: str, overrides: Mapping[str, float], base_dir: str 
     """
     origin = origin if origin is not None else Origin()
     top = _Reader(source, "", doc, _TOP)
+    doc, rows, notes = expand_file_materials(doc, source, base_dir)    # materials = "file": one object per material
+    if rows or notes:
+        origin = replace(origin, mapping=origin.mapping + tuple(rows), notes=origin.notes + tuple(notes))
     name = doc.get("name", os.path.splitext(os.path.basename(source))[0] if source != "<dict>" else "scene")
     if not isinstance(name, str) or not name:
         top.fail("name", f"must be a non-empty string (got {name!r})")
@@ -357,7 +361,7 @@ _SHAPES = {
     "teapot": {"size": 1.0, "grid": teapot_data.GLUT_GRID},
     "mesh": {},
 }
-_MESH_KEYS = ["path", "positions", "normals", "faces", "triangles"]
+_MESH_KEYS = ["path", "usemtl", "positions", "normals", "faces", "triangles"]
 _OBJECT_KEYS = ["shape", "transform", "lit", "color", "material", "back", "vertex_normals", "reference", "physical"]
 
 
@@ -468,7 +472,21 @@ def _mesh(r: _Reader, weighting: str, base_dir: str | None) -> geometry.Mesh:
         p = r.table["path"]
         if not isinstance(p, str):
             r.fail("path", f"must be a path to a PLY or OBJ file (got {_typename(p)})")
-        return geometry.load_mesh(_resolve_path(p, base_dir), weighting, source=r.source, field=r.path)
+        full = _resolve_path(p, base_dir)
+        part = None
+        if r.has("usemtl"):                 # the faces of one material of an OBJ file
+            name = r.table["usemtl"]
+            if not isinstance(name, str):
+                r.fail("usemtl", f"must be the name of a material of the OBJ file (got {_typename(name)})")
+            if not p.lower().endswith(".obj") or not os.path.isfile(full):
+                r.fail("usemtl", f"needs the path of an existing .obj file (got {p!r})")
+            obj = read_obj_file(full, r.source, r.where("path"))
+            part = part_index(obj, name)
+            if part is None:
+                known = ", ".join(repr(n or "") for n in obj.parts)
+                r.fail("usemtl", f"{os.path.basename(full)} has no faces of material {name!r} (its parts: {known}; "
+                                 "\"\" is the faces that name no MTL material)")
+        return geometry.load_mesh(full, weighting, source=r.source, field=r.path, part=part)
     if not (r.has("positions") and r.has("faces")):
         r.fail("", "a mesh needs path, or positions and faces")
     return geometry.from_arrays(r.table["positions"], r.table["faces"], r.table.get("normals"),
