@@ -22,7 +22,8 @@ import numpy as np
 from ._files import atomic_write, os_error
 from .errors import FileError
 
-__all__ = ["IMAGE_EXTENSIONS", "png_bytes", "read_exr_layers", "read_image", "srgb8", "write_exr_layers", "write_image"]
+__all__ = ["IMAGE_EXTENSIONS", "png_bytes", "read_exr_layers", "read_image", "srgb8", "texture_mean", "write_exr_layers",
+           "write_image"]
 
 IMAGE_EXTENSIONS = (".exr", ".png", ".npy")
 
@@ -149,6 +150,31 @@ def _read_png(path: str) -> np.ndarray:
     if colour_planes == 1:
         codes = np.repeat(codes, 3, axis=2)
     return _srgb_decode(codes / float(2 ** info["bitdepth"] - 1))
+
+
+def texture_mean(data: bytes, srgb: bool, name: str = "<texture>") -> np.ndarray:
+    """The mean of a texture image's texels, (4,) float64 RGBA in [0, 1]: PNG, JPEG or any
+    format Pillow decodes (8 or 16 bits; grey replicated, no alpha: 1).
+
+    ``srgb``: the colour channels are sRGB-encoded (a base colour or emissive texture),
+    decoded to linear before the mean; else they are data, averaged as they are (a
+    metallic-roughness texture). Alpha is always linear. Raises :class:`FileError` when
+    the bytes are not an image.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            im.load()
+            bits = 16 if im.mode in ("I;16", "I;16B", "I") else 8
+            rgba = np.asarray(im.convert("RGBA") if bits == 8 else im, dtype=np.float64)
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
+        raise FileError(name, "read", f"not an image Pillow can decode ({str(e).strip() or type(e).__name__})") from None
+    if rgba.ndim == 2:                                   # 16-bit grey
+        rgba = np.stack([rgba, rgba, rgba, np.full_like(rgba, 65535.0)], axis=-1)
+    rgba = rgba / (65535.0 if bits == 16 else 255.0)
+    rgb = _srgb_decode(rgba[..., :3]) if srgb else rgba[..., :3]
+    return np.concatenate([rgb.reshape(-1, 3).mean(axis=0), [rgba[..., 3].mean()]])
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:

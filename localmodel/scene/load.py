@@ -18,6 +18,7 @@ from typing import Any
 from ..errors import SceneError
 from .builders import mesh_scene_document
 from .model import Origin, Scene
+from .gltf import gltf_scene_document
 from .obj import obj_scene_document
 from .toml import parse_toml, read_toml
 from .validate import build
@@ -52,10 +53,18 @@ def _read_obj_scene(path: str, parameters: Mapping[str, float]) -> Scene:
     return build(doc, path, parameters, _folder(path), origin)
 
 
+def _read_gltf_scene(path: str, parameters: Mapping[str, float]) -> Scene:
+    doc, told = gltf_scene_document(path)
+    origin = Origin(format="gltf", path=os.path.abspath(path), **told)
+    return build(doc, path, parameters, _folder(path), origin)
+
+
 READERS: dict[str, Callable[[str, Mapping[str, float]], Scene]] = {
     ".toml": _read_toml_scene,
     ".ply": _read_mesh_scene,
     ".obj": _read_obj_scene,
+    ".gltf": _read_gltf_scene,
+    ".glb": _read_gltf_scene,
 }
 """The reader of each file extension (lower case): ``reader(path, parameters) -> Scene``.
 A file whose extension is not here is read as TOML."""
@@ -67,8 +76,10 @@ def load_scene(source: "str | os.PathLike | Mapping[str, Any]", **parameters: fl
     Parameters
     ----------
     source
-        Path to a scene file (TOML, or any format in :data:`READERS`: a PLY or OBJ mesh
-        alone gets a default camera, lights and material, :func:`mesh_scene_document`), a
+        Path to a scene file (TOML, or any format in :data:`READERS`: a PLY mesh alone gets
+        a default camera, lights and material, :func:`mesh_scene_document`; an OBJ file
+        its MTL materials, :mod:`~localmodel.scene.obj`; a glTF 2.0 file its camera,
+        lights and materials, :mod:`~localmodel.scene.gltf`), a
         dict of the TOML structure, or a built-in name (:func:`builtin_scenes`).
     **parameters
         Values for the scene's ``[parameters]`` (each must be declared there).
