@@ -124,12 +124,16 @@ def with_level(scene: lm.Scene, level: int) -> lm.Scene:
 def default_levels(scene: lm.Scene, quick: bool = False) -> list[int]:
     """The sweep's levels, always including the scene's own: log-spaced 4…400 for spheres,
     4…800 for tori, 3…64 for the teapot's grid; for meshes, log-spaced triangle counts
-    from about 1 % of the original up to all of it (:func:`localmodel.lod.default_counts`)."""
+    from about 1 % of the original up to all of it (:func:`localmodel.lod.default_counts`;
+    fewer for a mesh of few triangles, none for one of :data:`localmodel.lod.MIN_TRIANGLES`
+    or fewer, which cannot be simplified)."""
     kind = level_kind(scene)
     if kind is None:
         return []
     if kind == "detail":
         total = sum(len(scene.objects[k].mesh_data.faces) for k in lod.detail_objects(scene))
+        if total <= lod.MIN_TRIANGLES:          # too few triangles to simplify: no sweep
+            return []
         counts = lod.default_counts(total, levels=5 if quick else 9)
         return sorted(set(counts) | {scene_level(scene)})
     shapes = {scene.objects[k].shape for k in tessellated_objects(scene)}
@@ -534,8 +538,24 @@ def _add_level_views(comparison: SceneComparison, extras: dict, exact: Reference
 
 
 def _scene_summary(scene: lm.Scene) -> dict:
+    o = scene.origin
+    origin = {"format": o.format, "path": o.path, "chosen": list(o.chosen),
+              "mapping": [dict(r) for r in o.mapping], "notes": list(o.notes)}
     return {"name": scene.name, "source": scene.source, "description": scene.document.get("description", ""),
-            "parameters": dict(scene.parameters), "text": scene_text(scene)}
+            "parameters": dict(scene.parameters), "text": scene_text(scene), "origin": origin}
+
+
+def level_limit(scene: lm.Scene, levels: Sequence[int], quick: bool) -> dict | None:
+    """Why a mesh scene's own sweep has fewer levels than asked, as facts: its lit meshes'
+    ``triangles``, the simplifier's ``smallest`` count, the ``levels`` swept and the number
+    ``asked`` (None when the sweep is whole, or not a mesh sweep)."""
+    if level_kind(scene) != "detail":
+        return None
+    asked = 5 if quick else 9
+    if len(levels) >= asked:
+        return None
+    total = sum(len(scene.objects[k].mesh_data.faces) for k in lod.detail_objects(scene))
+    return {"triangles": total, "smallest": lod.MIN_TRIANGLES, "levels": len(levels), "asked": asked}
 
 
 def scene_text(scene: lm.Scene) -> str:
@@ -607,6 +627,8 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
         comparison = SceneComparison(scene=_scene_summary(scene), settings=settings, level=level, modes=own,
                                      level_name=level_name(scene) or "", references=[_reference_summary(exact)],
                                      regions=regions)
+        if settings.levels is None:
+            comparison.level_limit = level_limit(scene, levels, settings.quick)
         comparison.add_image("exact", exact.image, kind="reference", tier="exact")
         _add_level_views(comparison, extras, exact, settings.modes, None, clamped, flip=True)
         bar.update(2)

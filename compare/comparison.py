@@ -111,8 +111,9 @@ class SceneComparison:
     Attributes
     ----------
     scene : dict
-        ``name``, ``source``, ``description``, ``parameters`` and ``text`` (the scene as
-        written, to reproduce it).
+        ``name``, ``source``, ``description``, ``parameters``, ``text`` (the scene as
+        written, to reproduce it) and ``origin`` (:class:`localmodel.Origin` as plain data:
+        ``format``, ``path``, ``chosen``, ``mapping``, ``notes``).
     settings : ComparisonSettings
     level : int or None
         The scene's own level (None: nothing to refine): its tessellation, or for meshes
@@ -129,6 +130,9 @@ class SceneComparison:
         time broken by work, :func:`compare.analysis.equal_quality`).
     coarse_level : int or None
         The level whose images teach most (:func:`compare.analysis.coarse_level`).
+    level_limit : dict or None
+        Why a mesh's sweep has fewer levels than asked (``triangles``, ``smallest``,
+        ``levels``, ``asked``: :func:`compare.analysis.level_limit`), or None.
     references : list[dict]
         Per tier: ``tier``, ``integrator``, ``spp``, ``stderr`` (dict or None),
         ``seconds``, ``cached``, ``notes``.
@@ -172,6 +176,7 @@ class SceneComparison:
     pareto_opengl: list = field(default_factory=list)
     equal_quality: list = field(default_factory=list)
     coarse_level: int | None = None
+    level_limit: dict | None = None
     references: list = field(default_factory=list)
     model_error: dict | None = None
     totals: list = field(default_factory=list)

@@ -257,13 +257,53 @@ def _what(r: dict, name: str) -> str:
     return f"{mode_label(r['mode'])}" + (f" {level_label(r['level'], name)}" if r.get("level") else "")
 
 
+_FORMATS = {"obj": "OBJ", "gltf": "glTF", "ply": "PLY", "mitsuba": "Mitsuba XML", "toml": "TOML"}
+
+
+def _origin_sentences(c: SceneComparison) -> list[str]:
+    """What shadecmp chose for the scene (the file does not say it), why a mesh's sweep is
+    short, and the file's notes that change what the images show: first in the summary."""
+    o = c.scene.get("origin") or {}
+    s = []
+    chosen = o.get("chosen") or []
+    if chosen:
+        what = " and ".join([", ".join(chosen[:-1]), chosen[-1]] if len(chosen) > 1 else chosen)
+        s.append(f"The {what} {'were' if len(chosen) > 1 else 'was'} chosen by shadecmp: the "
+                 f"{_FORMATS.get(o.get('format'), o.get('format', 'scene'))} file does not give "
+                 f"{'them' if len(chosen) > 1 else 'it'} (see the mapping table).")
+    s += [n + "." for n in o.get("notes") or [] if "faces face inwards" in n]
+    lim = c.level_limit
+    if lim:
+        if lim["levels"] == 0:
+            s.append(f"No level-of-detail sweep: the mesh has {lim['triangles']} triangle"
+                     f"{'s' if lim['triangles'] != 1 else ''}, and a mesh is simplified to at least "
+                     f"{lim['smallest']}.")
+        else:
+            s.append(f"The level-of-detail sweep has {lim['levels']} levels instead of {lim['asked']}: the mesh has "
+                     f"only {lim['triangles']} triangles, and a mesh is simplified to at least {lim['smallest']}.")
+    return s
+
+
+def _mapping_table(c: SceneComparison) -> dict | None:
+    """How the file became OpenGL's state: the reader's mapping table and its notes."""
+    o = c.scene.get("origin") or {}
+    rows = o.get("mapping") or []
+    if not rows:
+        return None
+    notes = [n for n in o.get("notes") or []]
+    return table(f"How the {_FORMATS.get(o.get('format'), o.get('format', ''))} file became OpenGL's state",
+                 [Column("element", "element"), Column("OpenGL state", "gl"), Column("rule", "rule"),
+                  Column("exact", lambda r: "yes" if r.get("exact") else "no")], rows, mark_best=False,
+                 note=("Approximations and what was left out: " + "; ".join(notes) + ".") if notes else None)
+
+
 def summary(c: SceneComparison) -> list[str]:
     """The summary's sentences: most accurate mode, the costs (ties said as ties), the
     cheapest configuration per quality, the highlight, the model error's share, the
     equal-time crossover. No sentence claims a difference of time inside the intervals."""
     from ..analysis import cost_order
 
-    s = []
+    s = _origin_sentences(c)
     ranked = sorted(c.modes, key=lambda r: r["de2000_mean"])
     at = f" at the scene's own level ({level_label(c.level, c.level_name)})" if c.level else ""
     s.append(f"Shading error{at}: " + ", ".join(f"{mode_label(r['mode'])} mean ΔE00 {number_text(r['de2000_mean'])}"
@@ -500,9 +540,12 @@ def scene_page(c: SceneComparison) -> tuple[dict, list[dict], list[dict]]:
     """``(report, figures, maps)``: the page's data for :func:`compare.report.html.write_report`
     (figure and map files named, not yet drawn), the figures and the error maps to draw."""
     figures, maps = _figures(c), _maps(c)
+    mapping = _mapping_table(c)
     tables = [_mode_table(c.modes, "Shading error against the exact tier, at the scene's tessellation", ERROR_NOTE),
               _cost_table(c.modes, "Cost of each mode at the scene's tessellation: work, and time with intervals",
                           f"{WORK_NOTE} {TIMING_NOTE}")]
+    if mapping:
+        tables.insert(0, mapping)
     if c.sweep:
         tables.append(equal_quality_table(c.equal_quality,
                                            "Equal quality: the cheapest configuration reaching a mean ΔE00"))

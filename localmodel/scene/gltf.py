@@ -19,7 +19,8 @@ extensions included. The rest is the glTF 2.0 specification (Khronos, 2021) read
   rules of :func:`light_state` and :func:`material_state`, with their mapping rows.
 
 A file with no camera or no lights gets shadecmp's (:mod:`~localmodel.scene.builders`),
-recorded in :attr:`Origin.chosen`.
+recorded in :attr:`Origin.chosen`. The image size is the scene's parameters ``width`` and
+``height`` (512 high, as wide as aspectRatio says): ``--set width=1920 --set height=1080``.
 
 Units: a point or spot light's intensity (candela in the file) is taken as radiant
 intensity (W/sr), a directional light's (lux) as irradiance (W/m²), one unit each (no
@@ -571,6 +572,9 @@ def _camera(f: _File, index: int, M: np.ndarray, where: str, points: np.ndarray)
     doc = {"eye": [float(x) for x in eye], "center": [float(x) for x in eye + forward / np.linalg.norm(forward)],
            "up": [float(x) for x in up / np.linalg.norm(up)], "fovy": math.degrees(yfov), "near": znear,
            "far": far, "width": width, "height": height}
+    if abs(np.linalg.det(R)) < 1e-300 or not np.allclose(R.T @ R / np.cbrt(np.linalg.det(R)) ** 2, np.eye(3), atol=1e-6):
+        notes.append(f"camera {index}: its node's matrix is not a rotation and a uniform scale; gluLookAt takes its "
+                     "forward (−z) and up (+y) axes")
     row = {"element": f"camera {index}" + (f" '{cam.name}'" if cam.name else "") + f" (perspective, node {where})",
            "gl": f"gluLookAt from the node; gluPerspective(fovy {math.degrees(yfov):.4g}°, {width}/{height}, "
                  f"{znear:g}, {far:.4g})",
@@ -681,7 +685,8 @@ def gltf_scene_document(path: str) -> tuple[dict, dict]:
                        f"{'s' if len(light_nodes) != 1 else ''}).",
         "notes": "Made by localmodel.load_scene from a glTF 2.0 file (localmodel.scene.gltf)"
                  + (f"; {CHOSEN_NOTE}." if chosen else "."),
-        "camera": camera,
+        "parameters": {"width": float(camera["width"]), "height": float(camera["height"])},
+        "camera": {**camera, "width": "$width", "height": "$height"},
         "light_model": {"ambient": ambient, "two_side": bool(doubles)},
         "lights": lights,
         "objects": objects,

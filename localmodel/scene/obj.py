@@ -163,9 +163,10 @@ def obj_scene_document(path: str) -> tuple[dict, dict]:
     One object per material part; the camera, lights and global ambient shadecmp's
     (:func:`~localmodel.scene.builders.default_camera`,
     :data:`~localmodel.scene.builders.DEFAULT_LIGHTS`), and a note where the mesh is a
-    room seen from outside (:func:`~localmodel.scene.builders.inward_note`). A file of one
-    part has the parameter ``triangles`` (``--set triangles=N`` simplifies it), as a PLY
-    file given alone does.
+    room seen from outside (:func:`~localmodel.scene.builders.inward_note`). The image size
+    is the parameters ``width`` and ``height`` (512 each); a file of one part has the
+    parameter ``triangles`` too (``--set triangles=N`` simplifies it), as a PLY file given
+    alone does.
     """
     path = os.path.abspath(path)
     obj = read_obj_file(path, path, "")
@@ -189,8 +190,10 @@ def obj_scene_document(path: str) -> tuple[dict, dict]:
         "lights": [dict(light) for light in DEFAULT_LIGHTS],
         "objects": [{"shape": "mesh", "path": path, **part} for part in parts],
     }
+    doc["parameters"] = {"width": float(camera["width"]), "height": float(camera["height"])}
+    doc["camera"].update(width="$width", height="$height")
     if len(parts) == 1:
-        doc["parameters"] = {"triangles": float(len(whole.faces))}
+        doc["parameters"]["triangles"] = float(len(whole.faces))
         doc["objects"][0]["triangles"] = "$triangles"
     return doc, {"chosen": tuple(chosen), "mapping": tuple(rows), "notes": tuple(notes)}
 
@@ -245,6 +248,7 @@ def expand_file_materials(doc: dict, source: str, base_dir: str | None) -> tuple
                 if key in part and not (key in ("lit", "color") and key in o) and not own:
                     entry[key] = part[key]
             entry["usemtl"] = part["usemtl"]
+            entry["path"] = os.path.abspath(full)        # the expanded document loads from anywhere
             out.append(entry)
             rows.append({**row, "element": f"{where} {row['element']}"} if not own else
                         {"element": f"{where} faces with no MTL material", "gl": "the object's own [objects.material]",
