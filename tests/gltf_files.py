@@ -127,9 +127,24 @@ def document(camera: bool = True, lights: bool = True, texture: bytes | None = N
     return doc, blob
 
 
-def write_gltf(path: Path, **kw) -> Path:
-    """A .gltf with its buffer embedded as a base64 data URI."""
-    doc, blob = document(**kw)
+def append_view(doc: dict, blob: bytes, data: bytes, stride: int | None = None) -> tuple[bytes, int]:
+    """``blob`` with ``data`` appended (4-byte aligned) as a new bufferView of ``doc`` (with
+    ``byteStride`` when given); returns the new blob and the view's index."""
+    offset = len(blob) + (-len(blob) % 4)
+    blob = blob + b"\0" * (offset - len(blob)) + data
+    view = {"buffer": 0, "byteOffset": offset, "byteLength": len(data)}
+    if stride is not None:
+        view["byteStride"] = stride
+    doc["bufferViews"].append(view)
+    doc["buffers"][0]["byteLength"] = len(blob)
+    return blob, len(doc["bufferViews"]) - 1
+
+
+def write_gltf(path: Path, doc: dict | None = None, blob: bytes | None = None, **kw) -> Path:
+    """A .gltf with its buffer embedded as a base64 data URI (``doc``, ``blob``: a
+    :func:`document` changed by the test; default ``document(**kw)``)."""
+    if doc is None:
+        doc, blob = document(**kw)
     doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
     path.write_text(json.dumps(doc, indent=1))
     return path
@@ -145,9 +160,10 @@ def write_gltf_external(path: Path, **kw) -> Path:
     return path
 
 
-def write_glb(path: Path, **kw) -> Path:
+def write_glb(path: Path, doc: dict | None = None, blob: bytes | None = None, **kw) -> Path:
     """A .glb: 12-byte header, the JSON chunk (padded with spaces), the BIN chunk."""
-    doc, blob = document(**kw)
+    if doc is None:
+        doc, blob = document(**kw)
     text = json.dumps(doc).encode()
     text += b" " * (-len(text) % 4)
     blob += b"\0" * (-len(blob) % 4)

@@ -336,6 +336,7 @@ def test_cli_refuses_a_malformed_mtl_with_exit_2_and_one_line(tmp_path):
 @pytest.mark.slow
 def test_report_of_an_obj_mtl_scene_has_every_part_and_the_mapping_table(tmp_path):
     from cli_in_process import run_main
+
     from compare.cli import main
 
     write_box(tmp_path)
@@ -361,6 +362,7 @@ def test_report_of_an_obj_mtl_scene_has_every_part_and_the_mapping_table(tmp_pat
 @pytest.mark.slow
 def test_report_of_a_three_triangle_obj_says_it_has_no_sweep_and_who_chose_the_camera(tmp_path):
     from cli_in_process import run_main
+
     from compare.cli import main
 
     (tmp_path / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0.5 1.5 0\nf 1 2 3\nf 1 3 4\nf 4 3 5\n")

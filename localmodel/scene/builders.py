@@ -14,8 +14,8 @@ import numpy as np
 from .. import geometry
 from ..errors import SceneError
 
-__all__ = ["mesh_scene_document", "default_camera", "inward_note", "DEFAULT_LIGHTS", "DEFAULT_MATERIAL", "MESH_SCENE_FOVY",
-           "MESH_SCENE_ELEVATION", "MESH_SCENE_MARGIN"]
+__all__ = ["mesh_scene_document", "default_camera", "inward_note", "ROOM_SIDES", "DEFAULT_LIGHTS", "DEFAULT_MATERIAL",
+           "MESH_SCENE_FOVY", "MESH_SCENE_ELEVATION", "MESH_SCENE_MARGIN"]
 
 
 MESH_SCENE_FOVY = 30.0
@@ -60,25 +60,45 @@ def default_camera(positions: np.ndarray, source: str, width: int = 512, height:
             "fovy": MESH_SCENE_FOVY, "near": D - 1.5 * r, "far": D + 1.5 * r, "width": width, "height": height}
 
 
-def inward_note(positions: np.ndarray, faces: np.ndarray, eye, name: str) -> str | None:
-    """One sentence for the report when a mesh is a room seen from outside: its faces face
-    inwards (the area-weighted mean of n·(centroid − c) is negative, c the centre of its
-    bounding box: a closed or open box whose walls face into it, like the Cornell box) and
-    ``eye`` lies outside its bounding box; else None."""
+ROOM_ADVICE_OBJ = "a TOML scene with [camera] and materials = \"file\", docs/format-obj.md"
+"""How to give an OBJ file a camera inside it (the end of :func:`inward_note`'s sentence)."""
+
+
+ROOM_SIDES = 3
+"""How many of the six axis directions a room's inward faces must come from (a floor alone: 1;
+the Cornell box: 5)."""
+
+
+def inward_note(positions: np.ndarray, faces: np.ndarray, eye, name: str, advice: str = ROOM_ADVICE_OBJ) -> str | None:
+    """One sentence for the report when a mesh is a room seen from outside, else None.
+
+    A room: its faces face inwards (the area-weighted sum of n·(centroid − c) is negative,
+    c the centre of its bounding box, n a face's normal by its winding) and the faces that
+    face inwards enclose c from at least :data:`ROOM_SIDES` of the six axis directions
+    (each such side, by a face's largest normal component, holds >= 5 % of the area): a
+    closed or open box whose walls face into it, like the Cornell box, and not a floor with
+    something on it. Seen from outside: ``eye`` lies outside the bounding box. ``advice``
+    says how to give the format's file a camera inside it."""
     p = positions[faces]
     cross = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])         # area-weighted normals
     lo, hi = positions.min(axis=0), positions.max(axis=0)
     c = (lo + hi) / 2.0
-    outward = float(np.sum(cross * (p.mean(axis=1) - c)))
+    facing = np.sum(cross * (p.mean(axis=1) - c), axis=1)
+    area = np.linalg.norm(cross, axis=1)
+    inward = facing < 0.0
+    axis = np.argmax(np.abs(cross), axis=1)
+    side = 2 * axis + (cross[np.arange(len(cross)), axis] > 0)
+    share = np.bincount(side[inward], weights=area[inward], minlength=6) / max(float(area.sum()), 1e-300)
+    sides = int(np.sum(share >= 0.05))
     inside = bool(np.all(np.asarray(eye) >= lo) and np.all(np.asarray(eye) <= hi))
-    if outward < 0.0 and not inside:
+    if float(facing.sum()) < 0.0 and sides >= ROOM_SIDES and not inside:
         return (f"{name}'s faces face inwards (a room or box meant to be seen from inside, like the Cornell box), "
                 "but the camera shadecmp chose looks at it from outside, through its back walls: give a scene a "
-                "camera inside it (a TOML scene with [camera] and materials = \"file\", docs/format-obj.md)")
+                f"camera inside it ({advice})")
     return None
 
 
-def mesh_scene_document(path: "str | os.PathLike") -> dict:
+def mesh_scene_document(path: str | os.PathLike) -> dict:
     """The scene document :func:`load_scene` makes for a PLY file given alone (an OBJ file
     given alone gets its MTL materials too, :func:`localmodel.scene.obj.obj_scene_document`;
     for an OBJ this document is its mesh with the default material).

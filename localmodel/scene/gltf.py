@@ -33,14 +33,16 @@ import base64
 import json
 import math
 import os
+from collections import defaultdict
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from .. import geometry
 from ..errors import FileError, SceneError
 from ..imageio import texture_mean
-from .builders import CHOSEN_NOTE, DEFAULT_LIGHTS, default_camera
+from .builders import CHOSEN_NOTE, DEFAULT_LIGHTS, default_camera, inward_note
 
 __all__ = ["gltf_scene_document", "accessor", "material_state", "light_state", "fit_spot_exponent",
            "SUPPORTED_EXTENSIONS"]
@@ -161,7 +163,9 @@ def accessor(f: _File, index: int, where: str) -> np.ndarray:
     if a.sparse is not None:
         s, sat = a.sparse, f"{at}.sparse"
         out = out.copy()
-        idx_dtype = np.dtype(_COMPONENTS.get(s.indices.componentType, np.uint32)).newbyteorder("<")
+        if s.indices.componentType not in (5121, 5123, 5125):
+            f.fail(f"{sat}.indices.componentType", f"must be 5121, 5123 or 5125 (unsigned) (got {s.indices.componentType!r})")
+        idx_dtype = np.dtype(_COMPONENTS[s.indices.componentType]).newbyteorder("<")
         idx = _view(f, s.indices.bufferView, s.indices.byteOffset or 0, idx_dtype, 1, s.count, f"{sat}.indices")[:, 0]
         vals = _view(f, s.values.bufferView, s.values.byteOffset or 0, dtype, size, s.count, f"{sat}.values")
         if len(idx) and int(idx.max()) >= count:
@@ -249,6 +253,8 @@ def _rows(M: np.ndarray) -> list[list[float]]:
 
 def _primitive_triangles(f: _File, prim, where: str) -> tuple[np.ndarray, np.ndarray | None, np.ndarray] | None:
     mode = _TRIANGLES if prim.mode is None else prim.mode
+    if isinstance(mode, bool) or mode not in range(7):
+        f.fail(f"{where}.mode", f"must be an integer in 0..6 (got {mode!r})")
     if mode not in (_TRIANGLES, _STRIP, _FAN):
         return None
     attrs = prim.attributes
@@ -345,7 +351,7 @@ def material_state(f: _File, index: int | None) -> tuple[dict, dict | None, dict
     """
     notes: list[str] = []
     if index is None:
-        mat, where, label = None, "materials (default)", "the default material"
+        mat, where, label = None, "materials (default)", "glTF's default material (a primitive has none)"
     else:
         mat, where = f.item("materials", index, "mesh primitive material"), f"materials[{index}]"
         label = f"material {index}" + (f" '{mat.name}'" if mat.name else "")
@@ -452,7 +458,7 @@ def light_state(f: _File, index: int, M: np.ndarray, node_where: str, count: int
     ``(light, row, notes)``.
 
     - colour c (linear RGB) and intensity I: the light's ``diffuse`` = ``specular`` = c·I/π,
-      ``ambient`` 0 (the radiometry of docs/formats-conventions.md: a Lambertian ρ lit at d
+      ``ambient`` 0 (the readers' radiometry, docs/format-gltf.md: a Lambertian ρ lit at d
       is ρ·I·cosθ/(π d²), as the physical tier's emitter of intensity c·I gives);
     - point and spot: positional, ``attenuation`` (0, 0, 1) (the inverse-square law);
       ``range`` has no GL counterpart (GL's attenuation never reaches 0): left out, with
@@ -462,6 +468,10 @@ def light_state(f: _File, index: int, M: np.ndarray, node_where: str, count: int
       ``spot`` (cutoff_angle = outer, beam_width = inner: a falloff linear in angle, not
       glTF's, noted with the largest difference);
     - directional: ``position`` w = 0 along the node's +z (its light travels along −z).
+
+    Every light's :attr:`Light.physical` is the file's own emitter (Mitsuba's ``point``,
+    ``spot`` or ``directional`` of intensity or irradiance c·I), so that the physical
+    tier's truth is the file's number, not one derived back from the GL light.
     """
     ext = (f.gltf.extensions or {}).get("KHR_lights_punctual") or {}
     lights = ext.get("lights") or []
@@ -483,15 +493,18 @@ def light_state(f: _File, index: int, M: np.ndarray, node_where: str, count: int
              "specular": d}
     notes: list[str] = []
     unit = "lux" if kind == "directional" else "cd"
+    radiant = {"type": "rgb", "value": [float(x) for x in colour * intensity]}
     if kind == "directional":
         light["position"] = [0.0, 0.0, 1.0, 0.0]
+        light["physical"] = {"type": "directional", "irradiance": radiant}
         row = {"element": f"{name} (directional, {intensity:g} {unit})", "gl": f"GL_LIGHT{count}: directional, "
                f"diffuse = specular {_fmt(d)}", "rule": "diffuse = color·E/π (irradiance E, lux taken as W/m²)",
                "exact": True}
         return light, row, notes
     if kind not in ("point", "spot"):
         f.fail(f"{where}.type", f"must be \"point\", \"spot\" or \"directional\" (got {kind!r})")
-    light.update(position=[0.0, 0.0, 0.0, 1.0], attenuation=[0.0, 0.0, 1.0])
+    light.update(position=[0.0, 0.0, 0.0, 1.0], attenuation=[0.0, 0.0, 1.0],
+                 physical={"type": "point", "intensity": radiant})
     rule = "diffuse = color·I/π (intensity I, cd taken as W/sr), attenuation (0, 0, 1): the inverse-square law"
     exact = True
     rng = L.get("range")
@@ -524,8 +537,8 @@ def light_state(f: _File, index: int, M: np.ndarray, node_where: str, count: int
         t = np.linspace(0.0, outer, 2001)
         linear = np.clip((outer - t) / (outer - inner), 0.0, 1.0)
         mitsuba_gap = float(np.max(np.abs(linear - gltf_spot_profile(t, inner, outer))))
-        light["physical"] = {"type": "spot", "intensity": {"type": "rgb", "value": [float(x) for x in colour * intensity]},
-                             "cutoff_angle": math.degrees(outer), "beam_width": math.degrees(inner)}
+        light["physical"] = {"type": "spot", "intensity": radiant, "cutoff_angle": math.degrees(outer),
+                             "beam_width": math.degrees(inner)}
         notes.append(f"{name}: the physical tier's spot (Mitsuba's, falling off linearly in angle from "
                      f"{math.degrees(inner):.4g}° to {math.degrees(outer):.4g}°) differs from glTF's smooth cone by up "
                      f"to {mitsuba_gap:.3g} of its peak; OpenGL's fitted cosᵉ by up to {largest:.3g}")
@@ -596,7 +609,8 @@ def gltf_scene_document(path: str) -> tuple[dict, dict]:
                    f"{', '.join(SUPPORTED_EXTENSIONS)})")
     notes, rows = [], []
     objects, cameras, light_nodes, materials = [], [], [], {}
-    points = []
+    points, triangles, mirrored = [], [], set()
+    left_out: dict[str, set[str]] = defaultdict(set)
     skipped = 0
     for i, where, M in _walk(f):
         node = g.nodes[i]
@@ -611,27 +625,53 @@ def gltf_scene_document(path: str) -> tuple[dict, dict]:
                 P, N, F = tri
                 if not len(F):
                     continue
+                if getattr(prim.attributes, "COLOR_0", None) is not None:
+                    left_out["vertex colours (COLOR_0, which multiply the base colour)"].add(pw)
+                if prim.targets:
+                    left_out["morph targets (drawn at the base mesh)"].add(pw)
                 if prim.material not in materials:
                     materials[prim.material] = material_state(f, prim.material)
                 fields, physical, _, _, _ = materials[prim.material]
+                if np.linalg.det(M[:3, :3]) < 0:
+                    # glTF: a mirroring world matrix makes the file's triangles clockwise-front; GL
+                    # takes counter-clockwise as front, so the winding is reversed (normals first,
+                    # by the object's rule on the file's winding)
+                    if N is None:
+                        N = geometry.vertex_normals(P, F, "average")
+                    F = F[:, [0, 2, 1]]
+                    mirrored.add(where)
                 obj = {"shape": "mesh", "positions": P, "faces": F, "transform": [{"matrix": _rows(M)}], **fields}
                 if N is not None:
                     obj["normals"] = N
                 if physical is not None:
                     obj["physical"] = physical
                 objects.append(obj)
-                used = np.unique(F)
-                points.append((P[used] @ M[:3, :3].T) + M[:3, 3])
+                world = P @ M[:3, :3].T + M[:3, 3]
+                points.append(world[np.unique(F)])
+                triangles.append(world[F])
+        if node.skin is not None and node.mesh is not None:
+            left_out["skins (drawn in the bind pose)"].add(where)
         if node.camera is not None:
             cameras.append((node.camera, M, where))
         ext = node.extensions or {}
         if "KHR_lights_punctual" in ext:
             light_nodes.append(((ext["KHR_lights_punctual"] or {}).get("light"), M, where))
+    for what, where in left_out.items():
+        places = sorted(where)
+        notes.append(f"{what} left out: {', '.join(places[:3])}" + (f" and {len(places) - 3} more" if len(places) > 3
+                                                                     else ""))
+    if g.animations:
+        notes.append(f"{len(g.animations)} animation{'s' if len(g.animations) != 1 else ''} left out: the nodes are "
+                     "drawn as the file places them")
     if skipped:
         notes.append(f"{skipped} primitive{'s' if skipped != 1 else ''} of points or lines left out (only triangles "
                      "are drawn)")
     if not objects:
         f.fail("meshes", "the default scene has no triangles to draw")
+    if mirrored:
+        notes.append(f"{', '.join(sorted(mirrored, key=lambda w: int(w[6:-1])))}: a mirroring world matrix "
+                     "(determinant < 0); the triangles' winding is reversed, as glTF says, so that their front "
+                     "faces stay front faces in OpenGL")
     points = np.concatenate(points)
     lo, hi = points.min(axis=0), points.max(axis=0)
     centre = (lo + hi) / 2.0
@@ -652,6 +692,11 @@ def gltf_scene_document(path: str) -> tuple[dict, dict]:
         chosen.append("camera")
         rows.append({"element": "camera (the file has none)" if not cameras else "camera (no perspective one)",
                      "gl": "gluLookAt framing the scene, fovy 30", "rule": "chosen by shadecmp", "exact": False})
+        tris = np.concatenate(triangles).reshape(-1, 3)
+        room = inward_note(tris, np.arange(len(tris)).reshape(-1, 3), camera["eye"], os.path.basename(path),
+                           "a perspective camera node inside it, docs/format-gltf.md")
+        if room:
+            notes.append(room)
 
     lights = []
     for index, M, where in light_nodes:
@@ -672,8 +717,6 @@ def gltf_scene_document(path: str) -> tuple[dict, dict]:
     for index, (fields, physical, row, more, double) in materials.items():
         rows.append(row)
         notes += more
-    if None in materials:
-        chosen.append("material")
     doubles = {k for k, v in materials.items() if v[4]}
     if doubles and len(doubles) < len(materials):
         notes.append("two-sided lighting is on for every object (OpenGL's is global): some materials are doubleSided")

@@ -24,7 +24,13 @@ import numpy as np
 
 from .. import geometry, wavefront
 from ..errors import SceneError
-from .builders import CHOSEN_NOTE, DEFAULT_LIGHTS, DEFAULT_MATERIAL, default_camera, inward_note
+from .builders import (
+    CHOSEN_NOTE,
+    DEFAULT_LIGHTS,
+    DEFAULT_MATERIAL,
+    default_camera,
+    inward_note,
+)
 
 __all__ = ["mtl_material", "obj_parts", "obj_scene_document", "expand_file_materials", "read_obj_file",
            "part_index", "MTL_DEFAULTS", "GL_MAX_SHININESS"]
@@ -53,7 +59,7 @@ def _text(v) -> str:
     return "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
 
 
-def mtl_material(m: "wavefront.MtlMaterial | None", extended: bool = False) -> tuple[dict, dict, list[str]]:
+def mtl_material(m: wavefront.MtlMaterial | None, extended: bool = False) -> tuple[dict, dict, list[str]]:
     """The GL state of one MTL material: ``(fields, row, notes)``.
 
     ``fields`` are an object's document fields (``material``, and for illum 0 ``lit`` and
@@ -123,7 +129,7 @@ def mtl_material(m: "wavefront.MtlMaterial | None", extended: bool = False) -> t
     return fields, {"element": where, "gl": gl, "rule": rule, "exact": exact}, notes
 
 
-def read_obj_file(path: str, source: str, field: str) -> "wavefront.ObjFile":
+def read_obj_file(path: str, source: str, field: str) -> wavefront.ObjFile:
     """:func:`localmodel.wavefront.read_obj`, its errors as :class:`SceneError`: for the
     OBJ file given alone (``source == path``) ``path: line N: rule``, else naming the
     scene's field and the file."""
@@ -136,7 +142,7 @@ def read_obj_file(path: str, source: str, field: str) -> "wavefront.ObjFile":
         raise SceneError(source, field, f"malformed file {e.path}: {where}{e.rule}") from None
 
 
-def obj_parts(obj: "wavefront.ObjFile", extended: bool, source: str) -> tuple[list[dict], list[dict], list[str]]:
+def obj_parts(obj: wavefront.ObjFile, extended: bool, source: str) -> tuple[list[dict], list[dict], list[str]]:
     """``(objects, rows, notes)``: one object document per material part of ``obj`` (its
     ``usemtl`` and GL fields, no ``shape`` or ``path``), the mapping rows and the notes."""
     objects, rows, notes = [], [], list(obj.notes)
@@ -233,7 +239,7 @@ def expand_file_materials(doc: dict, source: str, base_dir: str | None) -> tuple
                                                            "an .obj file")
         for key in ("triangles", "reference", "usemtl"):
             if key in o:
-                raise SceneError(source, f"{where}.{key}", f"cannot be given with materials = \"file\" (one object per "
+                raise SceneError(source, f"{where}.{key}", "cannot be given with materials = \"file\" (one object per "
                                                            "material of the file): give a part its own object")
         full = p if os.path.isabs(p) or base_dir is None else os.path.join(base_dir, p)
         if not os.path.isfile(full):
@@ -258,7 +264,7 @@ def expand_file_materials(doc: dict, source: str, base_dir: str | None) -> tuple
     return {**doc, "objects": out}, rows, notes
 
 
-def part_index(obj: "wavefront.ObjFile", usemtl: str) -> int | None:
+def part_index(obj: wavefront.ObjFile, usemtl: str) -> int | None:
     """The index of the part whose faces use material ``usemtl`` ("" : no material), or None."""
     name = usemtl or None
     return obj.parts.index(name) if name in obj.parts else None
