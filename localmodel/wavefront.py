@@ -141,8 +141,9 @@ def read_mtl(path: str) -> dict[str, MtlMaterial]:
 
 def mtllib_files(text: str, folder: str) -> tuple[list[str], list[str]]:
     """``(found, missing)``: the absolute paths of the MTL files the OBJ text's ``mtllib``
-    statements name (several per statement, ``\\ `` escaping a space; a name with spaces
-    that exists as a whole is one file), those that exist and those that do not."""
+    statements name (several per statement, a backslash before a space escaping it; a
+    name with spaces that exists as a whole is one file), those that exist and those
+    that do not."""
     found, missing = [], []
     for m in re.finditer(r"(?m)^[ \t]*mtllib[ \t]+(.*?)[ \t\r]*$", text):
         rest = m.group(1)

@@ -14,6 +14,7 @@ import base64
 import json
 import math
 import struct
+import urllib.parse
 from pathlib import Path
 
 import numpy as np
@@ -151,11 +152,12 @@ def write_gltf(path: Path, doc: dict | None = None, blob: bytes | None = None, *
 
 
 def write_gltf_external(path: Path, **kw) -> Path:
-    """A .gltf with its buffer in a .bin file beside it."""
+    """A .gltf with its buffer in a .bin file beside it (its uri percent-encoded, as a
+    URI is: a space is %20)."""
     doc, blob = document(**kw)
     bin_path = path.with_suffix(".bin")
     bin_path.write_bytes(blob)
-    doc["buffers"][0]["uri"] = bin_path.name
+    doc["buffers"][0]["uri"] = urllib.parse.quote(bin_path.name)
     path.write_text(json.dumps(doc))
     return path
 

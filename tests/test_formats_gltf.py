@@ -205,8 +205,9 @@ def test_a_base_colour_texture_is_replaced_by_its_linear_mean(tmp_path):
 # ---- Containers, meshes ---------------------------------------------------------------------------
 
 def test_embedded_external_and_glb_files_give_the_same_scene(tmp_path):
+    assert json.loads(gf.write_gltf_external(tmp_path / "x y.gltf").read_text())["buffers"][0]["uri"] == "x%20y.bin"
     scenes = [lm.load_scene(str(w(tmp_path / name))) for w, name in
-              ((gf.write_gltf, "a.gltf"), (gf.write_gltf_external, "b.gltf"), (gf.write_glb, "c.glb"))]
+              ((gf.write_gltf, "a.gltf"), (gf.write_gltf_external, "b c.gltf"), (gf.write_glb, "c.glb"))]
     dicts = [s.to_dict() for s in scenes]
     for key in ("camera", "lights", "objects", "light_model"):
         assert dicts[0][key] == dicts[1][key] == dicts[2][key], key
