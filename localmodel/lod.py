@@ -223,8 +223,9 @@ def simplify(mesh: Mesh, triangles: int, weighting: Weighting = "average", using
     ----------
     mesh : Mesh
     triangles : int
-        Target triangle count, at least :data:`MIN_TRIANGLES`. At or above the mesh's
-        own count the mesh is returned unchanged (its own normals kept). The result has
+        Target triangle count, at least :data:`MIN_TRIANGLES` (or the mesh's own count:
+        a mesh of fewer triangles is never simplified). At or above the mesh's own count
+        the mesh is returned unchanged (its own normals kept). The result has
         at most this many triangles where the mesh's topology allows (it usually lands
         within 1 % below); where it does not (many separate pieces), as few as it can.
     weighting : "average" | "area" | "angle"
@@ -241,10 +242,10 @@ def simplify(mesh: Mesh, triangles: int, weighting: Weighting = "average", using
         cached by content and simplifier.
     """
     triangles = int(triangles)
-    if triangles < MIN_TRIANGLES:
-        raise ValueError(f"triangles must be >= {MIN_TRIANGLES} (got {triangles})")
     if triangles >= len(mesh.faces):
         return mesh
+    if triangles < MIN_TRIANGLES:
+        raise ValueError(f"triangles must be >= {MIN_TRIANGLES} (got {triangles})")
     using = using or simplifier()
     if using not in _BACKENDS:
         raise ValueError(f"simplifier: expected one of {', '.join(SIMPLIFIERS)}, found {using!r}")

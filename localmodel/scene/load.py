@@ -19,6 +19,8 @@ from ..errors import SceneError
 from .builders import mesh_scene_document
 from .mitsuba import read_mitsuba
 from .model import Origin, Scene
+from .gltf import gltf_scene_document
+from .obj import obj_scene_document
 from .toml import parse_toml, read_toml
 from .validate import build
 
@@ -46,10 +48,24 @@ def _read_mesh_scene(path: str, parameters: Mapping[str, float]) -> Scene:
     return build(mesh_scene_document(path), path, parameters, _folder(path), origin)
 
 
+def _read_obj_scene(path: str, parameters: Mapping[str, float]) -> Scene:
+    doc, told = obj_scene_document(path)
+    origin = Origin(format="obj", path=os.path.abspath(path), **told)
+    return build(doc, path, parameters, _folder(path), origin)
+
+
+def _read_gltf_scene(path: str, parameters: Mapping[str, float]) -> Scene:
+    doc, told = gltf_scene_document(path)
+    origin = Origin(format="gltf", path=os.path.abspath(path), **told)
+    return build(doc, path, parameters, _folder(path), origin)
+
+
 READERS: dict[str, Callable[[str, Mapping[str, float]], Scene]] = {
     ".toml": _read_toml_scene,
     ".ply": _read_mesh_scene,
-    ".obj": _read_mesh_scene,
+    ".obj": _read_obj_scene,
+    ".gltf": _read_gltf_scene,
+    ".glb": _read_gltf_scene,
     ".xml": read_mitsuba,
 }
 """The reader of each file extension (lower case): ``reader(path, parameters) -> Scene``.
@@ -62,9 +78,11 @@ def load_scene(source: "str | os.PathLike | Mapping[str, Any]", **parameters: fl
     Parameters
     ----------
     source
-        Path to a scene file (TOML, or any format in :data:`READERS`: a PLY or OBJ mesh
-        alone gets a default camera, lights and material, :func:`mesh_scene_document`; a
-        Mitsuba 3 XML scene is read by :func:`~localmodel.scene.mitsuba.read_mitsuba`), a
+        Path to a scene file (TOML, or any format in :data:`READERS`: a PLY mesh alone gets
+        a default camera, lights and material, :func:`mesh_scene_document`; an OBJ file
+        its MTL materials, :mod:`~localmodel.scene.obj`; a glTF 2.0 file its camera,
+        lights and materials, :mod:`~localmodel.scene.gltf`; a Mitsuba 3 XML scene is read
+        by :func:`~localmodel.scene.mitsuba.read_mitsuba`), a
         dict of the TOML structure, or a built-in name (:func:`builtin_scenes`).
     **parameters
         Values for the scene's ``[parameters]`` (each must be declared there; an XML
