@@ -4,16 +4,21 @@
     ref = reference.render("seed-example-2", tier="physical",         # model error's truth
                            stderr=0.002)
     ref.image, ref.variance, ref.spp, ref.mapping
+    parts = reference.decompose("seed-example-2")                     # where the model error
+    parts.parts, parts.total, parts.materials                         # comes from
 
 Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
 """
 
 from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant first)
 
+from .decomposition import ModelErrorDecomposition, decompose
 from .exact import Hits, part_masks, trace
+from .fitting import Fit, fit, fit_gl_material, fit_to_gl
 from .physical import physical_mapping
 from .surfaces import Surface, surfaces
 from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, TIERS, Reference, forget, render
 
 __all__ = ["TIERS", "Reference", "render", "forget", "DEFAULT_STDERR", "DEFAULT_MAX_SPP",
-           "Surface", "surfaces", "Hits", "trace", "part_masks", "physical_mapping"]
+           "Surface", "surfaces", "Hits", "trace", "part_masks", "physical_mapping", "decompose",
+           "ModelErrorDecomposition", "Fit", "fit", "fit_gl_material", "fit_to_gl"]

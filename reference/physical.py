@@ -7,7 +7,8 @@
   normalised Phong (ρs·(s+2)/(2π)·(R·ωo)ˢ) or Blinn (ρs·(s+8)/(8π)·(n·h)ˢ) lobe,
   ρs = specular; both scaled down together when ρd + ρs > 1 in some channel (energy
   conservation), which the mapping records; Mitsuba's own ``diffuse`` where ρs = 0
-  (:func:`material_bsdf`);
+  (:func:`material_bsdf`); with ``material="fitted"`` the lobe is replaced by the GGX
+  microfacet BSDF fitted to it (:func:`reference.fitting.fit_gl_material`);
 - positional light → Mitsuba ``point`` (or :class:`~reference.plugins.glspot.GLSpotEmitter` with
   OpenGL's cosᵉ profile) of intensity π·d_i·D0²·att(D0), D0 the distance from the light to
   the centre of the lit objects' bounds, so that OpenGL's diffuse term is matched at D0;
@@ -47,10 +48,15 @@ from localmodel._platform import dr, mi, to_jit, jit
 
 from . import plugins  # noqa: F401  (registers glphong, glspot and glpath)
 from .exact import Hits, unit_rays
+from .fitting import fit_gl_material
 from .plugins.glphong import clamp_energy
 from .surfaces import Surface, eye_mesh, mitsuba_shape
 
-__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH"]
+__all__ = ["physical_mapping", "PhysicalResult", "render_physical", "PATHS_PER_LAUNCH", "MATERIALS"]
+
+MATERIALS = ("gl", "fitted")
+"""The physical tier's materials: GL's lobe normalised (``glphong``), or the microfacet BSDF
+fitted to it."""
 
 PATHS_PER_LAUNCH = 1 << 22
 """Most paths traced in one kernel launch (~4 M): the progress bar's step. Memory does not
@@ -88,16 +94,19 @@ def _integrator_choice(scene: Scene, surfs: list[Surface]) -> tuple[str, str]:
     return "path", f"{why}: light reflects between surfaces, so paths of every length are traced"
 
 
-def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
+def physical_mapping(scene: Scene, surfs: list[Surface], material: str = "gl") -> dict:
     """How the OpenGL scene becomes a physical one, as plain (JSON-able) data.
 
     Keys: ``centre`` (eye space, of the lit objects' bounds), ``lights`` (one dict per
     light: type, eye-space position or direction, D0, att(D0), the emitter's intensity
     or irradiance), ``environment`` (radiance), ``materials`` (per object: ρd, ρs,
-    shininess, lobe, energy factor), ``integrator`` and ``why``, ``unlit`` (objects
-    composited by colour) and ``approximations`` (one sentence per thing the physical
-    model cannot represent).
+    shininess, lobe, energy factor; with ``material="fitted"`` and a lobe, ``fitted``:
+    the fit's :meth:`reference.fitting.Fit.to_dict`), ``material``, ``integrator`` and
+    ``why``, ``unlit`` (objects composited by colour) and ``approximations`` (one sentence
+    per thing the physical model cannot represent).
     """
+    if material not in MATERIALS:
+        raise ValueError(f"material must be one of {', '.join(MATERIALS)} (got {material!r})")
     view = scene.camera.view
     lit = [s for s in surfs if scene.objects[s.index].lit]
     notes = []
@@ -155,6 +164,12 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
         if factor > 1.0:
             notes.append(f"object {s.index}: diffuse + specular exceeds 1 (by a factor {factor:.4g}); "
                          "both scaled down to conserve energy")
+        if material == "fitted" and any(sp):
+            fit = fit_gl_material(d, sp, float(m.shininess), scene.options.specular)
+            entry["fitted"] = fit.to_dict()
+            notes.append(f"object {s.index}: the {scene.options.specular} lobe (shininess {m.shininess:g}) is "
+                         f"replaced by the fitted GGX microfacet lobe, alpha = {fit.value:.3g} (closed form "
+                         f"{fit.closed_form:.3g}), lobe residual {fit.residual_lobe:.2g}")
         if m.ambient[:3] != m.diffuse[:3] and any(env > 0):
             notes.append(f"object {s.index}: ambient reflectance {_rgb(m.ambient)} differs from the diffuse; "
                          "ambient light is reflected with the diffuse reflectance")
@@ -166,6 +181,7 @@ def physical_mapping(scene: Scene, surfs: list[Surface]) -> dict:
         "lights": lights,
         "environment": _rgb(env),
         "materials": materials,
+        "material": material,
         "integrator": integrator,
         "why": why,
         "two_sided": bool(scene.light_model.two_side),
@@ -201,8 +217,12 @@ def material_bsdf(material: dict, two_sided: bool) -> dict:
     ``glphong`` is exactly the Lambertian ρd/π, and the built-in is the same BSDF with
     fewer instructions and a zero-variance cosine sampling weight ρd), wrapped in
     ``twosided`` for two-sided lighting as ``glphong``'s ``two_sided`` does; ``glphong``
-    otherwise.
+    otherwise, or the fitted microfacet BSDF where the material carries a ``fitted`` entry
+    (``material="fitted"``).
     """
+    if "fitted" in material:
+        bsdf = material["fitted"]["bsdf"]
+        return {"type": "twosided", "bsdf": bsdf} if two_sided else bsdf
     if not any(material["specular"]):
         bsdf = {"type": "diffuse", "reflectance": _spectrum(material["diffuse"])}
         return {"type": "twosided", "bsdf": bsdf} if two_sided else bsdf

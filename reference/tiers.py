@@ -25,7 +25,7 @@ from localmodel.visibility import geometry_key, pixel_objects
 
 from . import cache as _cache
 from .exact import shade_exact, trace
-from .physical import physical_mapping, pixel_stderr, render_physical, stderr_summary
+from .physical import MATERIALS, physical_mapping, pixel_stderr, render_physical, stderr_summary
 from .surfaces import surfaces
 
 __all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP", "forget"]
@@ -176,7 +176,8 @@ def _exact_mapping(surfs, hits) -> dict:
 
 def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | None = None, seed: int = 0,
            samples: int = 1, *, max_spp: int = DEFAULT_MAX_SPP, min_spp: int = 16, quantile: float | None = None,
-           cache: bool = True, cache_dir: str | None = None, progress: bool | None = None) -> Reference:
+           cache: bool = True, cache_dir: str | None = None, progress: bool | None = None,
+           material: str = "gl") -> Reference:
     """Render a reference of ``scene``.
 
     Parameters
@@ -198,6 +199,9 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         Look up and store the result in the disk cache (:mod:`reference.cache`).
     progress : bool, optional
         Show a progress bar (default: when writing to a terminal).
+    material : "gl" | "fitted"
+        Physical: GL's lobe, normalised (``glphong``, the default), or the GGX microfacet
+        BSDF fitted to it (:mod:`reference.fitting`); part of the cache key.
 
     Returns
     -------
@@ -215,6 +219,8 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         raise ValueError(f"max_spp must be >= 2 (got {max_spp})")
     if not 2 <= min_spp <= max_spp:
         raise ValueError(f"min_spp must be in [2, max_spp] (got {min_spp})")
+    if material not in MATERIALS:
+        raise ValueError(f"material must be one of {', '.join(MATERIALS)} (got {material!r})")
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     if tier == "physical" and spp is None and stderr is None:
@@ -223,7 +229,8 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     if tier == "physical":
         settings |= {"spp": spp, "stderr": None if spp is not None else stderr, "seed": seed,
                      "max_spp": None if spp is not None else max_spp,
-                     "min_spp": None if spp is not None else min_spp, "quantile": quantile}
+                     "min_spp": None if spp is not None else min_spp, "quantile": quantile,
+                     "material": material}
     key = _cache.cache_key(settings)
     if cache:
         hit = _cache.load_reference(key, cache_dir)
@@ -245,7 +252,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
         variance, spp_used, integrator, stderr_info = None, None, "exact local model (float64)", {}
         mapping = _exact_mapping(surfs, hits)
     else:
-        mapping = physical_mapping(scene, surfs)
+        mapping = physical_mapping(scene, surfs, material)
         mapping["surfaces"] = [_surface_entry(s) for s in surfs]
         res = render_physical(scene, surfs, hits, mapping, spp=spp, stderr=stderr, seed=seed,
                               max_spp=max_spp, min_spp=min_spp, quantile=quantile, progress=progress)

@@ -142,7 +142,8 @@ class GLPhongBSDF(mi.BSDF):
     ============  =====================  ===========  ===============================================
 
     Colours are taken as given; use :func:`clamp_energy` first to make ρd + ρs ≤ 1.
-    ``traverse`` exposes ``diffuse``, ``specular`` (differentiable) and ``shininess``.
+    ``traverse`` exposes ``diffuse``, ``specular`` and ``shininess``, all differentiable (the
+    material fits of :mod:`reference.fitting` differentiate the lobe in s).
     The dictionary that instantiates it::
 
         mi.load_dict({"type": "glphong", "diffuse": [0.6, 0.2, 0.2], "specular": 0.3,
@@ -305,7 +306,7 @@ class GLPhongBSDF(mi.BSDF):
     def traverse(self, callback):
         callback.put("diffuse", self.diffuse, mi.ParamFlags.Differentiable)
         callback.put("specular", self.specular, mi.ParamFlags.Differentiable)
-        callback.put("shininess", self.shininess, mi.ParamFlags.NonDifferentiable)
+        callback.put("shininess", self.shininess, mi.ParamFlags.Differentiable)
 
     def parameters_changed(self, keys):
         pass  # every derived quantity is computed in the kernel from the parameters

@@ -2,8 +2,15 @@
 
 A point light at the light's position with OpenGL's profile: cosᵉα inside the cutoff
 cone, 0 outside (GL 2.1 §2.14.1), and physical 1/d² falloff. Mitsuba's own ``spot`` has
-a smooth falloff between two angles and no cosᵉ profile, so it cannot express it; a
-light without a cone (cutoff 180) is Mitsuba's ``point`` (:mod:`reference.physical`).
+a smooth falloff between two angles and no cosᵉ profile, so it cannot express it; the
+physical tier makes a light without a cone (cutoff 180) Mitsuba's ``point``
+(:mod:`reference.physical`).
+
+With ``attenuation`` = (k0, k1, k2) the intensity falls off as OpenGL's
+1/(k0 + k1·d + k2·d²) instead of 1/d² (cutoff 180 then gives OpenGL's attenuated point
+light): not a physical light, but the GL side of the model-error decomposition
+(:mod:`reference.decomposition`), which renders OpenGL's falloff with the physical tier's
+machinery.
 
 Importing this module registers the plugin (``mi.load_dict({"type": "glspot", ...})``).
 
@@ -92,7 +99,9 @@ class GLSpotEmitter(mi.Emitter):
     with 0⁰ = 1 (so e = 0 gives a hard-edged cone). This is the spot factor of OpenGL's
     lighting equation, without OpenGL's distance attenuation: physically, irradiance falls
     off as 1/d², which this emitter applies (``sample_direction``'s weight is
-    I₀·spot/d²). The cone test is the local model's own, :func:`localmodel.lighting.spot_cone`:
+    I₀·spot/d²); with ``attenuation`` it is OpenGL's I₀·spot/(k0 + k1·d + k2·d²).
+    Cutoff 180 is OpenGL's light without a cone: spot = 1 in every direction (the
+    exponent is then ignored, as in OpenGL). The cone test is the local model's own, :func:`localmodel.lighting.spot_cone`:
     cosα ≥ cos(cutoff) with the boundary inside (cos(cutoff) is exactly 0 at 90°, so the
     points perpendicular to the axis are lit), and for cones narrower than 1° the same test
     on 1 − cosα = |d̂ − ŵ|²/2, ŵ the unit direction from the light to x. The emitter makes
@@ -113,12 +122,15 @@ class GLSpotEmitter(mi.Emitter):
     ``position``   3-vector               (0, 0, 0)     the light's position p (world space)
     ``direction``  3-vector               (0, 0, −1)    spot direction d̂ (``GL_SPOT_DIRECTION``),
                                                         any non-zero length
-    ``cutoff``     float, degrees         90            half-angle of the cone, in [0, 90] (OpenGL's
-                                                        180, no spot, is Mitsuba's ``point``)
+    ``cutoff``     float, degrees         90            half-angle of the cone, in [0, 90], or 180
+                                                        (OpenGL's light without a cone)
     ``exponent``   float ≥ 0              0             spot exponent e (``GL_SPOT_EXPONENT``)
     ``intensity``  RGB (float, 3-vector)  1             radiant intensity I₀ on the axis (linear RGB)
     ``sampling_    float ≥ 0              1             Mitsuba's emitter sampling weight (every
     weight``                                            emitter's)
+    ``attenuat-    3-vector ≥ 0           (none: 1/d²)  OpenGL's (k0, k1, k2): falloff
+    ion``                                               1/(k0 + k1·d + k2·d²) instead of 1/d² (not
+                                                        physical; ``sample_ray`` refuses it)
     =============  =====================  ============  ============================================
 
     ``traverse`` exposes ``sampling_weight`` (Mitsuba's, of every emitter), ``intensity``
@@ -140,19 +152,25 @@ class GLSpotEmitter(mi.Emitter):
         norm = float(np.linalg.norm(direction))
         if not (norm > 0.0 and math.isfinite(norm)):
             raise ValueError("glspot: 'direction' must be a finite non-zero vector")
-        if not 0.0 <= cutoff <= 90.0:
-            raise ValueError(f"glspot: 'cutoff' must be in [0, 90] degrees, got {cutoff} "
-                             "(use Mitsuba's 'point' emitter for OpenGL's cutoff 180)")
+        if not (0.0 <= cutoff <= 90.0 or cutoff == 180.0):
+            raise ValueError(f"glspot: 'cutoff' must be in [0, 90] degrees or 180 (no cone), got {cutoff}")
         if not (exponent >= 0.0 and math.isfinite(exponent)):
             raise ValueError(f"glspot: 'exponent' must be finite and >= 0, got {exponent}")
         if min(intensity) < 0.0:
             raise ValueError("glspot: 'intensity' must be non-negative")
 
         self.cutoff = cutoff
+        self.cone = cutoff != 180.0
+        self.attenuation = None
+        if "attenuation" in props:
+            k = prop_vec3(props, "attenuation", (0.0, 0.0, 1.0))
+            if min(k) < 0.0 or max(k) <= 0.0 or not all(math.isfinite(x) for x in k):
+                raise ValueError(f"glspot: 'attenuation' must be finite, >= 0 and not all 0, got {k}")
+            self.attenuation = tuple(dr.opaque(mi.Float, x) for x in k)
         self._scalar_position = tuple(position)
         self.position = dr.opaque(mi.Point3f, position)
         self.direction = dr.opaque(mi.Vector3f, tuple(direction / norm))
-        self.narrow, threshold = spot_cone(cutoff)
+        self.narrow, threshold = spot_cone(cutoff if self.cone else 90.0)
         self.threshold = dr.opaque(mi.Float, threshold)
         self.cos_cutoff = dr.opaque(mi.Float, cos_cutoff(cutoff))   # the cone sampled by sample_ray
         self.exponent = dr.opaque(mi.Float, exponent)
@@ -162,13 +180,24 @@ class GLSpotEmitter(mi.Emitter):
     # ---- internals ----
 
     def _profile(self, w):
-        """spot(cosα) towards the unit direction ``w`` from the light (spot_cone's test)."""
+        """spot(cosα) towards the unit direction ``w`` from the light (spot_cone's test);
+        1 without a cone."""
+        if not self.cone:
+            return dr.full(mi.Float, 1.0, dr.width(w))
         cos_alpha = dr.dot(w, self.direction)
         if self.narrow:
             inside = 0.5 * dr.squared_norm(w - self.direction) <= self.threshold
         else:
             inside = cos_alpha >= self.threshold
         return dr.select(inside, pow0(dr.maximum(cos_alpha, 0.0), self.exponent), 0.0)
+
+    def _falloff(self, dist2, dist, inv_dist):
+        """1/d² (from ``inv_dist`` when given, as ``sample_direction`` computes it), or
+        OpenGL's 1/(k0 + k1·d + k2·d²) with ``attenuation``."""
+        if self.attenuation is None:
+            return dr.rcp(dist2) if inv_dist is None else dr.square(inv_dist)
+        k0, k1, k2 = self.attenuation
+        return dr.rcp(k0 + k1 * dist + k2 * dist2)
 
     # ---- mi.Emitter interface ----
 
@@ -187,7 +216,7 @@ class GLSpotEmitter(mi.Emitter):
         ds.d = d * inv_dist
         ds.dist = dr.sqrt(dist2)
         spot = self._profile(-ds.d)
-        weight = self.intensity * (spot * dr.square(inv_dist))
+        weight = self.intensity * (spot * self._falloff(dist2, ds.dist, inv_dist))
         return ds, dr.select(mi.Bool(active) & (spot > 0.0), weight, 0.0)
 
     def pdf_direction(self, it, ds, active=True):
@@ -197,7 +226,7 @@ class GLSpotEmitter(mi.Emitter):
         d = it.p - ds.p
         dist2 = dr.squared_norm(d)
         spot = self._profile(d * dr.rsqrt(dist2))
-        value = self.intensity * (spot * dr.rcp(dist2))
+        value = self.intensity * (spot * self._falloff(dist2, dr.sqrt(dist2), None))
         return dr.select(mi.Bool(active) & (spot > 0.0), value, 0.0)
 
     def sample_ray(self, time, sample1, sample2, sample3, active=True):
@@ -205,6 +234,14 @@ class GLSpotEmitter(mi.Emitter):
         # t = cosα, the CDF (t^(e+1) − c^(e+1)) / (1 − c^(e+1)) is inverted in closed form;
         # the weight I·spot/pdf is then the constant I·2π(1 − c^(e+1))/(e+1), the total
         # radiant flux of the spot. ``sample2`` drives the direction, as in ``spot.cpp``.
+        # Without a cone the direction is uniform on the sphere and the flux 4π·I.
+        if self.attenuation is not None:
+            raise ValueError("glspot: 'attenuation' (OpenGL's falloff) is not a physical light; "
+                             "sample_ray (light tracing) is defined for 1/d² only")
+        if not self.cone:
+            d = mi.warp.square_to_uniform_sphere(sample2)
+            ray = mi.Ray3f(mi.Point3f(self.position), d, time, dr.zeros(mi.Color0f))
+            return ray, dr.select(mi.Bool(active), self.intensity * (4.0 * dr.pi), 0.0)
         e1 = self.exponent + 1.0
         c = dr.maximum(self.cos_cutoff, 0.0)
         c_e1 = dr.power(dr.select(c > 0.0, c, 1.0), e1)
@@ -265,7 +302,8 @@ class GLSpotEmitter(mi.Emitter):
                 f"  direction = {self.direction},\n"
                 f"  cutoff = {self.cutoff},\n"
                 f"  exponent = {self.exponent},\n"
-                f"  intensity = {self.intensity}\n"
+                f"  intensity = {self.intensity},\n"
+                f"  attenuation = {self.attenuation}\n"
                 "]")
 
 

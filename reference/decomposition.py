@@ -1,0 +1,500 @@
+"""Where the model error comes from: the chain from OpenGL's model to light transport.
+
+``reference.decompose(scene)`` renders a chain of images along the same sample rays, from the
+exact tier (OpenGL's equations on the true surfaces) to the physical tier (light transport),
+each step changing one thing (an *effect*):
+
+=================  =======================================================================
+effect             what changes
+=================  =======================================================================
+clamp              GL clamps each colour to [0, 1]; light transport does not
+machinery          GL's equations in float32 through the physical tier's machinery: its
+                   first hits (proxies of curved surfaces), Mitsuba's emitters and
+                   next-event estimation (``glterms``, ``glspot`` with GL's attenuation).
+                   Within float32 rounding of the previous step by construction (tested)
+lobe               GL's diffuse and specular terms → the physical BSDF: the lobe's
+                   normalisation, cos θi on the specular, the energy clamp ρd + ρs ≤ 1,
+                   one emitter colour (the light's diffuse) for both terms, and the true
+                   direction to the eye instead of GL's viewer at infinity
+falloff            GL's attenuation 1/(k0 + k1·d + k2·d²) → 1/d² calibrated at D0 (and a
+                   directional light's spot factor dropped); the spot's cosᵉ profile stays
+ambient            GL's ambient term a_m·(a_global + Σ att_i·spot_i·a_i) → the mapping's
+                   uniform environment reflected by the BSDF (ρd, not a_m), and the light
+                   of emissive objects on the others; no visibility yet
+shadows            visibility: shadow rays to every light, the environment and the
+                   emitters occluded by the scene
+interreflection    light reflected between surfaces: the path tracer's full depth. This
+                   step is the physical tier (``reference.render(scene, tier="physical")``,
+                   in expectation)
+microfacet         (``material="fitted"``) GL's normalised lobe → the GGX microfacet BSDF
+                   fitted to it (:mod:`reference.fitting`)
+=================  =======================================================================
+
+The order (:data:`DEFAULT_ORDER`): first what is not physics at all (the clamp, then the
+machinery, a check that the rest measures the model and not the renderer), then the local
+model's terms one by one, from the material (the lobe: everything else is then evaluated
+with the physical BSDF) through the lights (falloff) to the light that GL does not trace
+(ambient), and last what needs the scene's geometry beyond the shaded point: shadows, then
+interreflection. Every later step is a physical render; the lobe must come before the
+ambient step (an environment reflected by GL's unnormalised terms has infinite variance),
+and interreflection last (paths carry only physical light). Within those rules the four
+middle effects can be taken in 12 orders; their parts differ between orders where effects
+interact (the falloff scales the lobe's change, shadows the ambient one), so each part's
+range over those orders is reported too (``orders``), and its Shapley value (its mean over
+the orders) for the mean luminance, which is additive.
+
+Parts: part k = image(k) − image(k−1); they telescope to the total, image(last) −
+image(exact), exactly. Steps after the machinery share first hits and paths (common random
+numbers, :mod:`reference.chain`), so a part's noise is that of the per-path difference.
+Statistics are over ``mask`` (default: pixels fully covered by one object, defined in
+every step, as ``compare.metrics.compared_mask``), linear RGB: RMSE over pixels and
+channels, its noise √(mean variance), the signed mean luminance change (Y of linear sRGB,
+IEC 61966-2-1), the share of Σ‖part‖², and whether the part is within noise of zero
+(RMSE ≤ 3 × its noise, the project's significance rule). CIEDE2000 is left to the presenter
+(``de2000_mean`` is None; the step images are here for it): ``reference`` does not import
+``compare``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from localmodel import Scene, load_scene
+from localmodel.visibility import pixel_objects
+
+from .chain import ChainRender, render_chain
+from .fitting import closed_form_alpha, fit_gl_material
+from .physical import FLOAT_FLOOR, MATERIALS, physical_mapping, pixel_stderr, stderr_summary
+from .plugins.glphong import clamp_energy
+from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, _resolve, _surfaces_and_hits
+
+__all__ = ["decompose", "ModelErrorDecomposition", "EFFECTS", "DEFAULT_ORDER", "ORDERABLE", "LUMINANCE",
+           "SIGMAS", "valid_order"]
+
+EFFECTS = {
+    "clamp": "GL's clamp to [0, 1]",
+    "machinery": "float32 and the physical tier's surfaces",
+    "lobe": "GL's terms → the physical lobe",
+    "falloff": "GL's attenuation → 1/d²",
+    "ambient": "GL's ambient → the environment",
+    "shadows": "shadows",
+    "interreflection": "interreflection",
+    "microfacet": "GL's lobe → the fitted microfacet",
+}
+"""Each effect and its label (the part it makes is named after it)."""
+
+DEFAULT_ORDER = ("clamp", "machinery", "lobe", "falloff", "ambient", "shadows", "interreflection")
+
+ORDERABLE = ("lobe", "falloff", "ambient", "shadows")
+"""The effects whose order may change (the lobe before the ambient step)."""
+
+LUMINANCE = np.array([0.2126390059, 0.7151686788, 0.0721923153])
+"""Y of linear sRGB (IEC 61966-2-1, D65; the row of colour-science's sRGB → XYZ matrix)."""
+
+SIGMAS = 3.0
+"""A part is within noise of zero when its RMSE is at most this many times its noise (the
+project's 3-sigma rule, ``compare.metrics.SIGNIFICANCE_SIGMAS``)."""
+
+
+def valid_order(order, material: str = "gl") -> tuple[str, ...]:
+    """``order`` checked: every effect once (``microfacet`` only with material
+    "fitted", and then last), ``clamp`` then ``machinery`` first, ``lobe`` before
+    ``ambient``, ``interreflection`` after the orderable effects. Raises ValueError saying
+    what was expected."""
+    order = tuple(order)
+    want = DEFAULT_ORDER + (("microfacet",) if material == "fitted" else ())
+    if sorted(order) != sorted(want):
+        raise ValueError(f"order must hold each of {', '.join(want)} once (got {', '.join(order)})")
+    if order[:2] != ("clamp", "machinery"):
+        raise ValueError(f"order must start with clamp, machinery (got {', '.join(order[:2])})")
+    if order.index("lobe") > order.index("ambient"):
+        raise ValueError("order: 'lobe' must come before 'ambient' (GL's unnormalised terms cannot reflect an "
+                         "environment with finite variance)")
+    if order[6] != "interreflection":
+        raise ValueError(f"order: 'interreflection' must follow {', '.join(ORDERABLE)} (got it at "
+                         f"position {order.index('interreflection') + 1})")
+    if material == "fitted" and order[-1] != "microfacet":
+        raise ValueError("order: 'microfacet' must come last")
+    return order
+
+
+def _orders() -> list[tuple[str, ...]]:
+    """Every valid order of :data:`ORDERABLE` (12)."""
+    return [p for p in itertools.permutations(ORDERABLE) if p.index("lobe") < p.index("ambient")]
+
+
+# --------------------------------------------------------------------------------------
+# Models: which ingredients of the chain each one sums
+# --------------------------------------------------------------------------------------
+
+def _model(chain: ChainRender, done: frozenset):
+    """(value per ray (N, 3), its random path quantity or None, whether Mitsuba computed
+    it) of the model with the effects ``done`` applied."""
+    if "machinery" not in done:
+        return (chain.exact_unclamped if "clamp" in done else chain.exact), None, False
+    if "microfacet" in done:
+        return chain.fitted_emission + chain.fitted_lights + chain.paths["fitted"], "fitted", True
+    lights = chain.lights[("physical" if "lobe" in done else "gl", "physical" if "falloff" in done else "gl",
+                           "shadows" in done)]
+    if "ambient" not in done:
+        return chain.emission + lights + chain.gl_ambient, None, True
+    q = "full" if "interreflection" in done else "direct" if "shadows" in done else "unoccluded"
+    return chain.emission + lights + chain.paths[q], q, True
+
+
+def _pair_variance(chain: ChainRender, a: str | None, b: str | None) -> np.ndarray:
+    """Variance of the mean of path quantity a − b (None: no random part), per ray."""
+    if a == b:
+        return np.zeros_like(chain.exact)
+    if a is None or b is None:
+        return chain.variance[a or b]
+    key = (a, b) if (a, b) in chain.variance else (b, a)
+    return chain.variance[key]
+
+
+@dataclass
+class _Stepper:
+    """Resolves models to pixels and measures parts on the mask."""
+
+    chain: ChainRender
+    width: int
+    height: int
+    samples: int
+    mask: np.ndarray
+    _cache: dict = field(default_factory=dict)
+
+    def per_ray(self, done: frozenset):
+        if done not in self._cache:
+            v, q, float32 = _model(self.chain, done)
+            v = np.where(self.chain.unlit[:, None], self.chain.exact, v)    # unlit: GL's colour, every step
+            self._cache[done] = (v, q, float32)
+        return self._cache[done]
+
+    def pixels(self, per_ray: np.ndarray) -> np.ndarray:
+        return _resolve(per_ray, self.width, self.height, self.samples)
+
+    def pixel_variance(self, per_ray_variance: np.ndarray) -> np.ndarray:
+        k2 = self.samples ** 2
+        return per_ray_variance.reshape(self.height, self.width, k2, 3).sum(axis=2) / (k2 * k2)
+
+    def floor(self, done: frozenset) -> np.ndarray:
+        """Per-ray float32 rounding floor (2⁻¹⁶·value)² of a Mitsuba-computed model."""
+        v, _, float32 = self.per_ray(done)
+        return (FLOAT_FLOOR * v) ** 2 if float32 else np.zeros_like(v)
+
+    def part(self, before: frozenset, after: frozenset):
+        """(part image, its variance), (H, W, 3)."""
+        a, qa, _ = self.per_ray(before)
+        b, qb, _ = self.per_ray(after)
+        var = _pair_variance(self.chain, qb, qa) + self.floor(before) + self.floor(after)
+        var = np.where(self.chain.traced[:, None], var, 0.0)
+        return self.pixels(b - a), self.pixel_variance(var)
+
+    def statistics(self, image: np.ndarray, variance: np.ndarray) -> dict:
+        m = self.mask
+        d, v = image[m], variance[m]
+        n = max(int(m.sum()), 1)
+        sd_Y = np.sqrt(v) @ LUMINANCE          # Cauchy–Schwarz: the channels share paths
+        return {"rmse": float(np.sqrt(np.mean(d * d))) if d.size else 0.0,
+                "rmse_noise": float(np.sqrt(np.mean(v))) if v.size else 0.0,
+                "mean_luminance_change": float(np.mean(d @ LUMINANCE)) if d.size else 0.0,
+                "mean_luminance_noise": float(math.sqrt(float(np.sum(sd_Y ** 2))) / n),
+                "energy": float(np.sum(d * d))}
+
+
+# --------------------------------------------------------------------------------------
+# Words
+# --------------------------------------------------------------------------------------
+
+def _facts(scene: Scene, mapping: dict, chain: ChainRender) -> dict:
+    """What the sentences may say about the scene."""
+    lit = [o for o in scene.objects if o.lit]
+    positional = [li for li in scene.lights if li.position[3] != 0.0]
+    env = np.asarray(mapping["environment"])
+    return {
+        "one_convex": mapping["integrator"] == "direct" and len(lit) == 1,
+        "lit_objects": len(lit),
+        "no_ambient": not np.any(env) and not np.any(chain.gl_ambient),
+        "no_specular": not any(any(o.material.specular[:3]) for o in lit),
+        "energy_ok": all(m["energy_factor"] == 1.0 for m in mapping["materials"]),
+        "directional": not positional,
+        "inverse_square": all(tuple(li.attenuation[:3]) == (0.0, 0.0, 1.0) for li in positional),
+        "clamps": bool(scene.options.clamp),
+        "emissive": any(any(o.material.emission[:3]) for o in lit),
+    }
+
+
+def _reason_zero(effect: str, facts: dict) -> str:
+    """Why a part within noise of zero is zero, in words (or a neutral phrase)."""
+    if effect == "clamp":
+        return "GL's colours stay within [0, 1]" if facts["clamps"] else "the scene does not clamp"
+    if effect == "machinery":
+        return "the physical tier's surfaces and float32 arithmetic reproduce GL's equations"
+    if effect == "lobe":
+        if facts["no_specular"] and facts["energy_ok"]:
+            return "the materials have no specular lobe and reflect at most all the light: GL's diffuse term " \
+                   "is the Lambertian BSDF"
+        return "the physical lobe reflects what GL's terms do here"
+    if effect == "falloff":
+        if facts["directional"]:
+            return "every light is directional"
+        if facts["inverse_square"]:
+            return "the lights already fall off as 1/d²"
+        return "GL's attenuation and 1/d² agree over the lit surfaces"
+    if effect == "ambient":
+        return "the scene has no ambient light" if facts["no_ambient"] else \
+            "the environment gives what GL's ambient term does"
+    if effect == "shadows":
+        return "nothing casts a shadow: one convex object" if facts["one_convex"] else \
+            "no surface shadows another from these lights"
+    if effect == "interreflection":
+        return "no light reflects between surfaces: one convex object" if facts["one_convex"] else \
+            "little light reflects between the surfaces"
+    return "the fitted microfacet lobe reflects what GL's lobe does"
+
+
+_WHAT = {
+    "clamp": "GL clips the highlights and bright colours at 1",
+    "machinery": "the physical tier's surfaces differ from the true ones",
+    "lobe": "the normalised lobe, cos θi and the energy clamp change the reflected light",
+    "falloff": "1/d² calibrated at the lit objects' centre replaces GL's attenuation",
+    "ambient": "the environment reflected by the BSDF replaces GL's ambient term",
+    "shadows": "surfaces block the lights and the environment",
+    "interreflection": "light reflected by other surfaces adds up",
+    "microfacet": "the microfacet lobe spreads the highlight differently",
+}
+
+
+def _sentence(effect: str, stats: dict, facts: dict) -> str:
+    label = EFFECTS[effect]
+    if stats["within_noise"]:
+        return (f"{label}: within noise of zero (RMSE {stats['rmse']:.2g}, noise {stats['rmse_noise']:.2g}): "
+                f"{_reason_zero(effect, facts)}.")
+    dY = stats["mean_luminance_change"]
+    way = "brighter" if dY > 0 else "darker"
+    return (f"{label}: RMSE {stats['rmse']:.3g} (noise {stats['rmse_noise']:.2g}), {100 * stats['share']:.0f} % "
+            f"of the parts' squared size; {_WHAT[effect]}, and the image gets {way} by {abs(dY):.3g} in mean "
+            f"luminance.")
+
+
+# --------------------------------------------------------------------------------------
+# The result
+# --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class ModelErrorDecomposition:
+    """The model error split into parts that add up, and the fitted materials.
+
+    Attributes
+    ----------
+    scene : str
+    order : tuple[str, ...]
+        The effects in the chain's order (:data:`EFFECTS`).
+    parts : list[dict]
+        One per effect, in order: ``part`` (the effect), ``label``, ``rmse``,
+        ``rmse_noise``, ``de2000_mean`` (None: for the presenter), ``mean_luminance_change``
+        (and ``mean_luminance_noise``, an upper bound), ``share`` (of Σ‖part‖² over the
+        mask), ``within_noise``, ``sentence``; for the orderable effects ``orders``: the
+        part's ``rmse`` and ``share`` ranges [min, max] over the 12 valid orders and its
+        ``mean_luminance_change`` range and mean (the Shapley value).
+    total : dict
+        The same statistics of image(last) − image(exact) (``rmse``, ``rmse_noise``,
+        ``mean_luminance_change``, ``de2000_mean``, ``within_noise``).
+    materials : list[dict]
+        Per lit object: ``object``, ``shininess``, ``lobe`` (None without a specular
+        term), ``diffuse`` and ``specular`` (energy-clamped), ``alpha_closed_form``, and
+        ``fits``: per distribution (ggx, beckmann) the fitted ``alpha``, its
+        ``residual_lobe`` and ``residual_lobe_closed_form`` (relative L2 of the lobe,
+        :mod:`reference.fitting`), the fitted ``diffuse`` and ``specular``.
+    material : str
+        "gl" or "fitted" (the chain then ends with the ``microfacet`` part).
+    steps : list[dict]
+        ``name`` (the effect applied last, "exact" for the first image) and ``label``.
+    step_images, step_variances, part_images, part_variances : list of ndarray (H, W, 3)
+        Linear RGB images (and the variance of each pixel's estimate) of every step and
+        every part; NaN where a step is undefined.
+    mask : ndarray (H, W) bool
+        The pixels the statistics use.
+    spp, seconds, stderr, mapping, timings
+        Paths per ray, wall time, the noise target and what was reached
+        (``target``, ``reached``, ``capped``, ``history``), the physical mapping, and
+        where the time went.
+    """
+
+    scene: str
+    order: tuple
+    parts: list
+    total: dict
+    materials: list
+    material: str
+    steps: list
+    step_images: list = field(repr=False)
+    step_variances: list = field(repr=False)
+    part_images: list = field(repr=False)
+    part_variances: list = field(repr=False)
+    mask: np.ndarray = field(repr=False)
+    spp: int = 0
+    seconds: float = 0.0
+    stderr: dict = field(default_factory=dict)
+    mapping: dict = field(default_factory=dict, repr=False)
+    timings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """Plain JSON-able data: ``{"model_error": {...}, "materials": [...]}``, the
+        fields results.json carries under those names (no images)."""
+        return {"model_error": {"order": list(self.order), "parts": [dict(p) for p in self.parts],
+                                "total": dict(self.total), "material": self.material,
+                                "steps": [dict(s) for s in self.steps], "spp": self.spp, "seconds": self.seconds,
+                                "stderr": dict(self.stderr), "pixels": int(self.mask.sum())},
+                "materials": [dict(m) for m in self.materials]}
+
+
+def materials_table(scene: Scene, mapping: dict) -> list[dict]:
+    """Per lit object, GL's shininess and the fitted and closed-form α (see
+    :class:`ModelErrorDecomposition`)."""
+    rows = []
+    lobe = scene.options.specular
+    for m in mapping["materials"]:
+        obj = scene.objects[m["object"]].material
+        d, s, _ = clamp_energy(obj.diffuse[:3], obj.specular[:3])
+        row = {"object": m["object"], "shininess": float(obj.shininess), "lobe": lobe if any(s) else None,
+               "diffuse": [float(x) for x in d], "specular": [float(x) for x in s],
+               "alpha_closed_form": closed_form_alpha(obj.shininess), "fits": {}}
+        if any(s):
+            for dist in ("ggx", "beckmann"):
+                f = fit_gl_material(d, s, float(obj.shininess), lobe, "microfacet", dist)
+                row["fits"][dist] = {"alpha": f.value, "residual_lobe": f.residual_lobe,
+                                     "residual_lobe_closed_form": f.residual_lobe_closed_form,
+                                     "residual": f.residual, "diffuse": f.linear["diffuse"],
+                                     "specular": f.linear["specular"], "converged": f.converged}
+        rows.append(row)
+    return rows
+
+
+def decompose(scene, *, stderr: float | None = None, spp: int | None = None, seed: int = 0, samples: int = 1,
+              order=None, material: str = "gl", mask: np.ndarray | None = None, orders: bool = True,
+              fit_materials: bool = True, max_spp: int = DEFAULT_MAX_SPP, min_spp: int = 16,
+              quantile: float | None = None, progress: bool | None = None) -> ModelErrorDecomposition:
+    """Split the model error (exact tier → physical tier) into parts that add up.
+
+    Parameters
+    ----------
+    scene : Scene, or anything :func:`localmodel.load_scene` takes
+    stderr, spp, seed, max_spp, min_spp, quantile
+        The paths' noise, as :func:`reference.render`'s physical tier (default
+        :data:`reference.tiers.DEFAULT_STDERR`): every path quantity and every random
+        part reaches it.
+    samples : int
+        k×k sample rays per pixel, as the tiers.
+    order : sequence of str, optional
+        The effects' order (:func:`valid_order`); default :data:`DEFAULT_ORDER` (then
+        ``microfacet`` with ``material="fitted"``).
+    material : "gl" | "fitted"
+        "fitted" adds the last step, GL's lobe → the fitted GGX microfacet BSDF.
+    mask : ndarray (H, W) bool, optional
+        The pixels the statistics use (default: see the module notes).
+    orders : bool
+        Measure each orderable part over every valid order (cheap: no more paths).
+    fit_materials : bool
+        Fit every lit material (the ``materials`` table; about a second each).
+
+    Returns
+    -------
+    ModelErrorDecomposition
+    """
+    t0 = time.perf_counter()
+    if material not in MATERIALS:
+        raise ValueError(f"material must be one of {', '.join(MATERIALS)} (got {material!r})")
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    order = valid_order(DEFAULT_ORDER + (("microfacet",) if material == "fitted" else ()) if order is None
+                        else order, material)
+    if spp is None and stderr is None:
+        stderr = DEFAULT_STDERR
+    surfs, hits = _surfaces_and_hits(scene, samples)
+    W, H = scene.camera.width, scene.camera.height
+    mapping = physical_mapping(scene, surfs)
+    chain = render_chain(scene, surfs, hits, mapping, spp=spp, stderr=stderr, seed=seed, max_spp=max_spp,
+                         min_spp=min_spp, quantile=quantile, material=material, progress=progress)
+
+    # ---- The default mask: fully covered by one object, defined in every step ----
+    stepper = _Stepper(chain, W, H, samples, np.zeros((H, W), bool))
+    dones = [frozenset(order[:k]) for k in range(len(order) + 1)]
+    images = [stepper.pixels(stepper.per_ray(d)[0]) for d in dones]
+    if mask is None:
+        coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
+        objects = pixel_objects(hits.valid, hits.object, W, H, samples)
+        mask = (coverage >= 1.0) & (objects >= 0)
+    mask = np.asarray(mask, bool)
+    for img in images:
+        mask = mask & np.all(np.isfinite(img), axis=2)
+    stepper.mask = mask
+
+    # ---- Steps and parts ----
+    variances = []
+    for d in dones:
+        v, q, _ = stepper.per_ray(d)
+        var = (np.zeros_like(v) if q is None else chain.variance[q]) + stepper.floor(d)
+        variances.append(stepper.pixel_variance(np.where(chain.traced[:, None], var, 0.0)))
+    parts, part_images, part_variances = [], [], []
+    for k, effect in enumerate(order):
+        img, var = stepper.part(dones[k], dones[k + 1])
+        part_images.append(img)
+        part_variances.append(var)
+        parts.append({"part": effect, "label": EFFECTS[effect], **stepper.statistics(img, var)})
+    energy = sum(p["energy"] for p in parts)
+    facts = _facts(scene, mapping, chain)
+    for p in parts:
+        p["share"] = p["energy"] / energy if energy > 0 else 0.0
+        p["de2000_mean"] = None
+        p["within_noise"] = bool(p["rmse"] <= SIGMAS * p["rmse_noise"])
+        p["sentence"] = _sentence(p["part"], p, facts)
+    total_var = variances[-1] + variances[0]
+    total = stepper.statistics(images[-1] - images[0], total_var)
+    total.pop("energy")
+    total |= {"de2000_mean": None, "within_noise": bool(total["rmse"] <= SIGMAS * total["rmse_noise"])}
+
+    # ---- Each orderable part over every valid order ----
+    if orders:
+        head = frozenset(order[:2])
+        rest = sum(p["energy"] for p in parts if p["part"] not in ORDERABLE)    # the same in every order
+        seen: dict[str, list] = {e: [] for e in ORDERABLE}
+        for o in _orders():
+            done = head
+            stats = {}
+            for e in o:
+                img, var = stepper.part(done, done | {e})
+                stats[e] = stepper.statistics(img, var)
+                done = done | {e}
+            total_energy = rest + sum(s["energy"] for s in stats.values())
+            for e in o:
+                s = stats[e]
+                seen[e].append((s["rmse"], s["energy"] / total_energy if total_energy > 0 else 0.0,
+                                s["mean_luminance_change"]))
+        for p in parts:
+            if p["part"] in seen:
+                r, sh, dY = zip(*seen[p["part"]])
+                p["orders"] = {"count": len(r), "rmse": [min(r), max(r)], "share": [min(sh), max(sh)],
+                               "mean_luminance_change": [min(dY), max(dY)], "shapley_mean_luminance_change":
+                               float(np.mean(dY))}
+
+    for p in parts:
+        del p["energy"]
+    lit_px = chain.traced.reshape(H, W, -1).any(axis=2)
+    px = pixel_stderr(np.where(chain.traced[:, None], chain.variance["full"], 0.0), hits)
+    stderr_info = {"target": stderr if spp is None else None, "reached": chain.history[-1]["stderr"]
+                   if chain.history else 0.0, "final_rms": stderr_summary(px[lit_px]), "capped": chain.capped,
+                   "history": chain.history}
+    materials = materials_table(scene, mapping) if fit_materials else []
+    steps = [{"name": "exact", "label": "the exact tier (GL's equations on the true surfaces)"}] + [
+        {"name": e, "label": EFFECTS[e]} for e in order]
+    return ModelErrorDecomposition(scene=scene.name, order=order, parts=parts, total=total, materials=materials,
+                                   material=material, steps=steps, step_images=images, step_variances=variances,
+                                   part_images=part_images, part_variances=part_variances, mask=mask,
+                                   spp=chain.spp, seconds=time.perf_counter() - t0, stderr=stderr_info,
+                                   mapping=mapping, timings=chain.timings)
