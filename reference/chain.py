@@ -262,8 +262,8 @@ class _PathSums:
     def host(self):
         """(means {q}, variances of the mean {q or (a, b)}) as numpy (rays, 3) float64."""
         n = max(self.n, 1)
-        sums = [np.array(s, dtype=np.float64).T for s in self.sums]
-        squares = [np.array(s, dtype=np.float64).T for s in self.squares]
+        sums = [_host(s) for s in self.sums]
+        squares = [_host(s) for s in self.squares]
         means = {q: s / n for q, s in zip(self.quantities, sums)}
         mean_of = dict(means)
         keys = list(self.quantities) + list(self.differences)
@@ -430,8 +430,8 @@ def render_chain(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, 
 
 
 def _host(v) -> np.ndarray:
-    """A Dr.Jit colour as numpy (n, 3) float64."""
-    return np.array(v, dtype=np.float64).T
+    """A Dr.Jit colour or 3-vector as numpy (n, 3) float64, in one transfer."""
+    return np.array(dr.ravel(v), dtype=np.float64).reshape(-1, 3)
 
 
 def _scatter(values: np.ndarray, traced: np.ndarray, n_rays: int) -> np.ndarray:

@@ -36,7 +36,8 @@ model's terms one by one, from the material (the lobe: everything else is then e
 with the physical BSDF) through the lights (falloff) to the light that GL does not trace
 (ambient), and last what needs the scene's geometry beyond the shaded point: shadows, then
 interreflection. Every later step is a physical render; the lobe must come before the
-ambient step (an environment reflected by GL's unnormalised terms has infinite variance),
+ambient step (GL's specular term as a BRDF is s_m·(n·h)ˢ/cos θl, which diverges at grazing
+light: an environment reflected by it has infinite variance),
 and interreflection last (paths carry only physical light). Within those rules the four
 middle effects can be taken in 12 orders; their parts differ between orders where effects
 interact (the falloff scales the lobe's change, shadows the ambient one), so each part's
@@ -113,8 +114,8 @@ def valid_order(order, material: str = "gl") -> tuple[str, ...]:
     if order[:2] != ("clamp", "machinery"):
         raise ValueError(f"order must start with clamp, machinery (got {', '.join(order[:2])})")
     if order.index("lobe") > order.index("ambient"):
-        raise ValueError("order: 'lobe' must come before 'ambient' (GL's unnormalised terms cannot reflect an "
-                         "environment with finite variance)")
+        raise ValueError("order: 'lobe' must come before 'ambient' (an environment reflected by GL's specular "
+                         "term, a BRDF s_m·(n·h)^s/cos θl, has infinite variance)")
     if order[6] != "interreflection":
         raise ValueError(f"order: 'interreflection' must follow {', '.join(ORDERABLE)} (got it at "
                          f"position {order.index('interreflection') + 1})")
@@ -157,49 +158,87 @@ def _pair_variance(chain: ChainRender, a: str | None, b: str | None) -> np.ndarr
     return chain.variance[key]
 
 
-@dataclass
 class _Stepper:
-    """Resolves models to pixels and measures parts on the mask."""
+    """Resolves models to pixels (once each) and measures parts on the mask (on the
+    masked pixels alone, ``between``: the orders' parts need no images)."""
 
-    chain: ChainRender
-    width: int
-    height: int
-    samples: int
-    mask: np.ndarray
-    _cache: dict = field(default_factory=dict)
+    def __init__(self, chain: ChainRender, width: int, height: int, samples: int):
+        self.chain, self.width, self.height, self.samples = chain, width, height, samples
+        self.mask = np.zeros((height, width), bool)
+        self._models: dict = {}
+        self._pairs: dict = {}
+        self._masked: dict = {}
 
-    def per_ray(self, done: frozenset):
-        if done not in self._cache:
-            v, q, float32 = _model(self.chain, done)
-            v = np.where(self.chain.unlit[:, None], self.chain.exact, v)    # unlit: GL's colour, every step
-            self._cache[done] = (v, q, float32)
-        return self._cache[done]
-
-    def pixels(self, per_ray: np.ndarray) -> np.ndarray:
+    def _pixels(self, per_ray: np.ndarray) -> np.ndarray:
         return _resolve(per_ray, self.width, self.height, self.samples)
 
-    def pixel_variance(self, per_ray_variance: np.ndarray) -> np.ndarray:
+    def _pixel_variance(self, per_ray_variance: np.ndarray) -> np.ndarray:
+        """Σ over a pixel's k² rays / k⁴ (the rays' estimates are independent)."""
         k2 = self.samples ** 2
         return per_ray_variance.reshape(self.height, self.width, k2, 3).sum(axis=2) / (k2 * k2)
 
-    def floor(self, done: frozenset) -> np.ndarray:
-        """Per-ray float32 rounding floor (2⁻¹⁶·value)² of a Mitsuba-computed model."""
-        v, _, float32 = self.per_ray(done)
-        return (FLOAT_FLOOR * v) ** 2 if float32 else np.zeros_like(v)
+    def model(self, done: frozenset):
+        """(image, its float32 floor variance, its random path quantity or None), (H, W, 3)
+        pixels, of the model with the effects ``done``; unlit objects show GL's colour in
+        every model (the chain's other arrays are 0 on rays it does not trace)."""
+        if done not in self._models:
+            v, q, float32 = _model(self.chain, done)
+            unlit = self.chain.unlit[:, None]
+            v = np.where(unlit, self.chain.exact, v)
+            floor = self._pixel_variance(np.where(unlit, 0.0, (FLOAT_FLOOR * v) ** 2)) if float32 else None
+            self._models[done] = (self._pixels(v), floor, q)
+        return self._models[done]
+
+    def pair(self, a: str | None, b: str | None):
+        """Pixel variance of path quantity a − b (None when both are the same or None)."""
+        if a == b:
+            return None
+        if (a, b) not in self._pairs:
+            self._pairs[(a, b)] = self._pixel_variance(_pair_variance(self.chain, a, b))
+        return self._pairs[(a, b)]
+
+    @staticmethod
+    def _sum(shape, *terms):
+        out = np.zeros(shape)
+        for t in terms:
+            if t is not None:
+                out += t
+        return out
+
+    def variance(self, done: frozenset) -> np.ndarray:
+        """Pixel variance of a model's image."""
+        img, floor, q = self.model(done)
+        return self._sum(img.shape, floor, self.pair(q, None))
 
     def part(self, before: frozenset, after: frozenset):
         """(part image, its variance), (H, W, 3)."""
-        a, qa, _ = self.per_ray(before)
-        b, qb, _ = self.per_ray(after)
-        var = _pair_variance(self.chain, qb, qa) + self.floor(before) + self.floor(after)
-        var = np.where(self.chain.traced[:, None], var, 0.0)
-        return self.pixels(b - a), self.pixel_variance(var)
+        a, fa, qa = self.model(before)
+        b, fb, qb = self.model(after)
+        return b - a, self._sum(a.shape, self.pair(qb, qa), fa, fb)
+
+    def _m(self, key, array):
+        if key not in self._masked:
+            self._masked[key] = None if array is None else array[self.mask]
+        return self._masked[key]
+
+    def between(self, before: frozenset, after: frozenset) -> dict:
+        """:meth:`statistics` of the part from ``before`` to ``after``, on the mask alone."""
+        a, fa, qa = self.model(before)
+        b, fb, qb = self.model(after)
+        d = self._m(("img", after), b) - self._m(("img", before), a)
+        v = self._sum(d.shape, self._m(("pair", qb, qa), self.pair(qb, qa)), self._m(("floor", before), fa),
+                      self._m(("floor", after), fb))
+        return self._statistics(d, v)
 
     def statistics(self, image: np.ndarray, variance: np.ndarray) -> dict:
-        m = self.mask
-        d, v = image[m], variance[m]
-        n = max(int(m.sum()), 1)
-        sd_Y = np.sqrt(v) @ LUMINANCE          # Cauchy–Schwarz: the channels share paths
+        return self._statistics(image[self.mask], variance[self.mask])
+
+    @staticmethod
+    def _statistics(d: np.ndarray, v: np.ndarray) -> dict:
+        """RMSE and its noise, mean luminance change and its noise (an upper bound: the
+        channels share paths, so σ_Y ≤ Σ_c w_c σ_c), and Σ d² (for the shares)."""
+        n = max(len(d), 1)
+        sd_Y = np.sqrt(v) @ LUMINANCE
         return {"rmse": float(np.sqrt(np.mean(d * d))) if d.size else 0.0,
                 "rmse_noise": float(np.sqrt(np.mean(v))) if v.size else 0.0,
                 "mean_luminance_change": float(np.mean(d @ LUMINANCE)) if d.size else 0.0,
@@ -277,7 +316,7 @@ def _sentence(effect: str, stats: dict, facts: dict) -> str:
                 f"{_reason_zero(effect, facts)}.")
     dY = stats["mean_luminance_change"]
     way = "brighter" if dY > 0 else "darker"
-    return (f"{label}: RMSE {stats['rmse']:.3g} (noise {stats['rmse_noise']:.2g}), {100 * stats['share']:.0f} % "
+    return (f"{label}: RMSE {stats['rmse']:.3g} (noise {stats['rmse_noise']:.2g}), {100 * stats['share']:.2g} % "
             f"of the parts' squared size; {_WHAT[effect]}, and the image gets {way} by {abs(dY):.3g} in mean "
             f"luminance.")
 
@@ -423,9 +462,9 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
                          min_spp=min_spp, quantile=quantile, material=material, progress=progress)
 
     # ---- The default mask: fully covered by one object, defined in every step ----
-    stepper = _Stepper(chain, W, H, samples, np.zeros((H, W), bool))
+    stepper = _Stepper(chain, W, H, samples)
     dones = [frozenset(order[:k]) for k in range(len(order) + 1)]
-    images = [stepper.pixels(stepper.per_ray(d)[0]) for d in dones]
+    images = [stepper.model(d)[0] for d in dones]
     if mask is None:
         coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
         objects = pixel_objects(hits.valid, hits.object, W, H, samples)
@@ -436,11 +475,7 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
     stepper.mask = mask
 
     # ---- Steps and parts ----
-    variances = []
-    for d in dones:
-        v, q, _ = stepper.per_ray(d)
-        var = (np.zeros_like(v) if q is None else chain.variance[q]) + stepper.floor(d)
-        variances.append(stepper.pixel_variance(np.where(chain.traced[:, None], var, 0.0)))
+    variances = [stepper.variance(d) for d in dones]
     parts, part_images, part_variances = [], [], []
     for k, effect in enumerate(order):
         img, var = stepper.part(dones[k], dones[k + 1])
@@ -468,8 +503,7 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
             done = head
             stats = {}
             for e in o:
-                img, var = stepper.part(done, done | {e})
-                stats[e] = stepper.statistics(img, var)
+                stats[e] = stepper.between(done, done | {e})
                 done = done | {e}
             total_energy = rest + sum(s["energy"] for s in stats.values())
             for e in o:
