@@ -108,7 +108,7 @@ TOLERANCE = 1e-4
 
 MAX_EVALUATIONS = 60
 
-SCAN = 7
+SCAN = 5
 """Points of the coarse scan of the domain (log-spaced) that picks the local search's start."""
 
 
@@ -152,9 +152,9 @@ class Grid:
 
 @functools.lru_cache(maxsize=4)
 def direction_grid(view_step: float = 10.0, light_step: float = 1.0) -> Grid:
-    """The fit's grid: view angles θv at the midpoints of ``view_step``° bins in [0°, 90°]
-    (azimuth 0), light directions at the midpoints of ``light_step``° bins in θl and
-    2·``light_step``° bins in φl ∈ [0°, 180°]; midpoint-rule solid angles. The default
+    """The fit's grid: view angles θv at the midpoints of bins ``view_step`` degrees wide in
+    [0°, 90°] (azimuth 0), light directions at the midpoints of bins ``light_step`` degrees
+    wide in θl and twice that in φl ∈ [0°, 180°]; midpoint-rule solid angles. The default
     (9 × 90 × 90 = 72,900 pairs; a BRDF varies smoothly with the view angle, so 10° bins
     integrate it to well under 1 %) integrates a lobe of angular width 2α (radians, in ωl)
     to about 2 % down to α ≈ 0.02 (the midpoint rule's error ~ (Δ/σ)²/24), which covers
