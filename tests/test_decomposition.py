@@ -237,10 +237,11 @@ def test_to_dict_is_plain_data(convex):
 # glpath's switches against Mitsuba's integrators
 # --------------------------------------------------------------------------------------
 
-def occluded_scene(integrator, for_glpath, occluder=True, width=24):
+def occluded_scene(integrator, for_glpath, occluder=True, wall=False, width=24):
     """A glossy floor under a point light and a small emissive panel, in a uniform
     environment, with a box above it, out of the camera's view, that shadows the floor
-    from the light, the panel and part of the sky."""
+    from the light, the panel and part of the sky; with ``wall``, a lit diffuse wall
+    behind, which the floor sees (light reflected at the paths' second vertex)."""
     w = 0.0 if for_glpath else 1.0
     T = mi.ScalarTransform4f
     d = {
@@ -260,6 +261,9 @@ def occluded_scene(integrator, for_glpath, occluder=True, width=24):
                   "sampling_weight": w},
         "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [0.2, 0.25, 0.3]}, "sampling_weight": 0.0},
     }
+    if wall:
+        d["wall"] = {"type": "rectangle", "to_world": T().translate([0.0, 1.0, -1.5]) @ T().scale([2.0, 1.0, 1.0]),
+                     "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.8, 0.7, 0.6]}}}
     if occluder:
         d["box"] = {"type": "cube", "to_world": T().translate([0.0, 1.3, -0.4]) @ T().scale([0.9, 0.05, 0.9]),
                     "bsdf": {"type": "diffuse"}}
@@ -288,7 +292,7 @@ def test_glpath_without_visibility_is_direct_lighting_without_the_occluder():
 
 
 def test_split_path_is_each_configuration_on_the_same_random_numbers():
-    scene = occluded_scene({"type": "glpath"}, for_glpath=True)
+    scene = occluded_scene({"type": "glpath"}, for_glpath=True, wall=True)
     sensor = scene.sensors()[0]
     n = 24 * 24
     idx = dr.arange(mi.UInt32, n)
