@@ -44,7 +44,7 @@ from localmodel._platform import dr, jit, mi, to_jit
 
 from .exact import Hits, shade_exact, unit_rays
 from .physical import (FLOAT_FLOOR, MAX_GROWTH, PATHS_PER_LAUNCH, PILOT_SPP, material_bsdf, mitsuba_scene,
-                       paths_needed, physical_mapping, pixel_stderr, stderr_summary)
+                       paths_needed, physical_mapping, stderr_summary)
 from .plugins.glspot import gl_spot_profile
 from .surfaces import Surface, mitsuba_shape
 
@@ -303,7 +303,6 @@ def render_chain(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, 
     traced_mask = hits.valid & lit_obj[obj]
     unlit = hits.valid & ~traced_mask
     traced = np.flatnonzero(traced_mask)
-    lit_px = traced_mask.reshape(hits.height, hits.width, -1).any(axis=2)
 
     # ---- GL's equations on the true surfaces (the exact tier's evaluation, float64) ----
     exact = shade_exact(scene, hits, surfs)
@@ -387,6 +386,18 @@ def render_chain(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, 
                 done += m
                 bar.update(sums.n - bar.n)
 
+        k2 = hits.samples ** 2
+        lit_index, lit_of_ray = np.unique(traced // k2, return_inverse=True)
+
+        def lit_stderr(v: np.ndarray) -> np.ndarray:
+            """Standard error of each lit pixel's mean (largest channel), from the
+            variances ``v`` of its traced rays (``pixel_stderr`` on the lit pixels alone:
+            their other rays have none)."""
+            if k2 == 1:
+                return np.sqrt(np.maximum(np.maximum(v[:, 0], v[:, 1]), v[:, 2]))
+            px = [np.bincount(lit_of_ray, v[:, c], len(lit_index)) for c in range(3)]
+            return np.sqrt(np.maximum(np.maximum(px[0], px[1]), px[2]) / (k2 * k2))
+
         def measure():
             means, var = sums.host()
             worst, deterministic = 0.0, True
@@ -394,8 +405,7 @@ def render_chain(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, 
                 m = means[key] if isinstance(key, str) else means[key[0]] - means[key[1]]
                 floor = (FLOAT_FLOOR * np.abs(m)) ** 2
                 deterministic &= bool(np.all(v * sums.n <= floor))   # sample variance at the float floor
-                px = pixel_stderr(full(np.maximum(v, floor)), hits)
-                worst = max(worst, stderr_summary(px[lit_px], quantile))
+                worst = max(worst, stderr_summary(lit_stderr(np.maximum(v, floor)), quantile))
             history.append({"spp": sums.n, "stderr": worst, "seconds": time.perf_counter() - t0})
             bar.set_postfix(stderr=f"{worst:.2g}")
             return worst, deterministic, means, var

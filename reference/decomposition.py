@@ -51,9 +51,9 @@ Statistics are over ``mask`` (default: pixels fully covered by one object, defin
 every step, as ``compare.metrics.compared_mask``), linear RGB: RMSE over pixels and
 channels, its noise √(mean variance), the signed mean luminance change (Y of linear sRGB,
 IEC 61966-2-1), the share of Σ‖part‖², and whether the part is within noise of zero
-(RMSE ≤ 3 × its noise, the project's significance rule). CIEDE2000 is left to the presenter
-(``de2000_mean`` is None; the step images are here for it): ``reference`` does not import
-``compare``.
+(RMSE ≤ 3 × its noise, the project's significance rule). CIEDE2000 is computed by the caller
+(``de2000_mean`` is None until :meth:`ModelErrorDecomposition.with_de2000` is given
+``compare``'s per-pixel ΔE00): ``reference`` does not import ``compare``.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -70,11 +70,11 @@ from localmodel.visibility import pixel_objects
 
 from .chain import ChainRender, render_chain
 from .fitting import closed_form_alpha, fit_gl_material
-from .physical import FLOAT_FLOOR, MATERIALS, physical_mapping, pixel_stderr, stderr_summary
+from .physical import FLOAT_FLOOR, MATERIALS, physical_mapping, stderr_summary
 from .plugins.glphong import clamp_energy
 from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, _resolve, _surfaces_and_hits
 
-__all__ = ["decompose", "ModelErrorDecomposition", "EFFECTS", "DEFAULT_ORDER", "ORDERABLE", "LUMINANCE",
+__all__ = ["decompose", "ModelErrorDecomposition", "materials_table", "MaterialsTable", "EFFECTS", "DEFAULT_ORDER", "ORDERABLE", "LUMINANCE",
            "SIGMAS", "valid_order"]
 
 EFFECTS = {
@@ -133,19 +133,26 @@ def _orders() -> list[tuple[str, ...]]:
 # Models: which ingredients of the chain each one sums
 # --------------------------------------------------------------------------------------
 
-def _model(chain: ChainRender, done: frozenset):
-    """(value per ray (N, 3), its random path quantity or None, whether Mitsuba computed
-    it) of the model with the effects ``done`` applied."""
+def _model(chain: ChainRender, done: frozenset, rows=lambda a: a):
+    """(value per ray, its random path quantity or None, whether Mitsuba computed it) of
+    the model with the effects ``done`` applied; ``rows`` picks the rays of each of the
+    chain's (N, 3) arrays (default: all). A float32 model's array is its own."""
     if "machinery" not in done:
-        return (chain.exact_unclamped if "clamp" in done else chain.exact), None, False
+        return rows(chain.exact_unclamped if "clamp" in done else chain.exact), None, False
     if "microfacet" in done:
-        return chain.fitted_emission + chain.fitted_lights + chain.paths["fitted"], "fitted", True
-    lights = chain.lights[("physical" if "lobe" in done else "gl", "physical" if "falloff" in done else "gl",
-                           "shadows" in done)]
+        return rows(chain.fitted_emission) + rows(chain.fitted_lights) + rows(chain.paths["fitted"]), "fitted", True
+    lights = rows(chain.lights[("physical" if "lobe" in done else "gl", "physical" if "falloff" in done else "gl",
+                                "shadows" in done)])
     if "ambient" not in done:
-        return chain.emission + lights + chain.gl_ambient, None, True
+        return rows(chain.emission) + lights + rows(chain.gl_ambient), None, True
     q = "full" if "interreflection" in done else "direct" if "shadows" in done else "unoccluded"
-    return chain.emission + lights + chain.paths[q], q, True
+    return rows(chain.emission) + lights + rows(chain.paths[q]), q, True
+
+
+def _finite(image: np.ndarray) -> np.ndarray:
+    """(H, W) bool: every channel of the (H, W, 3) image finite (channel by channel: numpy
+    reduces a short last axis slowly)."""
+    return np.isfinite(image[..., 0]) & np.isfinite(image[..., 1]) & np.isfinite(image[..., 2])
 
 
 def _pair_variance(chain: ChainRender, a: str | None, b: str | None) -> np.ndarray:
@@ -159,91 +166,167 @@ def _pair_variance(chain: ChainRender, a: str | None, b: str | None) -> np.ndarr
 
 
 class _Stepper:
-    """Resolves models to pixels (once each) and measures parts on the mask (on the
-    masked pixels alone, ``between``: the orders' parts need no images)."""
+    """Resolves models to pixels (once each) and measures parts on the mask.
+
+    The work is done on the pixels with a traced ray (``px``, flat indices; the lit
+    objects' pixels): everywhere else every float32 model is the same (0, or GL's colour
+    on unlit objects), every exact model is the exact tier's, and no model has noise, so
+    a part is 0 there. Full (H, W, 3) images are made only for the chain's own steps and
+    parts; the orders' parts are measured on the masked traced pixels alone."""
 
     def __init__(self, chain: ChainRender, width: int, height: int, samples: int):
         self.chain, self.width, self.height, self.samples = chain, width, height, samples
-        self.mask = np.zeros((height, width), bool)
+        k2 = samples * samples
+        self.px = np.flatnonzero(chain.traced.reshape(-1, k2).any(axis=1))
+        self.rays = (self.px[:, None] * k2 + np.arange(k2)).ravel()
+        self.unlit = chain.unlit[self.rays]
+        self._compact: dict = {}
         self._models: dict = {}
         self._pairs: dict = {}
-        self._masked: dict = {}
+        self._bases: dict = {}
+        self.set_mask(np.zeros((height, width), bool))
+
+    def set_mask(self, mask: np.ndarray) -> None:
+        """The pixels the statistics use: ``n`` of them, ``in_px`` those among ``px``."""
+        self.mask = mask
+        self.n = int(mask.sum())
+        self.in_px = mask.reshape(-1)[self.px]
+        self._between: dict = {}
+        self._mask_cache: dict = {}
+
+    def _c(self, per_ray: np.ndarray) -> np.ndarray:
+        """A chain array (N, 3) on the rays of ``px``."""
+        key = id(per_ray)
+        if key not in self._compact:
+            self._compact[key] = (per_ray, per_ray[self.rays])     # (the array kept: its id stays its own)
+        return self._compact[key][1]
 
     def _pixels(self, per_ray: np.ndarray) -> np.ndarray:
-        return _resolve(per_ray, self.width, self.height, self.samples)
+        """Rays of ``px`` (len(px)·k², 3) → their pixels' box-filtered means (len(px), 3)."""
+        if self.samples == 1:
+            return per_ray
+        return per_ray.reshape(len(self.px), self.samples ** 2, 3).mean(axis=1)
 
     def _pixel_variance(self, per_ray_variance: np.ndarray) -> np.ndarray:
         """Σ over a pixel's k² rays / k⁴ (the rays' estimates are independent)."""
         k2 = self.samples ** 2
-        return per_ray_variance.reshape(self.height, self.width, k2, 3).sum(axis=2) / (k2 * k2)
+        if k2 == 1:
+            return per_ray_variance
+        return per_ray_variance.reshape(len(self.px), k2, 3).sum(axis=1) / (k2 * k2)
 
     def model(self, done: frozenset):
-        """(image, its float32 floor variance, its random path quantity or None), (H, W, 3)
-        pixels, of the model with the effects ``done``; unlit objects show GL's colour in
-        every model (the chain's other arrays are 0 on rays it does not trace)."""
+        """(image, its float32 floor variance or None, its random path quantity or None),
+        (len(px), 3) pixels of ``px``, of the model with the effects ``done``; unlit
+        objects show GL's colour in every model (the chain's other arrays are 0 on rays it
+        does not trace)."""
         if done not in self._models:
-            v, q, float32 = _model(self.chain, done)
-            unlit = self.chain.unlit[:, None]
-            v = np.where(unlit, self.chain.exact, v)
-            floor = self._pixel_variance(np.where(unlit, 0.0, (FLOAT_FLOOR * v) ** 2)) if float32 else None
+            v, q, float32 = _model(self.chain, done, self._c)
+            unlit, floor = self.unlit, None
+            if float32:                       # v is the model's own array: changed in place
+                v[unlit] = self._c(self.chain.exact)[unlit]
+                floor = np.square(v)
+                floor *= FLOAT_FLOOR ** 2
+                floor[unlit] = 0.0
+                floor = self._pixel_variance(floor)
+            elif unlit.any():
+                v = np.where(unlit[:, None], self._c(self.chain.exact), v)
             self._models[done] = (self._pixels(v), floor, q)
         return self._models[done]
 
     def pair(self, a: str | None, b: str | None):
-        """Pixel variance of path quantity a − b (None when both are the same or None)."""
+        """Pixel variance (len(px), 3) of path quantity a − b (None when both are the same or None)."""
         if a == b:
             return None
         if (a, b) not in self._pairs:
-            self._pairs[(a, b)] = self._pixel_variance(_pair_variance(self.chain, a, b))
+            self._pairs[(a, b)] = self._pixel_variance(self._c(_pair_variance(self.chain, a, b)))
         return self._pairs[(a, b)]
 
     @staticmethod
     def _sum(shape, *terms):
-        out = np.zeros(shape)
-        for t in terms:
-            if t is not None:
-                out += t
+        terms = [t for t in terms if t is not None]
+        if not terms:
+            return np.zeros(shape)
+        out = terms[0].copy()
+        for t in terms[1:]:
+            out += t
         return out
 
+    def _full(self, values: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
+        """(H, W, 3): ``values`` on ``px``, ``base`` (default 0) elsewhere."""
+        out = np.zeros((self.height * self.width, 3)) if base is None else base.reshape(-1, 3).copy()
+        out[self.px] = values
+        return out.reshape(self.height, self.width, 3)
+
+    def _base(self, done: frozenset) -> np.ndarray:
+        """The model's image off ``px`` (where it is the same for every model of its kind:
+        the exact tier's, unclamped or not, or the float32 models')."""
+        kind = "float32" if "machinery" in done else "unclamped" if "clamp" in done else "exact"
+        if kind not in self._bases:
+            c = self.chain
+            v = np.zeros_like(c.exact) if kind == "float32" else c.exact_unclamped if kind == "unclamped" else c.exact
+            v = np.where(c.unlit[:, None], c.exact, v)
+            self._bases[kind] = _resolve(v, self.width, self.height, self.samples)
+        return self._bases[kind]
+
+    def stderr(self, q: str) -> np.ndarray:
+        """The standard error of path quantity q's mean on each pixel of ``px`` (largest
+        channel): ``reference.physical.pixel_stderr`` on the lit pixels."""
+        v = self.pair(q, None)
+        return np.sqrt(np.maximum(np.maximum(v[:, 0], v[:, 1]), v[:, 2]))
+
+    def image(self, done: frozenset) -> np.ndarray:
+        """The model's (H, W, 3) image."""
+        return self._full(self.model(done)[0], self._base(done))
+
     def variance(self, done: frozenset) -> np.ndarray:
-        """Pixel variance of a model's image."""
+        """Pixel variance (H, W, 3) of a model's image."""
         img, floor, q = self.model(done)
-        return self._sum(img.shape, floor, self.pair(q, None))
+        return self._full(self._sum(img.shape, floor, self.pair(q, None)))
 
-    def part(self, before: frozenset, after: frozenset):
-        """(part image, its variance), (H, W, 3)."""
+    def part_variance(self, before: frozenset, after: frozenset) -> np.ndarray:
+        """Pixel variance (H, W, 3) of the part from ``before`` to ``after``."""
         a, fa, qa = self.model(before)
-        b, fb, qb = self.model(after)
-        return b - a, self._sum(a.shape, self.pair(qb, qa), fa, fb)
-
-    def _m(self, key, array):
-        if key not in self._masked:
-            self._masked[key] = None if array is None else array[self.mask]
-        return self._masked[key]
+        _, fb, qb = self.model(after)
+        return self._full(self._sum(a.shape, self.pair(qb, qa), fa, fb))
 
     def between(self, before: frozenset, after: frozenset) -> dict:
-        """:meth:`statistics` of the part from ``before`` to ``after``, on the mask alone."""
-        a, fa, qa = self.model(before)
-        b, fb, qb = self.model(after)
-        d = self._m(("img", after), b) - self._m(("img", before), a)
-        v = self._sum(d.shape, self._m(("pair", qb, qa), self.pair(qb, qa)), self._m(("floor", before), fa),
-                      self._m(("floor", after), fb))
-        return self._statistics(d, v)
+        """:meth:`_statistics` of the part from ``before`` to ``after`` (once per pair: the
+        orders share most of their parts)."""
+        if (before, after) not in self._between:
+            a, fa, qa = self._masked(before)
+            b, fb, qb = self._masked(after)
+            pair = self._on_mask(("pair", qb, qa), lambda: self.pair(qb, qa))
+            self._between[(before, after)] = self._statistics(b - a, self._sum(a.shape, pair, fa, fb), self.n)
+        return self._between[(before, after)]
 
-    def statistics(self, image: np.ndarray, variance: np.ndarray) -> dict:
-        return self._statistics(image[self.mask], variance[self.mask])
+    def _on_mask(self, key, make):
+        """``make()`` (an array on ``px``, or None) on the masked pixels of ``px``, once."""
+        if key not in self._mask_cache:
+            v = make()
+            self._mask_cache[key] = None if v is None else v[self.in_px]
+        return self._mask_cache[key]
+
+    def _masked(self, done: frozenset):
+        """:meth:`model` on the masked pixels of ``px``."""
+        img = self._on_mask(("image", done), lambda: self.model(done)[0])
+        floor = self._on_mask(("floor", done), lambda: self.model(done)[1])
+        return img, floor, self.model(done)[2]
 
     @staticmethod
-    def _statistics(d: np.ndarray, v: np.ndarray) -> dict:
+    def _statistics(d: np.ndarray, v: np.ndarray, n: int) -> dict:
         """RMSE and its noise, mean luminance change and its noise (an upper bound: the
-        channels share paths, so σ_Y ≤ Σ_c w_c σ_c), and Σ d² (for the shares)."""
-        n = max(len(d), 1)
+        channels share paths, so σ_Y ≤ Σ_c w_c σ_c), and Σ d² (for the shares), over ``n``
+        pixels of which ``d`` and ``v`` (rows) hold those that may differ from 0."""
+        if n == 0:
+            return {"rmse": 0.0, "rmse_noise": 0.0, "mean_luminance_change": 0.0, "mean_luminance_noise": 0.0,
+                    "energy": 0.0}
+        energy = float(np.sum(d * d))
         sd_Y = np.sqrt(v) @ LUMINANCE
-        return {"rmse": float(np.sqrt(np.mean(d * d))) if d.size else 0.0,
-                "rmse_noise": float(np.sqrt(np.mean(v))) if v.size else 0.0,
-                "mean_luminance_change": float(np.mean(d @ LUMINANCE)) if d.size else 0.0,
-                "mean_luminance_noise": float(math.sqrt(float(np.sum(sd_Y ** 2))) / n),
-                "energy": float(np.sum(d * d))}
+        return {"rmse": math.sqrt(energy / (3 * n)),
+                "rmse_noise": math.sqrt(float(np.sum(v)) / (3 * n)),
+                "mean_luminance_change": float(np.sum(d @ LUMINANCE)) / n,
+                "mean_luminance_noise": math.sqrt(float(np.sum(sd_Y ** 2))) / n,
+                "energy": energy}
 
 
 # --------------------------------------------------------------------------------------
@@ -326,6 +409,67 @@ def _sentence(effect: str, stats: dict, facts: dict) -> str:
 # --------------------------------------------------------------------------------------
 
 @dataclass(frozen=True, eq=False)
+class MaterialsTable:
+    """The fitted materials, one row per lit object (:func:`materials_table`).
+
+    Each row (a dict): ``object`` (its index in the scene), ``shape``, ``shininess`` (GL's
+    n), ``lobe`` ("blinn" or "phong"; None without a specular term, and then no fits),
+    ``diffuse`` and ``specular`` (the physical tier's energy-clamped ρd and ρs, linear
+    RGB), ``alpha_closed_form`` (√(2/(n + 2))), and ``fits``: per distribution ("ggx",
+    "beckmann") the fitted ``alpha``, ``residual_lobe`` and ``residual_lobe_closed_form``
+    (the relative L2 error of the fitted BSDF, and of the closed form's, against GL's lobe
+    ρs·L alone), ``residual`` and ``residual_closed_form`` (the same against the whole GL
+    BSDF), the fitted ``diffuse`` and ``specular`` (linear RGB) and ``converged``
+    (:class:`reference.fitting.Fit`). Indexing and iteration give the rows.
+    """
+
+    rows: tuple = ()
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __iter__(self):
+        return iter(self.rows)
+
+    def __getitem__(self, k):
+        return self.rows[k]
+
+    def to_dict(self) -> list[dict]:
+        """Plain JSON-able data, ``results.json["materials"]``: the rows, copied."""
+        return [row | {"fits": {k: dict(f) for k, f in row["fits"].items()}} for row in self.rows]
+
+
+def materials_table(scene, mapping: dict | None = None) -> MaterialsTable:
+    """The fitted materials of ``scene`` (a Scene or anything :func:`localmodel.load_scene`
+    takes): per lit object, GL's shininess, the closed-form α and the GGX and Beckmann
+    microfacet fits with their residuals (:class:`MaterialsTable`). ``mapping``: the
+    scene's :func:`reference.physical.physical_mapping`, if at hand. About a second per
+    material, cached per material in the process."""
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if mapping is None:
+        mapping = physical_mapping(scene, _surfaces_and_hits(scene, 1)[0])
+    rows = []
+    lobe = scene.options.specular
+    for m in mapping["materials"]:
+        obj = scene.objects[m["object"]]
+        d, s, _ = clamp_energy(obj.material.diffuse[:3], obj.material.specular[:3])
+        row = {"object": m["object"], "shape": obj.shape, "shininess": float(obj.material.shininess),
+               "lobe": lobe if any(s) else None, "diffuse": [float(x) for x in d], "specular": [float(x) for x in s],
+               "alpha_closed_form": closed_form_alpha(obj.material.shininess), "fits": {}}
+        if any(s):
+            for dist in ("ggx", "beckmann"):
+                f = fit_gl_material(d, s, float(obj.material.shininess), lobe, "microfacet", dist)
+                row["fits"][dist] = {"alpha": f.value, "residual_lobe": f.residual_lobe,
+                                     "residual_lobe_closed_form": f.residual_lobe_closed_form,
+                                     "residual": f.residual, "residual_closed_form": f.residual_closed_form,
+                                     "diffuse": f.linear["diffuse"], "specular": f.linear["specular"],
+                                     "converged": f.converged}
+        rows.append(row)
+    return MaterialsTable(tuple(rows))
+
+
+@dataclass(frozen=True, eq=False)
 class ModelErrorDecomposition:
     """The model error split into parts that add up, and the fitted materials.
 
@@ -336,7 +480,7 @@ class ModelErrorDecomposition:
         The effects in the chain's order (:data:`EFFECTS`).
     parts : list[dict]
         One per effect, in order: ``part`` (the effect), ``label``, ``rmse``,
-        ``rmse_noise``, ``de2000_mean`` (None: for the presenter), ``mean_luminance_change``
+        ``rmse_noise``, ``de2000_mean`` (None until :meth:`with_de2000`), ``mean_luminance_change``
         (and ``mean_luminance_noise``, an upper bound), ``share`` (of Σ‖part‖² over the
         mask), ``within_noise``, ``sentence``; for the orderable effects ``orders``: the
         part's ``rmse`` and ``share`` ranges [min, max] over the 12 valid orders and its
@@ -344,12 +488,8 @@ class ModelErrorDecomposition:
     total : dict
         The same statistics of image(last) − image(exact) (``rmse``, ``rmse_noise``,
         ``mean_luminance_change``, ``de2000_mean``, ``within_noise``).
-    materials : list[dict]
-        Per lit object: ``object``, ``shininess``, ``lobe`` (None without a specular
-        term), ``diffuse`` and ``specular`` (energy-clamped), ``alpha_closed_form``, and
-        ``fits``: per distribution (ggx, beckmann) the fitted ``alpha``, its
-        ``residual_lobe`` and ``residual_lobe_closed_form`` (relative L2 of the lobe,
-        :mod:`reference.fitting`), the fitted ``diffuse`` and ``specular``.
+    materials : MaterialsTable
+        The fitted materials, one row per lit object (empty with ``fit_materials=False``).
     material : str
         "gl" or "fitted" (the chain then ends with the ``microfacet`` part).
     steps : list[dict]
@@ -369,7 +509,7 @@ class ModelErrorDecomposition:
     order: tuple
     parts: list
     total: dict
-    materials: list
+    materials: MaterialsTable
     material: str
     steps: list
     step_images: list = field(repr=False)
@@ -383,6 +523,26 @@ class ModelErrorDecomposition:
     mapping: dict = field(default_factory=dict, repr=False)
     timings: dict = field(default_factory=dict)
 
+    def with_de2000(self, pixel_de2000) -> ModelErrorDecomposition:
+        """A copy with ``de2000_mean`` filled in: each part's mean CIEDE2000 ΔE00 over
+        ``mask`` between its two neighbouring steps (image k against image k − 1), and
+        the total's (the last step against the exact tier).
+
+        ``pixel_de2000(image, reference, mask)`` returns the (H, W) per-pixel ΔE00 of two
+        (H, W, 3) linear sRGB images, NaN outside the mask: pass
+        ``lambda x, r, m: compare.metrics.pixel_errors(x, r, "de2000", m)`` (``reference``
+        does not import ``compare``, which holds the one CIEDE2000 of the project).
+        """
+        def mean(x, r):
+            if not self.mask.any():
+                return 0.0
+            return float(np.mean(np.asarray(pixel_de2000(x, r, self.mask))[self.mask]))
+
+        images = self.step_images
+        parts = [p | {"de2000_mean": mean(images[k + 1], images[k])} for k, p in enumerate(self.parts)]
+        total = self.total | {"de2000_mean": mean(images[-1], images[0])}
+        return replace(self, parts=parts, total=total)
+
     def to_dict(self) -> dict:
         """Plain JSON-able data: ``{"model_error": {...}, "materials": [...]}``, the
         fields results.json carries under those names (no images)."""
@@ -390,29 +550,7 @@ class ModelErrorDecomposition:
                                 "total": dict(self.total), "material": self.material,
                                 "steps": [dict(s) for s in self.steps], "spp": self.spp, "seconds": self.seconds,
                                 "stderr": dict(self.stderr), "pixels": int(self.mask.sum())},
-                "materials": [dict(m) for m in self.materials]}
-
-
-def materials_table(scene: Scene, mapping: dict) -> list[dict]:
-    """Per lit object, GL's shininess and the fitted and closed-form α (see
-    :class:`ModelErrorDecomposition`)."""
-    rows = []
-    lobe = scene.options.specular
-    for m in mapping["materials"]:
-        obj = scene.objects[m["object"]].material
-        d, s, _ = clamp_energy(obj.diffuse[:3], obj.specular[:3])
-        row = {"object": m["object"], "shininess": float(obj.shininess), "lobe": lobe if any(s) else None,
-               "diffuse": [float(x) for x in d], "specular": [float(x) for x in s],
-               "alpha_closed_form": closed_form_alpha(obj.shininess), "fits": {}}
-        if any(s):
-            for dist in ("ggx", "beckmann"):
-                f = fit_gl_material(d, s, float(obj.shininess), lobe, "microfacet", dist)
-                row["fits"][dist] = {"alpha": f.value, "residual_lobe": f.residual_lobe,
-                                     "residual_lobe_closed_form": f.residual_lobe_closed_form,
-                                     "residual": f.residual, "diffuse": f.linear["diffuse"],
-                                     "specular": f.linear["specular"], "converged": f.converged}
-        rows.append(row)
-    return rows
+                "materials": self.materials.to_dict()}
 
 
 def decompose(scene, *, stderr: float | None = None, spp: int | None = None, seed: int = 0, samples: int = 1,
@@ -461,27 +599,32 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
     chain = render_chain(scene, surfs, hits, mapping, spp=spp, stderr=stderr, seed=seed, max_spp=max_spp,
                          min_spp=min_spp, quantile=quantile, material=material, progress=progress)
 
+    timings = dict(chain.timings)
+    t1 = time.perf_counter()
+
     # ---- The default mask: fully covered by one object, defined in every step ----
     stepper = _Stepper(chain, W, H, samples)
     dones = [frozenset(order[:k]) for k in range(len(order) + 1)]
-    images = [stepper.model(d)[0] for d in dones]
+    images = [stepper.image(d) for d in dones]
     if mask is None:
         coverage = _resolve(hits.valid.astype(np.float64)[:, None], W, H, samples)[..., 0]
         objects = pixel_objects(hits.valid, hits.object, W, H, samples)
         mask = (coverage >= 1.0) & (objects >= 0)
     mask = np.asarray(mask, bool)
     for img in images:
-        mask = mask & np.all(np.isfinite(img), axis=2)
-    stepper.mask = mask
+        mask = mask & _finite(img)
+    stepper.set_mask(mask)
+
+    timings["models"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
 
     # ---- Steps and parts ----
     variances = [stepper.variance(d) for d in dones]
     parts, part_images, part_variances = [], [], []
     for k, effect in enumerate(order):
-        img, var = stepper.part(dones[k], dones[k + 1])
-        part_images.append(img)
-        part_variances.append(var)
-        parts.append({"part": effect, "label": EFFECTS[effect], **stepper.statistics(img, var)})
+        part_images.append(images[k + 1] - images[k])
+        part_variances.append(stepper.part_variance(dones[k], dones[k + 1]))
+        parts.append({"part": effect, "label": EFFECTS[effect], **stepper.between(dones[k], dones[k + 1])})
     energy = sum(p["energy"] for p in parts)
     facts = _facts(scene, mapping, chain)
     for p in parts:
@@ -489,10 +632,12 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
         p["de2000_mean"] = None
         p["within_noise"] = bool(p["rmse"] <= SIGMAS * p["rmse_noise"])
         p["sentence"] = _sentence(p["part"], p, facts)
-    total_var = variances[-1] + variances[0]
-    total = stepper.statistics(images[-1] - images[0], total_var)
+    total = dict(stepper.between(dones[0], dones[-1]))    # (the exact tier has no noise of its own)
     total.pop("energy")
     total |= {"de2000_mean": None, "within_noise": bool(total["rmse"] <= SIGMAS * total["rmse_noise"])}
+
+    timings["parts"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
 
     # ---- Each orderable part over every valid order ----
     if orders:
@@ -519,16 +664,18 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
 
     for p in parts:
         del p["energy"]
-    lit_px = chain.traced.reshape(H, W, -1).any(axis=2)
-    px = pixel_stderr(np.where(chain.traced[:, None], chain.variance["full"], 0.0), hits)
     stderr_info = {"target": stderr if spp is None else None, "reached": chain.history[-1]["stderr"]
-                   if chain.history else 0.0, "final_rms": stderr_summary(px[lit_px]), "capped": chain.capped,
+                   if chain.history else 0.0, "final_rms": stderr_summary(stepper.stderr("full")),
+                   "capped": chain.capped,
                    "history": chain.history}
-    materials = materials_table(scene, mapping) if fit_materials else []
+    timings["orders and noise"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    materials = materials_table(scene, mapping) if fit_materials else MaterialsTable()
+    timings["materials"] = time.perf_counter() - t1
     steps = [{"name": "exact", "label": "the exact tier (GL's equations on the true surfaces)"}] + [
         {"name": e, "label": EFFECTS[e]} for e in order]
     return ModelErrorDecomposition(scene=scene.name, order=order, parts=parts, total=total, materials=materials,
                                    material=material, steps=steps, step_images=images, step_variances=variances,
                                    part_images=part_images, part_variances=part_variances, mask=mask,
                                    spp=chain.spp, seconds=time.perf_counter() - t0, stderr=stderr_info,
-                                   mapping=mapping, timings=chain.timings)
+                                   mapping=mapping, timings=timings)

@@ -13,6 +13,8 @@ The rules:
   shadow part;
 - every valid order of the middle effects gives parts whose mean luminance changes add up
   (the Shapley values sum to the total);
+- each part's ΔE00 is that of its two neighbouring steps (``with_de2000``, given
+  ``compare``'s per-pixel ΔE00); the fitted-materials table is plain data;
 - ``glpath``'s switches imitate Mitsuba's integrators: ``visibility = false`` is Mitsuba's
   ``direct`` without the occluders, and ``sample_beyond_split``'s three values are those of
   the three configurations on the same random numbers (``max_depth = 2`` against Mitsuba's
@@ -28,6 +30,7 @@ import math
 import numpy as np
 import pytest
 
+from compare.metrics import pixel_errors
 from compare.regression.ztest import z_test
 from localmodel import load_scene
 from localmodel._platform import dr, mi
@@ -187,6 +190,33 @@ def test_fitted_material_adds_the_microfacet_step_and_ends_at_the_fitted_tier():
     m = d.materials[0]
     assert m["lobe"] == "blinn" and set(m["fits"]) == {"ggx", "beckmann"}
     assert m["alpha_closed_form"] == pytest.approx(math.sqrt(2 / 32))
+    rows = json.loads(json.dumps(d.to_dict()["materials"]))
+    assert rows == d.materials.to_dict() and len(rows) == len(d.materials) == 1
+    for f in rows[0]["fits"].values():
+        assert {"alpha", "residual_lobe", "residual_lobe_closed_form", "residual", "residual_closed_form"} <= set(f)
+        assert 0 < f["residual_lobe"] <= f["residual_lobe_closed_form"] + 1e-9    # the fit beats its start
+
+
+def test_materials_table_of_a_scene_without_specular_has_no_fits():
+    table = decomposition.materials_table(diffuse_shadowed())
+    assert [r["object"] for r in table] == [0, 1]
+    assert all(r["lobe"] is None and r["fits"] == {} for r in table)
+    assert table.to_dict()[0]["shininess"] == 0.0 and table.to_dict()[0]["shape"] == "cube"
+
+
+def test_de2000_of_each_part_is_between_its_neighbouring_steps(convex):
+    def de2000(x, r, m):
+        return pixel_errors(x, r, "de2000", m)
+
+    d = convex.with_de2000(de2000)
+    assert all(p["de2000_mean"] is None for p in convex.parts)        # a copy: the original unchanged
+    m = d.mask
+    for k, p in enumerate(d.parts):
+        want = np.mean(de2000(d.step_images[k + 1], d.step_images[k], m)[m])
+        assert p["de2000_mean"] == pytest.approx(want, rel=1e-12)
+    assert d.total["de2000_mean"] == pytest.approx(np.mean(de2000(d.step_images[-1], d.step_images[0], m)[m]))
+    assert part(d, "falloff")["de2000_mean"] > 1.0 > part(d, "shadows")["de2000_mean"]
+    json.dumps(d.to_dict())
 
 
 def test_orders_and_their_shapley_values(convex):
