@@ -6,13 +6,14 @@
     ref.image, ref.variance, ref.spp, ref.mapping
     parts = reference.decompose("seed-example-2")                     # where the model error
     parts.parts, parts.total, parts.materials                         # comes from
+    reference.materials_table("seed-coefficients").to_dict()          # fitted materials
 
 Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
 """
 
 from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant first)
 
-from .decomposition import ModelErrorDecomposition, decompose
+from .decomposition import MaterialsTable, ModelErrorDecomposition, decompose, materials_table
 from .exact import Hits, part_masks, trace
 from .fitting import Fit, fit, fit_gl_material, fit_to_gl
 from .physical import physical_mapping
@@ -21,4 +22,4 @@ from .tiers import DEFAULT_MAX_SPP, DEFAULT_STDERR, TIERS, Reference, forget, re
 
 __all__ = ["TIERS", "Reference", "render", "forget", "DEFAULT_STDERR", "DEFAULT_MAX_SPP",
            "Surface", "surfaces", "Hits", "trace", "part_masks", "physical_mapping", "decompose",
-           "ModelErrorDecomposition", "Fit", "fit", "fit_gl_material", "fit_to_gl"]
+           "ModelErrorDecomposition", "MaterialsTable", "materials_table", "Fit", "fit", "fit_gl_material", "fit_to_gl"]
