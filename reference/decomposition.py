@@ -187,10 +187,11 @@ class _Stepper:
         self.set_mask(np.zeros((height, width), bool))
 
     def set_mask(self, mask: np.ndarray) -> None:
-        """The pixels the statistics use: ``n`` of them, ``in_px`` those among ``px``."""
+        """The pixels the statistics use: ``n`` of them, ``in_idx`` the indices into ``px`` of
+        those among them."""
         self.mask = mask
         self.n = int(mask.sum())
-        self.in_px = mask.reshape(-1)[self.px]
+        self.in_idx = np.flatnonzero(mask.reshape(-1)[self.px])
         self._between: dict = {}
         self._mask_cache: dict = {}
 
@@ -198,7 +199,7 @@ class _Stepper:
         """A chain array (N, 3) on the rays of ``px``."""
         key = id(per_ray)
         if key not in self._compact:
-            self._compact[key] = (per_ray, per_ray[self.rays])     # (the array kept: its id stays its own)
+            self._compact[key] = (per_ray, np.take(per_ray, self.rays, axis=0))   # (kept: its id stays its own)
         return self._compact[key][1]
 
     def _pixels(self, per_ray: np.ndarray) -> np.ndarray:
@@ -289,44 +290,50 @@ class _Stepper:
         _, fb, qb = self.model(after)
         return self._full(self._sum(a.shape, self.pair(qb, qa), fa, fb))
 
-    def between(self, before: frozenset, after: frozenset) -> dict:
+    def between(self, before: frozenset, after: frozenset, noise: bool = True) -> dict:
         """:meth:`_statistics` of the part from ``before`` to ``after`` (once per pair: the
-        orders share most of their parts)."""
-        if (before, after) not in self._between:
-            a, fa, qa = self._masked(before)
-            b, fb, qb = self._masked(after)
-            pair = self._on_mask(("pair", qb, qa), lambda: self.pair(qb, qa))
-            self._between[(before, after)] = self._statistics(b - a, self._sum(a.shape, pair, fa, fb), self.n)
-        return self._between[(before, after)]
+        orders share most of their parts); without ``noise``, its noise is left out (None)."""
+        if (before, after, True) in self._between:
+            return self._between[(before, after, True)]
+        if (before, after, noise) not in self._between:
+            a, b = self._on_mask(("image", before), lambda: self.model(before)[0]), \
+                self._on_mask(("image", after), lambda: self.model(after)[0])
+            v = None
+            if noise:
+                qa, qb = self.model(before)[2], self.model(after)[2]
+                v = self._sum(a.shape, self._on_mask(("pair", qb, qa), lambda: self.pair(qb, qa)),
+                              self._on_mask(("floor", before), lambda: self.model(before)[1]),
+                              self._on_mask(("floor", after), lambda: self.model(after)[1]))
+            self._between[(before, after, noise)] = self._statistics(b - a, v, self.n)
+        return self._between[(before, after, noise)]
 
     def _on_mask(self, key, make):
         """``make()`` (an array on ``px``, or None) on the masked pixels of ``px``, once."""
         if key not in self._mask_cache:
             v = make()
-            self._mask_cache[key] = None if v is None else v[self.in_px]
+            self._mask_cache[key] = None if v is None else np.take(v, self.in_idx, axis=0)
         return self._mask_cache[key]
-
-    def _masked(self, done: frozenset):
-        """:meth:`model` on the masked pixels of ``px``."""
-        img = self._on_mask(("image", done), lambda: self.model(done)[0])
-        floor = self._on_mask(("floor", done), lambda: self.model(done)[1])
-        return img, floor, self.model(done)[2]
 
     @staticmethod
     def _statistics(d: np.ndarray, v: np.ndarray, n: int) -> dict:
         """RMSE and its noise, mean luminance change and its noise (an upper bound: the
         channels share paths, so σ_Y ≤ Σ_c w_c σ_c), and Σ d² (for the shares), over ``n``
-        pixels of which ``d`` and ``v`` (rows) hold those that may differ from 0."""
+        pixels of which ``d`` and ``v`` (rows) hold those that may differ from 0; the
+        noises None without ``v``."""
         if n == 0:
             return {"rmse": 0.0, "rmse_noise": 0.0, "mean_luminance_change": 0.0, "mean_luminance_noise": 0.0,
                     "energy": 0.0}
-        energy = float(np.sum(d * d))
-        sd_Y = np.sqrt(v) @ LUMINANCE
-        return {"rmse": math.sqrt(energy / (3 * n)),
-                "rmse_noise": math.sqrt(float(np.sum(v)) / (3 * n)),
-                "mean_luminance_change": float(np.sum(d @ LUMINANCE)) / n,
-                "mean_luminance_noise": math.sqrt(float(np.sum(sd_Y ** 2))) / n,
-                "energy": energy}
+        # (einsum: numpy's own loops; matmul of (N, 3) arrays goes through BLAS threads,
+        # slow on a loaded machine)
+        energy = float(np.einsum("ij,ij->", d, d))
+        stats = {"rmse": math.sqrt(energy / (3 * n)), "rmse_noise": None,
+                 "mean_luminance_change": float(np.einsum("ij,j->", d, LUMINANCE)) / n, "mean_luminance_noise": None,
+                 "energy": energy}
+        if v is not None:
+            sd_Y = np.einsum("ij,j->i", np.sqrt(v), LUMINANCE)
+            stats["rmse_noise"] = math.sqrt(float(np.sum(v)) / (3 * n))
+            stats["mean_luminance_noise"] = math.sqrt(float(np.einsum("i,i->", sd_Y, sd_Y))) / n
+        return stats
 
 
 # --------------------------------------------------------------------------------------
@@ -648,7 +655,7 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
             done = head
             stats = {}
             for e in o:
-                stats[e] = stepper.between(done, done | {e})
+                stats[e] = stepper.between(done, done | {e}, noise=False)
                 done = done | {e}
             total_energy = rest + sum(s["energy"] for s in stats.values())
             for e in o:
