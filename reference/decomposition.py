@@ -503,7 +503,9 @@ class ModelErrorDecomposition:
         ``name`` (the effect applied last, "exact" for the first image) and ``label``.
     step_images, step_variances, part_images, part_variances : list of ndarray (H, W, 3)
         Linear RGB images (and the variance of each pixel's estimate) of every step and
-        every part; NaN where a step is undefined.
+        every part, float64; ``part_images[k] = step_images[k + 1] − step_images[k]``,
+        signed (the part of ``order[k]``), and its variance that of the per-path
+        difference; NaN where a step is undefined.
     mask : ndarray (H, W) bool
         The pixels the statistics use.
     spp, seconds, stderr, mapping, timings
