@@ -37,11 +37,13 @@ from tqdm.auto import tqdm
 
 import localmodel as lm
 from localmodel import lod
-from reference import Reference, part_masks
+from reference import Reference, decompose, part_masks
 from reference import render as render_reference
+from reference.decomposition import LUMINANCE
+from reference.scene_file import is_file_scene
 
 from .comparison import ComparisonSettings, SceneComparison
-from .metrics import METRICS, compared_mask, error_maps, metrics, silhouette
+from .metrics import METRICS, compared_mask, error_maps, metrics, pixel_errors, silhouette
 from .rows import coarse_level, crossover, debiased_rmse, equal_quality, pareto_front
 from .stability import stability, stability_table
 from .timing import environment, first_shade, opengl_status, time_modes, time_opengl
@@ -443,6 +445,29 @@ def _add_level_views(comparison: SceneComparison, extras: dict, exact: Reference
             comparison.add_map(f"{key}:{kind}", values, image=key, against="exact", kind=kind)
 
 
+def _add_decomposition(comparison: SceneComparison, scene: lm.Scene, target: float, settings: ComparisonSettings,
+                       progress: bool | None) -> None:
+    """Where the model error comes from (:func:`reference.decompose`, at the physical
+    reference's noise target): its parts into ``comparison.model_error``, the fitted
+    materials into ``comparison.materials``, each part's signed luminance (Y of linear
+    sRGB) as the map ``model-part:<effect>``."""
+    if is_file_scene(scene):
+        comparison.model_error["decomposition_note"] = (
+            "not computed: the file is its own physical truth (its BSDFs, emitters and integrator), and the chain "
+            "steps from GL's equations through GL's own physical mapping")
+        return
+    d = decompose(scene, stderr=target, samples=settings.samples, max_spp=settings.max_spp,
+                  min_spp=min(MIN_CONVERGED_SPP, settings.max_spp), progress=progress)
+    d = d.with_de2000(lambda x, r, m: pixel_errors(x, r, "de2000", m))
+    data = d.to_dict()
+    comparison.model_error.update(data["model_error"])
+    comparison.materials = data["materials"]
+    for part, image in zip(d.order, d.part_images):
+        luminance = np.where(d.mask, np.asarray(image) @ LUMINANCE, np.nan)
+        comparison.add_map(f"model-part:{part}", luminance, image="physical", against="exact", kind="part",
+                           part=part)
+
+
 def _scene_summary(scene: lm.Scene) -> dict:
     o = scene.origin
     origin = {"format": o.format, "path": o.path, "chosen": list(o.chosen),
@@ -511,7 +536,7 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
     scene = scene if isinstance(scene, lm.Scene) else lm.load_scene(scene)
     t_start = time.perf_counter()
     levels = list(settings.levels) if settings.levels is not None else default_levels(scene, settings.quick)
-    steps = 4 + len(levels) + (4 if settings.physical else 0) + sum(len(v) for _, v in settings.sweeps)
+    steps = 4 + len(levels) + (5 if settings.physical else 0) + sum(len(v) for _, v in settings.sweeps)
     bar = tqdm(total=steps, desc=f"compare {scene.name}", unit="step",
                disable=None if progress is None else not progress)
     k, clamped = settings.samples, scene.options.clamp
@@ -581,6 +606,9 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
             comparison.path_tracer = path_tracer_curve(scene, phys)
             comparison.crossover = crossover(comparison.path_tracer, comparison.totals)
             bar.update(2)
+            if settings.decompose:
+                _add_decomposition(comparison, scene, target, settings, progress)
+            bar.update(1)
 
         # ---- Parameter sweeps ----
         for name, values in settings.sweeps:

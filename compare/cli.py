@@ -245,7 +245,8 @@ def cmd_report(args) -> int:
         sweeps = [parse_sweep(text) for text in args.sweep]
         settings = ComparisonSettings(tiers=tiers, modes=modes, levels=levels, sweeps=sweeps, quick=args.quick,
                                       stderr=args.stderr, max_spp=args.max_spp, samples=args.samples,
-                                      command=_command_line(args.argv), opengl=not args.no_opengl)
+                                      command=_command_line(args.argv), opengl=not args.no_opengl,
+                                      decompose=not args.no_decomposition)
     except ValueError as e:
         raise UsageError(str(e)) from None
     overrides = _parse_sets(args.set)
@@ -508,6 +509,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--max-spp", type=int, default=1024, metavar="N", help="physical reference's spp cap")
     q.add_argument("--no-opengl", action="store_true", help="do not time the configurations in real OpenGL "
                                                             "(default: where the gl extra and a GL context exist)")
+    q.add_argument("--no-decomposition", action="store_true",
+                   help="do not say where the model error comes from (the chain of renders from GL's equations to "
+                        "light transport, about as long as the physical reference itself)")
     _scene_arguments(q)
     q.set_defaults(func=cmd_report)
 

@@ -50,7 +50,9 @@ class ComparisonSettings:
     parameter sweeps. ``stderr``: the physical reference's target standard error (None: a
     quarter of the model error). ``samples``: k×k sample rays per pixel everywhere.
     ``command``: the command line that reproduces it (shown on the page). ``opengl``:
-    also time each configuration in real OpenGL, where a context exists.
+    also time each configuration in real OpenGL, where a context exists. ``decompose``:
+    with the physical tier, also say where the model error comes from
+    (:func:`reference.decompose`).
     """
 
     tiers: tuple = TIERS
@@ -63,6 +65,7 @@ class ComparisonSettings:
     samples: int = 1
     command: str = ""
     opengl: bool = True
+    decompose: bool = True
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
@@ -140,7 +143,17 @@ class SceneComparison:
         Per tier: ``tier``, ``integrator``, ``spp``, ``stderr`` (dict or None),
         ``seconds``, ``cached``, ``notes``.
     model_error : dict or None
-        Exact against physical (physical tier only).
+        Exact against physical (physical tier only): its metrics (``rmse``,
+        ``de2000_mean``, ...) and, with the decomposition (``settings.decompose``, not for a
+        scene whose file is its own physical truth), where it comes from:
+        ``order`` (the effects), ``parts`` (in order: ``part``, ``label``, ``rmse``,
+        ``rmse_noise``, ``de2000_mean``, ``mean_luminance_change``, ``share``,
+        ``within_noise``, ``sentence``, and ``orders`` where the part's order may change)
+        and ``total`` (:class:`reference.ModelErrorDecomposition`); otherwise
+        ``decomposition_note`` says why there is none.
+    materials : list[dict]
+        The fitted materials, one row per lit object (:class:`reference.MaterialsTable`):
+        GL's shininess, the closed-form and fitted α (GGX, Beckmann), the residuals.
     totals, path_tracer, crossover : list[dict]
         The modes against physical (each also with ``rmse_debiased``, its RMSE less the
         reference's noise, :func:`compare.rows.debiased_rmse`, and ``model_share``, the
@@ -186,6 +199,7 @@ class SceneComparison:
     level_limit: dict | None = None
     references: list = field(default_factory=list)
     model_error: dict | None = None
+    materials: list = field(default_factory=list)
     totals: list = field(default_factory=list)
     path_tracer: list = field(default_factory=list)
     crossover: list = field(default_factory=list)

@@ -66,8 +66,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from localmodel import Scene, load_scene
+from localmodel._files import content_key
 from localmodel.visibility import pixel_objects
 
+from . import cache as _cache
 from .chain import ChainRender, render_chain
 from .fitting import closed_form_alpha, fit_gl_material
 from .physical import FLOAT_FLOOR, MATERIALS, physical_mapping, stderr_summary
@@ -552,6 +554,29 @@ class ModelErrorDecomposition:
         total = self.total | {"de2000_mean": mean(images[-1], images[0])}
         return replace(self, parts=parts, total=total)
 
+    def to_entry(self) -> tuple[dict, dict]:
+        """``(arrays, meta)`` as :func:`reference.cache.store` takes them: the step and part
+        images and variances stacked (steps, H, W, 3), the mask, and the plain data."""
+        arrays = {"step_images": np.stack(self.step_images), "step_variances": np.stack(self.step_variances),
+                  "part_images": np.stack(self.part_images), "part_variances": np.stack(self.part_variances),
+                  "mask": self.mask}
+        meta = {"order": list(self.order), "parts": [dict(p) for p in self.parts], "total": dict(self.total),
+                "materials": self.materials.to_dict(), "material": self.material,
+                "steps": [dict(s) for s in self.steps], "spp": self.spp, "seconds": self.seconds,
+                "stderr": dict(self.stderr)}
+        return arrays, meta
+
+    @classmethod
+    def from_entry(cls, arrays, meta: dict) -> ModelErrorDecomposition:
+        """The decomposition whose :meth:`to_entry` gave ``arrays`` (a mapping, e.g. a
+        :class:`reference.cache.Entry`) and ``meta``."""
+        return cls(scene=meta.get("scene", ""), order=tuple(meta["order"]), parts=list(meta["parts"]),
+                   total=dict(meta["total"]), materials=MaterialsTable(tuple(meta["materials"])),
+                   material=meta["material"], steps=list(meta["steps"]), step_images=list(arrays["step_images"]),
+                   step_variances=list(arrays["step_variances"]), part_images=list(arrays["part_images"]),
+                   part_variances=list(arrays["part_variances"]), mask=np.asarray(arrays["mask"], bool),
+                   spp=meta["spp"], seconds=meta["seconds"], stderr=dict(meta["stderr"]))
+
     def to_dict(self) -> dict:
         """Plain JSON-able data: ``{"model_error": {...}, "materials": [...]}``, the
         fields results.json carries under those names (no images)."""
@@ -565,7 +590,8 @@ class ModelErrorDecomposition:
 def decompose(scene, *, stderr: float | None = None, spp: int | None = None, seed: int = 0, samples: int = 1,
               order=None, material: str = "gl", mask: np.ndarray | None = None, orders: bool = True,
               fit_materials: bool = True, max_spp: int = DEFAULT_MAX_SPP, min_spp: int = 16,
-              quantile: float | None = None, progress: bool | None = None) -> ModelErrorDecomposition:
+              quantile: float | None = None, progress: bool | None = None, cache: bool = True,
+              cache_dir: str | None = None) -> ModelErrorDecomposition:
     """Split the model error (exact tier → physical tier) into parts that add up.
 
     Parameters
@@ -588,12 +614,15 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
         Measure each orderable part over every valid order (cheap: no more paths).
     fit_materials : bool
         Fit every lit material (the ``materials`` table; about a second each).
+    cache : bool
+        Look up and store the result in the reference cache (:mod:`reference.cache`),
+        keyed by the scene and every argument here, as :func:`reference.render`'s
+        references are; a cached result has no ``mapping`` and no ``timings``.
 
     Returns
     -------
     ModelErrorDecomposition
     """
-    t0 = time.perf_counter()
     if material not in MATERIALS:
         raise ValueError(f"material must be one of {', '.join(MATERIALS)} (got {material!r})")
     if not isinstance(scene, Scene):
@@ -602,6 +631,29 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
                         else order, material)
     if spp is None and stderr is None:
         stderr = DEFAULT_STDERR
+    options = dict(stderr=stderr, spp=spp, seed=seed, samples=samples, order=order, material=material, mask=mask,
+                   orders=orders, fit_materials=fit_materials, max_spp=max_spp, min_spp=min_spp, quantile=quantile)
+    if not cache:
+        return _decompose(scene, progress=progress, **options)
+    settings = {"decompose": scene.to_dict()} | options | {
+        "order": list(order), "mask": None if mask is None else content_key([list(np.shape(mask)), np.packbits(np.asarray(mask, bool)).tobytes().hex()])}
+    key = _cache.cache_key(settings)
+    entry = _cache.load(key, cache_dir)
+    if entry is not None:
+        try:
+            return ModelErrorDecomposition.from_entry(entry, entry.meta)
+        except _cache.CorruptEntry:
+            pass                                  # deleted, with its warning: computed again below
+    result = _decompose(scene, progress=progress, **options)
+    arrays, meta = result.to_entry()
+    _cache.store(key, arrays, meta | {"scene": scene.name}, cache_dir)
+    return result
+
+
+def _decompose(scene: Scene, *, stderr, spp, seed, samples, order, material, mask, orders, fit_materials, max_spp,
+               min_spp, quantile, progress) -> ModelErrorDecomposition:
+    """:func:`decompose`'s computation (arguments checked and resolved)."""
+    t0 = time.perf_counter()
     surfs, hits = _surfaces_and_hits(scene, samples)
     W, H = scene.camera.width, scene.camera.height
     mapping = physical_mapping(scene, surfs)

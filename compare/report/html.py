@@ -41,6 +41,8 @@ The ``report`` dict (plain data; only ``title`` is required, empty sections are 
     plots: [{title, file, caption?}]                # PNG/SVG files already inside the folder
     references: [{tier, integrator, spp, stderr, seconds, notes: [str]}]
     reproduce: {command: str, scene_text: str}
+    model_error: {sentences: [str], plots: [{title, file, caption?}], tables: [table]}
+                                                    # where the model error comes from
     environment: {hardware: str, backend: str, opengl: str, versions: {name: version},
                   checks?: [{title, status: "ok" | "warn" | "fail", lines: [str]}]}
                                                     # checks: shadecmp doctor's (compare.doctor),
@@ -69,9 +71,11 @@ from localmodel.imageio import write_image
 __all__ = ["INDEX_FILES", "SECTIONS", "PIXEL_TYPES", "format_cell", "viewer_payload", "decode_payload",
            "inline_images", "viewer_fragment", "notebook_fragment", "write_index", "write_report"]
 
-SECTIONS = ("summary", "images", "error_maps", "tables", "plots", "references", "reproduce", "environment")
+SECTIONS = ("summary", "images", "error_maps", "model_error", "tables", "plots", "references", "reproduce",
+            "environment")
 SECTION_TITLES = {
-    "summary": "Summary", "images": "Images", "error_maps": "Error maps", "tables": "Tables",
+    "summary": "Summary", "images": "Images", "error_maps": "Error maps",
+    "model_error": "Where the model error comes from", "tables": "Tables",
     "plots": "Plots", "references": "Reference quality", "reproduce": "Reproduce",
     "environment": "Environment",
 }
@@ -391,6 +395,15 @@ def write_report(folder: str | os.PathLike, report: dict, *, pixel_type: str = "
                 caption = str(e.get("label") or e.get("title") or "")
                 sections[name].append({"name": caption, "caption": e.get("caption"),
                                        "src": _local_file(folder, e.get("file"), f"{name}[{i}] ({caption!r})")})
+    model = report.get("model_error") or {}
+    if model.get("sentences") or model.get("plots") or model.get("tables"):
+        sections["model_error"] = {
+            "sentences": [str(s) for s in model.get("sentences") or []],
+            "plots": [{"name": str(e.get("title") or ""), "caption": e.get("caption"),
+                       "src": _local_file(folder, e.get("file"), f"model_error.plots[{i}]")}
+                      for i, e in enumerate(model.get("plots") or [])],
+            "tables": [_table(t, f"model_error.tables[{i}] ({t.get('title')!r})")
+                       for i, t in enumerate(model.get("tables") or [])]}
     if report.get("tables"):
         sections["tables"] = [_table(t, f"tables[{i}] ({t.get('title')!r})") for i, t in enumerate(report["tables"])]
     if report.get("references"):

@@ -22,7 +22,8 @@ from localmodel._files import atomic_write
 from ..metrics import JND_CIEDE2000, metric_label
 from .build import parameter_text
 
-__all__ = ["error_map", "error_vs_tessellation", "error_vs_time", "parameter_plot", "grid_plot", "COLOURS", "MARKERS"]
+__all__ = ["error_map", "error_vs_tessellation", "error_vs_time", "parameter_plot", "grid_plot", "decomposition_bars",
+           "part_maps", "COLOURS", "MARKERS"]
 
 COLOURS = {"flat": "#1b9e77", "gouraud": "#d95f02", "phong": "#7570b3", "path tracer": "#444444",
            "exact": "#e7298a"}
@@ -98,6 +99,55 @@ def error_map(path: str, values, *, title: str, label: str, cmap: str | None = N
     ax.set_xticks([])
     ax.set_yticks([])
     fig.colorbar(shown, cax=fig.add_axes((0.80, 0.08, 0.035, 0.78)), label=label, extend=extend)
+    return _save(fig, path)
+
+
+def decomposition_bars(parts: Sequence[dict], path: str) -> str:
+    """The model error's parts (:func:`reference.decompose`'s, in the chain's order) as
+    horizontal bars of their share of Σ‖part‖² (percent); a part within noise of zero is
+    drawn hollow, and each bar is labelled with its mean ΔE00 against the step before."""
+    fig, ax = _figure(7.2, 0.55 + 0.32 * len(parts) + 0.95)
+    y = np.arange(len(parts))[::-1]
+    shares = [100 * p["share"] for p in parts]
+    for yi, p, share in zip(y, parts, shares):
+        hollow = p["within_noise"]
+        ax.barh(yi, share, color="none" if hollow else "#7570b3", edgecolor="#7570b3", height=0.7)
+        de = p.get("de2000_mean")
+        text = ("within noise" if hollow else f"{share:.3g} %") + (f", ΔE00 {de:.3g}" if de is not None else "")
+        ax.text(share + 1.0, yi, text, va="center", fontsize=8)
+    ax.set_yticks(y, [p["label"] for p in parts], fontsize=8)
+    ax.set_xlim(0, 130)
+    ax.set_xticks([0, 25, 50, 75, 100])
+    ax.set_xlabel("share of Σ‖part‖² (%)")
+    ax.set_title("where the model error comes from (exact tier at the top)", fontsize=9)
+    fig.subplots_adjust(left=0.38)
+    ax.set_position((0.38, ax.get_position().y0, 0.58, ax.get_position().height))
+    return _save(fig, path)
+
+
+def part_maps(maps: Sequence, labels: Sequence[str], path: str, q: float = 99.5) -> str:
+    """Each part's (H, W) signed map (the change of luminance it makes) side by side, on
+    one symmetric scale (± the ``q`` percentile of |value| over all of them), diverging
+    colours, NaN in grey, one colour bar."""
+    values = [np.asarray(m, dtype=np.float64) for m in maps]
+    finite = np.concatenate([np.abs(v[np.isfinite(v)]) for v in values]) if values else np.zeros(0)
+    half = float(np.percentile(finite, q)) if finite.size else 1.0
+    half = half if half > 0 else 1.0
+    cols = min(4, len(values))
+    rows = -(-len(values) // cols)
+    h, w = values[0].shape
+    cell = 2.2
+    fig = Figure(figsize=(cols * cell + 0.9, rows * cell * h / w + 0.35 * rows), dpi=DPI)
+    colormap = colormaps["RdBu_r"].with_extremes(bad=(0.5, 0.5, 0.5, 1.0))
+    shown = None
+    for k, (v, label) in enumerate(zip(values, labels)):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        shown = ax.imshow(v, cmap=colormap, vmin=-half, vmax=half, interpolation="nearest")
+        ax.set_title(label, fontsize=7)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.subplots_adjust(left=0.01, right=0.86, bottom=0.02, top=0.9, wspace=0.05, hspace=0.3)
+    fig.colorbar(shown, cax=fig.add_axes((0.89, 0.1, 0.025, 0.75)), label="ΔY (linear)", extend="both")
     return _save(fig, path)
 
 
