@@ -1,4 +1,4 @@
-"""shadecmp's comparisons, reports and command line (DESIGN.md section 5).
+"""shadecmp's comparisons, reports and command line (docs/design.md §5).
 
 - :mod:`compare.analysis`: the research API; :func:`~compare.analysis.compare_scene`
   computes one scene's :class:`~compare.comparison.SceneComparison`.

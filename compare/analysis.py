@@ -11,7 +11,7 @@ a reference (linear RGB unless named: ``de2000_*`` is CIEDE2000, ``flip_mean`` i
 ``pixels`` compared, ``silhouette_pixels`` and ``object_edge_pixels`` counted apart, and
 ``<region>_rmse``, ``<region>_de2000_mean`` for named regions (the highlight).
 
-Errors split as DESIGN.md section 5 says: *shading error* = mode vs the exact tier,
+Errors split as docs/design.md §5 says: *shading error* = mode vs the exact tier,
 *model error* = exact vs physical, *total error* = mode vs physical.
 
 Example (slow: it renders)::

@@ -1,4 +1,4 @@
-"""One scene's comparison as one object (DESIGN.md section 5).
+"""One scene's comparison as one object (docs/design.md §5).
 
 :class:`SceneComparison` holds everything one scene's comparison found: the modes at the
 scene's own tessellation, the tessellation sweep with its Pareto front and equal-quality

@@ -1,5 +1,5 @@
 """The statistics of a measured time: a median's confidence interval, when a measurement
-has converged, and when two times are tied (DESIGN.md section 5, "our time").
+has converged, and when two times are tied (docs/design.md §5, "our time").
 
 Every time shadecmp reports is the **median of repeated warm measurements with a 95 %
 confidence interval** (:func:`median_ci`: order statistics, distribution-free). A

@@ -1,4 +1,4 @@
-"""Run time, measured so that a difference is never noise (DESIGN.md section 5, "our time").
+"""Run time, measured so that a difference is never noise (docs/design.md §5, "our time").
 
 Every time is the median of repeated warm measurements with a 95 % confidence interval,
 repeated until the interval is tight or the cap is reached, and two times are tied when

@@ -1,7 +1,7 @@
 """Work counts: what a configuration (scene × mode × tessellation) costs, machine-independently.
 
 Counted from the geometry and the visibility buffer, as the technique defines the work
-(DESIGN.md section 5, "work"):
+(docs/design.md §5, "work"):
 
 - ``triangles`` — triangles submitted (every object's, as GL draws them all);
   ``triangles_covering`` — those that cover at least one sample;

@@ -1,6 +1,6 @@
 """shadecmp's local model: OpenGL's fixed-function lighting in Dr.Jit.
 
-Public API (DESIGN.md sections 2-3)::
+Public API (docs/design.md §2–3)::
 
     scene = load_scene("seed-example-2", spin_angle=30)   # validated, immutable
     img = render(scene, mode="gouraud")                   # (H, W, 3) linear RGB

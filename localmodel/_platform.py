@@ -3,7 +3,7 @@
 Dr.Jit 1.5 emits ``llvm.minimum``/``llvm.maximum``; LLVM 15 (Debian 12's) aborts on
 them with "Cannot select: fminimum". :mod:`localmodel._llvm` points
 ``DRJIT_LIBLLVM_PATH`` at the recent ``libLLVM.so`` of the PyPI wheel
-``karellen-llvm-core`` unless the user has set the variable already (DESIGN.md section 6);
+``karellen-llvm-core`` unless the user has set the variable already (docs/design.md §6);
 shadecmp's start-up hook ``shadecmp-llvm.pth`` does the same when Python starts, so that
 the order of ``import drjit``/``import mitsuba``/``import localmodel`` does not matter.
 Where Dr.Jit nevertheless loaded an LLVM older than 17 (it was imported first, without the

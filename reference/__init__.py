@@ -1,4 +1,4 @@
-"""shadecmp's references: exact and physical ground truth with Mitsuba 3 (DESIGN.md section 4)::
+"""shadecmp's references: exact and physical ground truth with Mitsuba 3 (docs/design.md §4)::
 
     ref = reference.render("seed-example-2", tier="exact")            # shading error's truth
     ref = reference.render("seed-example-2", tier="physical",         # model error's truth

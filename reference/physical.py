@@ -1,7 +1,7 @@
 """The physical tier: the same scene as light transport, rendered by Mitsuba 3.
 
 :func:`physical_mapping` translates the OpenGL scene into physical quantities
-(DESIGN.md section 4) as plain data, so that the report can print what was assumed:
+(docs/design.md §4) as plain data, so that the report can print what was assumed:
 
 - material → :class:`~reference.plugins.glphong.GLPhongBSDF`: Lambertian ρd = diffuse plus a
   normalised Phong (ρs·(s+2)/(2π)·(R·ωo)ˢ) or Blinn (ρs·(s+8)/(8π)·(n·h)ˢ) lobe,

@@ -1,4 +1,4 @@
-"""``reference.render``: ground truth for a Scene in two tiers (DESIGN.md section 4).
+"""``reference.render``: ground truth for a Scene in two tiers (docs/design.md §4).
 
 - ``exact``: the local model's own equations per sample on the true surfaces
   (:mod:`reference.exact`); against it a shading mode's error is its shading error alone.
@@ -78,6 +78,8 @@ class Reference:
         ``glpath`` samples every emitter along each path), ``history`` (per round: spp,
         standard error reached, seconds).
 
+    Notes
+    -----
     A reference from the disk cache (``cached``) reads each array from its entry when it
     is first used (:meth:`from_entry`).
     """

@@ -1,4 +1,4 @@
-"""An independent float64 numpy evaluation of DESIGN.md section 3, for the tests.
+"""An independent float64 numpy evaluation of docs/design.md §3, for the tests.
 
 Written from the specification (OpenGL 2.1 section 2.14.1), not from
 ``localmodel/lighting/``: one point at a time in vectorised numpy, no term left out.

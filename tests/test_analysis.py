@@ -1,5 +1,5 @@
 """compare.analysis (the research API and compare_scene), compare.report and `shadecmp report`
-(DESIGN.md section 5)."""
+(docs/design.md §5)."""
 
 from __future__ import annotations
 

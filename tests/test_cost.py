@@ -1,4 +1,4 @@
-"""The cost view (DESIGN.md section 5): work counts that follow the technique, times as
+"""The cost view (docs/design.md §5): work counts that follow the technique, times as
 medians with distribution-free intervals, and ties of time that never decide a ranking."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """shadecmp diff: idiff's summary and exit codes, the per-pixel metrics, and the z-test
-against a physical reference's variance (DESIGN.md section 5, "Regression use")."""
+against a physical reference's variance (docs/design.md §5, "Regression use")."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""GLUT-equivalent solids, vertex normals and mesh files (DESIGN.md section 2)."""
+"""GLUT-equivalent solids, vertex normals and mesh files (docs/design.md §2)."""
 
 from __future__ import annotations
 

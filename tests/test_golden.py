@@ -1,5 +1,5 @@
 """Regression tests of shadecmp itself: golden images of the built-in scenes, flat, Gouraud,
-Phong and exact, checked by compare.regression.testing (DESIGN.md section 5, "Regression use").
+Phong and exact, checked by compare.regression.testing (docs/design.md §5, "Regression use").
 
 These are change detectors, not oracles: the golden images are shadecmp's own output, so
 they say that an image changed, never that it is right (they would have kept a wrong

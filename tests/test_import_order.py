@@ -1,4 +1,4 @@
-"""Any import order works (DESIGN.md section 6): ``import drjit``, ``import mitsuba`` (with
+"""Any import order works (docs/design.md §6): ``import drjit``, ``import mitsuba`` (with
 or without ``mi.set_variant``) and then localmodel, reference or compare render correctly
 on a machine whose system LLVM is too old for Dr.Jit 1.5; where that cannot work, importing
 localmodel raises one ImportError that says how to fix it, and never aborts.

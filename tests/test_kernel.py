@@ -1,6 +1,6 @@
 """The traced kernel holds only the terms the scene uses; a sweep reuses one compiled kernel.
 
-Read from Dr.Jit's kernel history (DESIGN.md section 3, "Leave out what a scene does not need").
+Read from Dr.Jit's kernel history (docs/design.md §3, "Leave out what a scene does not need").
 """
 
 from __future__ import annotations

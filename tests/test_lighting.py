@@ -1,4 +1,4 @@
-"""The one lighting function against an independent numpy evaluation (DESIGN.md section 3)."""
+"""The one lighting function against an independent numpy evaluation (docs/design.md §3)."""
 
 from __future__ import annotations
 

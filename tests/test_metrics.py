@@ -1,4 +1,4 @@
-"""The comparison metrics (DESIGN.md section 5), one test per rule.
+"""The comparison metrics (docs/design.md §5), one test per rule.
 
 Hand-computed cases use a 4 x 4 grey reference (0.5 everywhere) and an image that differs
 at two pixels: [1, 2] red +0.4 and [3, 0] all channels -0.1. Over the 16 pixels x 3

@@ -1,4 +1,4 @@
-"""Flat, Gouraud and Phong over one visibility buffer (DESIGN.md section 3, shading modes)."""
+"""Flat, Gouraud and Phong over one visibility buffer (docs/design.md §3, shading modes)."""
 
 from __future__ import annotations
 

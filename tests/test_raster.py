@@ -1,4 +1,4 @@
-"""Visibility by GL 2.1's rasterization rules (DESIGN.md section 3, localmodel.raster).
+"""Visibility by GL 2.1's rasterization rules (docs/design.md §3, localmodel.raster).
 
 One test per rule. Where a rule is implementation-defined, the reference is llvmpipe's
 arithmetic as ``numpy_raster.py`` writes it out independently (``test_conformance_gl.py``

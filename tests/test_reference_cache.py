@@ -1,4 +1,4 @@
-"""The reference disk cache and ``shadecmp reference`` (DESIGN.md section 4, caching)."""
+"""The reference disk cache and ``shadecmp reference`` (docs/design.md §4, caching)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The physical tier's lights are calibrated to OpenGL's at D0 (DESIGN.md section 4).
+"""The physical tier's lights are calibrated to OpenGL's at D0 (docs/design.md §4).
 
 A positional light of diffuse colour d_i and attenuation att(d) = 1/(k0 + k1·d + k2·d²)
 lights a Lambertian point at distance D in OpenGL with att(D)·d_m·d_i·(n·L). The

@@ -1,4 +1,4 @@
-"""The exact reference tier against independent closed-form evaluations (DESIGN.md section 4)."""
+"""The exact reference tier against independent closed-form evaluations (docs/design.md §4)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """A reference for every mesh: Loop subdivision (reference.subdivision) as the finest mesh,
-used by both tiers when a mesh names no finer reference mesh (DESIGN.md section 4)."""
+used by both tiers when a mesh names no finer reference mesh (docs/design.md §4)."""
 
 from __future__ import annotations
 

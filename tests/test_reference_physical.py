@@ -1,4 +1,4 @@
-"""The physical reference tier: calibration, model error, and honest noise (DESIGN.md section 4)."""
+"""The physical reference tier: calibration, model error, and honest noise (docs/design.md §4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The exact teapot: hits solved on freeglut's Bézier patches (DESIGN.md section 4).
+"""The exact teapot: hits solved on freeglut's Bézier patches (docs/design.md §4).
 
 Positions and normals are checked against ``bezier_oracle`` (de Casteljau on the input
 patches, copies made by moving evaluated points), which shares only the data.

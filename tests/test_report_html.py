@@ -1,4 +1,4 @@
-"""The HTML report (DESIGN.md section 5): one folder that opens offline from disk, a flip
+"""The HTML report (docs/design.md §5): one folder that opens offline from disk, a flip
 viewer with exposure in linear space and zoom, tables with the best value marked, and only the
 sections a report needs.
 

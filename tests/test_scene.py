@@ -1,4 +1,4 @@
-"""The scene description (DESIGN.md section 2), one test per rule.
+"""The scene description (docs/design.md §2), one test per rule.
 
 Every bad-input test checks that :func:`localmodel.load_scene` raises
 :class:`localmodel.SceneError` whose message names the source (the file path, ``"<dict>"``

@@ -1,5 +1,5 @@
-"""GLUT's teapot: freeglut's construction, checked by an independent evaluation (DESIGN.md
-section 2; freeglut 3 ``fg_teapot.c``).
+"""GLUT's teapot: freeglut's construction, checked by an independent evaluation
+(docs/design.md §2; freeglut 3 ``fg_teapot.c``).
 
 The oracle here shares only the data (``CONTROL_POINTS``, ``INPUT_PATCHES``) with
 ``localmodel.teapot``: it evaluates each input patch by de Casteljau's algorithm, then

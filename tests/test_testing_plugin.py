@@ -1,5 +1,5 @@
 """compare.regression.testing and its pytest plugin: assert_image_close, --update-references and the
-HTML failure page (DESIGN.md section 5, "Regression use"), run on a small suite of its own
+HTML failure page (docs/design.md §5, "Regression use"), run on a small suite of its own
 through pytest's ``pytester``."""
 
 from __future__ import annotations

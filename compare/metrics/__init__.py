@@ -2,8 +2,8 @@
 Image comparison metrics
 ========================
 
-Compares a rendered image with its reference over the pixels both cover (DESIGN.md
-section 5) and draws per-pixel error maps:
+Compares a rendered image with its reference over the pixels both cover (docs/design.md §5)
+and draws per-pixel error maps:
 
 -   :func:`compare.metrics.metrics`: one image against one reference: RMSE, MAE,
     relMSE, SMAPE, PSNR, SSIM, CIEDE2000 (mean, 95th percentile, share above one

@@ -4,8 +4,8 @@ largest error and where it is, and whether the error stands above the reference'
 Each function takes a validated :class:`~compare.metrics.inputs.Pair`; with ``d = x − r``,
 means run over the compared pixels and the channels, in the images' own linear units.
 relMSE with ε follows the relative MSE of the Monte Carlo denoising literature (e.g.
-Rousselle, Knaus & Zwicker 2011); ε = 1e-2 and the 3-sigma significance rule are DESIGN.md
-section 5's. The per-pixel forms (``*_pixels``, (N,) over the compared pixels) are the
+Rousselle, Knaus & Zwicker 2011); ε = 1e-2 and the 3-sigma significance rule are docs/design.md
+§5's. The per-pixel forms (``*_pixels``, (N,) over the compared pixels) are the
 largest over the channels: what ``shadecmp diff`` thresholds.
 """
 

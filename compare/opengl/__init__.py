@@ -1,7 +1,7 @@
 """Real OpenGL (Mesa's llvmpipe, headless), driven the way a GL 2.1 program drives it.
 
 ``pip install "shadecmp[gl]"`` (PyOpenGL). The conformance oracle of localmodel and the
-source of OpenGL's own frame times (DESIGN.md section 5):
+source of OpenGL's own frame times (docs/design.md §5):
 
 - :func:`render_gl` / :func:`render_gl_prims` — flat and Gouraud shading by the
   fixed-function pipeline, and which triangle GL rasterised at each pixel; and

@@ -2,7 +2,7 @@
 
 PyOpenGL (``pip install "shadecmp[gl]"``) with ``PYOPENGL_PLATFORM=egl`` and
 ``EGL_PLATFORM=surfaceless`` (both set here unless the user has set them, before OpenGL
-is first imported) talks to Mesa's llvmpipe without a display (DESIGN.md section 6). The
+is first imported) talks to Mesa's llvmpipe without a display (docs/design.md §6). The
 context is a compatibility profile (fixed function and GLSL 1.20 both available); it has
 no window, so everything draws into framebuffer objects (:mod:`compare.opengl.framebuffer`).
 

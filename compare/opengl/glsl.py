@@ -10,7 +10,7 @@ is passed as uniforms set from the same scene values given to ``glLightModeli``:
 (``phong_specular``: the seed's R·V instead of Blinn's half vector), ``options.clamp``
 (``clamp_colors``) and, per object, ``lit`` (``GL_LIGHTING``).
 
-Per fragment, exactly DESIGN.md section 3 (OpenGL 2.1 section 2.14.1 evaluated per pixel):
+Per fragment, exactly docs/design.md §3 (OpenGL 2.1 section 2.14.1 evaluated per pixel):
 
 - the vertex shader passes the eye-space position V = (modelview · vertex).xyz and
   normal N = ``gl_NormalMatrix`` · normal (not normalised) as varyings, which GL

@@ -7,7 +7,7 @@ localmodel's matrices (``Camera.view``/``projection``, ``Light.modelview``,
 ``Object.modelview``) or :mod:`localmodel.transforms`. A camera, light or transform bug in
 localmodel therefore shows up as a difference from GL instead of being copied into it.
 
-Frames, as DESIGN.md section 2 says a program calls them:
+Frames, as docs/design.md §2 says a program calls them:
 
 - :func:`set_projection` — ``glMatrixMode(GL_PROJECTION)``, ``glLoadIdentity``,
   ``gluPerspective(fovy, width/height, near, far)``.

@@ -1,4 +1,4 @@
-"""OpenGL's own frame time for a scene and shading mode (DESIGN.md section 5, "OpenGL's time").
+"""OpenGL's own frame time for a scene and shading mode (docs/design.md §5, "OpenGL's time").
 
 Frames of the one set-up of :func:`compare.opengl.frames.frames_of`: flat and Gouraud by
 the fixed-function pipeline, Phong by the GLSL program (:mod:`compare.opengl.glsl`), from

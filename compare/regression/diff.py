@@ -1,7 +1,7 @@
 """Regression diffs: the comparison behind ``shadecmp diff`` and :mod:`compare.regression.testing`.
 
 Compares a test image with a reference image the way OpenImageIO's ``idiff`` does, so
-that a CI job can use it as a regression test (DESIGN.md section 5, "Regression use"):
+that a CI job can use it as a regression test (docs/design.md §5, "Regression use"):
 :func:`diff_images` takes one test image and one reference, computes the per-pixel
 errors of a chosen metric (:func:`compare.metrics.pixel_errors`), the counts over the
 warn / fail thresholds, idiff's summary (mean, RMS, PSNR, max error and its pixel) and a

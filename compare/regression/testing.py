@@ -3,7 +3,7 @@ Image regression tests in pytest
 ================================
 
 Helpers for a renderer's test suite that must fail when an image drifts from its
-reference (DESIGN.md section 5, "Regression use"):
+reference (docs/design.md §5, "Regression use"):
 
 -   :func:`assert_image_close`: compare an image (array or file) with a
     reference file (or array) by :func:`compare.regression.diff.diff_images`: idiff's thresholds,

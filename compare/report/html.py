@@ -1,4 +1,4 @@
-"""The HTML report: one folder that opens offline from disk (DESIGN.md section 5).
+"""The HTML report: one folder that opens offline from disk (docs/design.md §5).
 
     path = write_report("reports/seed-example-2", report)     # → reports/seed-example-2/index.html
     write_index("reports", [{"title": "seed-example-2", "report": "seed-example-2/index.html",

@@ -1,6 +1,6 @@
 """An independent evaluation of the local model, in float64, extended precision or mpmath.
 
-Written from the specification (OpenGL 2.1 section 2.14.1, DESIGN.md section 3), not
+Written from the specification (OpenGL 2.1 section 2.14.1, docs/design.md §3), not
 from ``localmodel/lighting.py``: vectorised over points, every term evaluated, no term
 left out. The transforms it needs (``gluLookAt``, ``glTranslate/Rotate/Scale``, the
 normal matrix) are computed here as well, from the scene's raw numbers, in the same

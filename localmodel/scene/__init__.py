@@ -1,4 +1,4 @@
-"""Scenes: OpenGL's vocabulary, loaded and validated once (DESIGN.md section 2).
+"""Scenes: OpenGL's vocabulary, loaded and validated once (docs/design.md §2).
 
 - :mod:`~localmodel.scene.model`: the immutable typed :class:`Scene` and its parts;
 - :mod:`~localmodel.scene.validate`: a scene document (plain data) becomes a Scene, with

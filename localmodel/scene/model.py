@@ -1,4 +1,4 @@
-"""The typed scene: OpenGL's vocabulary as immutable dataclasses (DESIGN.md section 2).
+"""The typed scene: OpenGL's vocabulary as immutable dataclasses (docs/design.md §2).
 
 A :class:`Scene` is built by :func:`localmodel.scene.load_scene` from a document (a TOML
 file, a dict, a built-in name, or a document made by a reader of another format) and

@@ -1,4 +1,4 @@
-"""The TOML scene format (DESIGN.md section 2): a file's text becomes a scene document.
+"""The TOML scene format (docs/design.md §2): a file's text becomes a scene document.
 
 TOML is read by the standard library's ``tomllib`` (Python ≥ 3.11) or its backport
 ``tomli`` (Python 3.10), which is the same parser.
