@@ -43,7 +43,7 @@ from reference.decomposition import LUMINANCE
 from reference.scene_file import is_file_scene
 
 from .comparison import ComparisonSettings, SceneComparison
-from .metrics import METRICS, compared_mask, error_maps, metrics, pixel_errors, silhouette
+from .metrics import METRICS, compared_mask, error_maps, metrics, metrics_and_maps, pixel_errors, silhouette
 from .rows import coarse_level, crossover, debiased_rmse, equal_quality, pareto_front
 from .stability import stability, stability_table
 from .timing import environment, first_shade, opengl_status, time_modes, time_opengl
@@ -201,7 +201,9 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
     ``regions``: optional named (H, W) masks (e.g. ``{"highlight": mask}``); each adds
     ``<name>_rmse``, ``<name>_de2000_mean`` and ``<name>_pixels`` over that region. Returns
     ``(rows, extras)``; with ``keep_images``, ``extras`` holds ``images`` (mode → (H, W, 3)
-    linear image), ``mask`` (the compared pixels) and ``coverage`` (the local model's).
+    linear image), ``maps`` (mode → its error maps, :func:`compare.metrics.error_maps`,
+    computed with the row's metrics: each per-pixel error once), ``mask`` (the compared
+    pixels) and ``coverage`` (the local model's).
     ``flip=False`` skips FLIP and SSIM (the slowest metrics; sweeps).
     """
     vis = lm.visibility(scene, samples)
@@ -209,11 +211,14 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
     mask = compared_mask(vis.coverage, ref.coverage, ref.image, vis.objects, ref.objects)
     sil = silhouette(vis.coverage, ref.coverage, vis.objects, ref.objects)
     clamped = scene.options.clamp
-    rows, images, configs = [], {}, []
+    rows, images, maps, configs = [], {}, {}, []
     for mode in modes:
         first, colour = first_shade(scene, vis, mode, precision)
         img = lm.resolve(vis, colour)
-        m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
+        if keep_images:
+            m, maps[mode] = metrics_and_maps(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
+        else:
+            m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
         row = {"scene": scene.name, "mode": mode, "level": scene_level(scene),
                "reference": ref.tier, "precision": precision, "samples": samples,
                **work_counts(scene, vis, mode, precision), "first_s": first, **_errors(m),
@@ -229,7 +234,7 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
         configs.append((scene, vis, mode))
         if keep_images:
             images[mode] = img
-    extras = {"images": images, "mask": mask, "coverage": vis.coverage} if keep_images else {}
+    extras = {"images": images, "maps": maps, "mask": mask, "coverage": vis.coverage} if keep_images else {}
     if timed:
         time_rows(rows, configs, precision, runs, opengl)
     else:
@@ -433,15 +438,14 @@ def _reference_summary(ref: Reference, **extra) -> dict:
 
 # ---- The whole comparison -----------------------------------------------------------------
 
-def _add_level_views(comparison: SceneComparison, extras: dict, exact: Reference,
-                     modes: Sequence[str], level: int | None, clamped: bool, flip: bool) -> None:
-    """The modes' images at one level and their error maps against exact."""
+def _add_level_views(comparison: SceneComparison, extras: dict, modes: Sequence[str], level: int | None) -> None:
+    """The modes' images at one level and their error maps against exact (computed with
+    their metrics, :func:`evaluate_modes`)."""
     for mode in modes:
         key = f"{mode}-{'own' if level is None else level}"
         comparison.add_image(key, extras["images"][mode], kind="mode", mode=mode, level=level,
                              own=level is None)
-        maps = error_maps(extras["images"][mode], exact.image, extras["mask"], clamped=clamped, flip=flip)
-        for kind, values in maps.items():
+        for kind, values in extras["maps"][mode].items():
             comparison.add_map(f"{key}:{kind}", values, image=key, against="exact", kind=kind)
 
 
@@ -554,7 +558,7 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
         if settings.levels is None:
             comparison.level_limit = level_limit(scene, levels, settings.quick)
         comparison.add_image("exact", exact.image, kind="reference", tier="exact")
-        _add_level_views(comparison, extras, exact, settings.modes, None, clamped, flip=True)
+        _add_level_views(comparison, extras, settings.modes, None)
         bar.update(2)
 
         # ---- Tessellation sweep ----
@@ -574,8 +578,7 @@ def compare_scene(scene, settings: ComparisonSettings | None = None, *,
             if comparison.coarse_level is not None:
                 _, cx = evaluate_modes(with_level(scene, comparison.coarse_level), exact, settings.modes,
                                        samples=k, keep_images=True, flip=False, timed=False)
-                _add_level_views(comparison, cx, exact, settings.modes, comparison.coarse_level, clamped,
-                                 flip=False)
+                _add_level_views(comparison, cx, settings.modes, comparison.coarse_level)
         bar.update(1)
 
         # ---- Physics ----

@@ -20,6 +20,7 @@ from compare.metrics import (
     compared_mask,
     error_maps,
     metrics,
+    metrics_and_maps,
     silhouette,
 )
 
@@ -401,6 +402,25 @@ def test_error_maps_have_the_image_shape_and_nan_outside_the_mask():
     result = metrics(image, reference, mask=mask)
     assert abs(np.nanmean(maps["de2000"]) - result["de2000_mean"]) < 1e-12
     assert abs(np.nanmean(maps["flip"]) - result["flip_mean"]) < 1e-12
+
+
+def test_metrics_and_maps_of_one_pair_are_the_two_functions_results(monkeypatch):
+    """One validation and each per-pixel error once: the same numbers as metrics() and
+    error_maps() called apart, with FLIP evaluated once instead of twice."""
+    reference = random_image((7, 9, 3))
+    image = np.clip(reference + 0.03 * np.sin(np.arange(7 * 9 * 3)).reshape(7, 9, 3), 0, 1)
+    mask = np.ones((7, 9), bool)
+    mask[3, 4] = False
+    alone_m, alone_maps = metrics(image, reference, mask=mask), error_maps(image, reference, mask)
+    calls = []
+    real = flip_evaluator.evaluate
+    monkeypatch.setattr(flip_evaluator, "evaluate", lambda *a, **k: calls.append(1) or real(*a, **k))
+    m, maps = metrics_and_maps(image, reference, mask=mask)
+    assert json.dumps(m, sort_keys=True) == json.dumps(alone_m, sort_keys=True)
+    assert sorted(maps) == sorted(alone_maps)
+    for k in maps:
+        np.testing.assert_array_equal(maps[k], alone_maps[k])
+    assert len(calls) == 1
 
 
 def test_relative_map_is_signed_luminance_error():

@@ -69,7 +69,7 @@ References
 from __future__ import annotations
 
 from .colour_difference import CCS_whitepoint_D65, sRGB_colourspace
-from .compute import error_maps, measure, metrics, pixel_errors
+from .compute import error_maps, measure, metrics, metrics_and_maps, pixel_errors
 from .constants import EPSILON, JND_CIEDE2000, SIGNIFICANCE_SIGMAS
 from .inputs import Pair, as_image
 from .registry import METRICS, Metric, metric_label
@@ -90,6 +90,7 @@ __all__ = [
     "measure",
     "metric_label",
     "metrics",
+    "metrics_and_maps",
     "pixel_errors",
     "silhouette",
 ]

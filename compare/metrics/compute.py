@@ -16,7 +16,7 @@ from .perceptual import flip_parameters, flip_pixels, ssim_window
 from .pointwise import max_error_pixel, significance
 from .registry import METRICS
 
-__all__ = ["metrics", "measure", "error_maps", "pixel_errors"]
+__all__ = ["metrics", "metrics_and_maps", "measure", "error_maps", "pixel_errors"]
 
 _OPTIONAL = {"flip_mean": "flip", "ssim": "ssim"}
 """Scalar metrics :func:`metrics` may leave out (the slow ones), by the flag that asks for them."""
@@ -128,6 +128,20 @@ def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
     0.0125
     """
     p = Pair.compared(image, reference, mask, variance, clamped=clamped, eps=eps, peak=peak)
+    return _scalars(p, flip, ssim)
+
+
+def metrics_and_maps(image, reference, variance=None, mask=None, *, clamped: bool = True, eps: float = EPSILON,
+                     peak: float | None = None, flip: bool = True, ssim: bool = True) -> tuple[dict, dict]:
+    """``(metrics(...), error_maps(...))`` of one pair from one validation, each per-pixel
+    quantity computed once: the maps are the very CIEDE2000 and FLIP values the means are
+    taken of (what the report shows beside its tables). Parameters as :func:`metrics`;
+    ``flip`` also decides the FLIP map."""
+    p = Pair.compared(image, reference, mask, variance, clamped=clamped, eps=eps, peak=peak)
+    return _scalars(p, flip, ssim), _maps(p, flip)
+
+
+def _scalars(p: Pair, flip: bool, ssim: bool) -> dict:
     p.peak                                               # a bad peak fails before anything is computed
     asked = {"flip": flip, "ssim": ssim}
     out: dict = {"pixels": p.N}
@@ -237,7 +251,10 @@ def error_maps(image, reference, mask=None, *, clamped: bool = True,
     >>> sorted(maps), maps["relative"].shape, round(float(maps["relative"][0, 0]), 4)
     (['de2000', 'flip', 'relative'], (4, 4), 0.1961)
     """
-    p = Pair.compared(image, reference, mask, clamped=clamped, eps=eps)
+    return _maps(Pair.compared(image, reference, mask, clamped=clamped, eps=eps), flip)
+
+
+def _maps(p: Pair, flip: bool) -> dict[str, np.ndarray]:
     maps = {"de2000": p.full(de2000_pixels(p)), "relative": p.full(relative_luminance_error(p))}
     if flip:
         maps["flip"] = p.full(flip_pixels(p))
