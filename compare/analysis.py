@@ -46,7 +46,7 @@ from .comparison import ComparisonSettings, SceneComparison
 from .metrics import METRICS, compared_mask, error_maps, metrics, metrics_and_maps, pixel_errors, silhouette
 from .rows import coarse_level, crossover, debiased_rmse, equal_quality, pareto_front
 from .stability import stability, stability_table
-from .timing import environment, first_shade, opengl_status, time_modes, time_opengl
+from .timing import environment, first_shade, opengl_status, time_modes, time_opengl_rows
 from .work import work_counts
 
 __all__ = [
@@ -195,7 +195,7 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
     its time (:func:`compare.timing.time_modes`: kernel, host and whole-call ms with their
     intervals, the modes measured interleaved; ``runs`` fixes the number of warm calls
     instead of repeating to the target) and, with ``opengl``, the same configuration's time
-    in real OpenGL (:func:`compare.timing.time_opengl`, where a context exists).
+    in real OpenGL (:func:`compare.timing.time_opengl_rows`, where a context exists).
     ``timed=False`` leaves the time out and returns the configurations in ``extras`` so
     that a sweep times all its levels together (:func:`time_rows`).
     ``regions``: optional named (H, W) masks (e.g. ``{"highlight": mask}``); each adds
@@ -246,11 +246,12 @@ def time_rows(rows: Sequence[dict], configs: Sequence[tuple], precision: str = "
               opengl: bool = False) -> None:
     """Add to each row the time of its configuration ``(scene, vis, mode)``, all measured
     together, interleaved (:func:`compare.timing.time_modes`), and with ``opengl`` its
-    time in real OpenGL."""
-    for row, timing, (scene, _, mode) in zip(rows, time_modes(configs, precision, runs), configs):
+    time in real OpenGL (:func:`compare.timing.time_opengl_rows`: more frames where the
+    time decides the front of error against OpenGL's time)."""
+    for row, timing in zip(rows, time_modes(configs, precision, runs)):
         row.update(timing)
-        if opengl:
-            row.update(time_opengl(scene, mode) or {})
+    if opengl:
+        time_opengl_rows(rows, configs)
 
 
 def _sweep(points: Iterable[tuple[lm.Scene, Reference, dict]], modes: Sequence[str], precision: str,
@@ -416,7 +417,7 @@ def path_tracer_curve(scene: lm.Scene, converged: Reference, spp_levels: Sequenc
 
 _COST_KEYS = {"first_s", "kernel_ms", "kernel_ms_ci", "host_ms", "host_ms_ci", "shade_ms", "shade_ms_ci", "runs",
               "capped", "launches", "frame_flops", "frame_ms", "frame_ms_ci", "opengl_ms", "opengl_ms_ci",
-              "opengl_runs", "opengl_capped", "opengl_clock"}
+              "opengl_runs", "opengl_capped", "opengl_stop", "opengl_clock"}
 """Row keys of time: the modes against physics are the same configurations as against
 exact, so they take these from those rows instead of being timed again."""
 

@@ -17,8 +17,8 @@ from collections.abc import Sequence
 
 from .stats import tied
 
-__all__ = ["COST", "WORK", "interval", "rows_tied", "cost_order", "row_label", "pareto_front", "equal_quality",
-           "coarse_level", "debiased_rmse", "crossover"]
+__all__ = ["COST", "WORK", "interval", "rows_tied", "cost_order", "row_label", "pareto_front", "near_front",
+           "equal_quality", "coarse_level", "debiased_rmse", "crossover"]
 
 COST = "kernel_ms"
 """The cost axis of the Pareto front and the equal-quality table: the technique's time."""
@@ -87,6 +87,28 @@ def pareto_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_me
     front = [r for r in rows if not any(dominates(o, r) for o in rows if o is not r)]
     front = sorted(front, key=lambda r: (r[cost], r[error]))
     return [{**r, "tied_with": [row_label(o) for o in front if o is not r and rows_tied(r, o, cost)]} for r in front]
+
+
+def near_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_mean",
+               work: Sequence[str] = WORK) -> list[bool]:
+    """Per row, whether its cost decides something the page says: it is on the Pareto front
+    (:func:`pareto_front`), or its time is tied with a front row's (:func:`rows_tied`),
+    so that a tighter interval could move it onto the front or change a front row's ties.
+
+    A row that is off the front and tied with none of it is far from the front: a row
+    that is not tied with it dominates it, and only a narrower interval of a front row
+    could change that, which those rows' own measurement decides. The stopping rule of
+    OpenGL's timing (:func:`compare.timing.time_opengl_rows`) measures such rows less.
+
+    >>> rows = [{"mode": "a", "level": 1, "ms": 1.0, "ms_ci": [0.9, 1.1], "e": 1.0},
+    ...         {"mode": "b", "level": 1, "ms": 5.0, "ms_ci": [4.0, 6.0], "e": 2.0},
+    ...         {"mode": "c", "level": 1, "ms": 1.1, "ms_ci": [1.0, 1.2], "e": 3.0}]
+    >>> near_front(rows, "ms", "e", work=())    # b is dominated by a, far in time; c is tied with a
+    [True, False, True]
+    """
+    front = pareto_front(rows, cost, error, work)
+    keys = {(r["mode"], r.get("level")) for r in front}
+    return [(r["mode"], r.get("level")) in keys or any(rows_tied(r, f, cost) for f in front) for r in rows]
 
 
 def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3), error: str = "de2000_mean",

@@ -35,12 +35,13 @@ import localmodel as lm
 from localmodel import lod
 from localmodel._platform import VARIANT, dr
 
+from .rows import near_front
 from .stats import MAX_RUNS, MAX_SECONDS, converged, median_ci, summary
 from .work import frame_flops
 from .doctor import cpu_count, cpu_name, diagnose
 
 __all__ = ["GL_FRAMES", "GL_MAX_FRAMES", "GL_MAX_SECONDS", "budget", "first_shade", "time_mode", "time_modes",
-           "time_opengl", "opengl_status", "cpu_name", "cpu_count", "environment"]
+           "time_opengl", "time_opengl_rows", "opengl_status", "cpu_name", "cpu_count", "environment"]
 
 GL_FRAMES, GL_MAX_FRAMES, GL_MAX_SECONDS = 6, 30, 1.5
 """OpenGL's frames are dearer (a software rasteriser's frame of 319k triangles takes a
@@ -157,28 +158,81 @@ def time_opengl(scene: lm.Scene, mode: str) -> dict | None:
     stage (fixed-function lighting, the vertex shader), so it would understate GL's frame
     (``compare/opengl/timing.py``); elsewhere the timer query where the context has one.
     """
-    ok, _ = opengl_status()
-    if not ok:
+    if not opengl_status()[0]:
         return None
+    measured = _gl_frames(scene, mode)
+    return None if measured is None else _gl_fields(*measured)
+
+
+def time_opengl_rows(rows: Sequence[dict], configs: Sequence[tuple], error: str = "de2000_mean") -> None:
+    """OpenGL's frame time of every configuration ``(scene, vis, mode)`` of a sweep, into its
+    row (``rows``: the configurations' rows, with ``error`` measured), by a stopping rule
+    that asks only what the report uses.
+
+    First :data:`GL_FRAMES` frames of each (the fewest a 95 % interval of a median needs).
+    Then the rows whose time decides something on the page, the front of error against
+    OpenGL's time and the rows tied with it (:func:`compare.rows.near_front` on these
+    first intervals), get more frames, as :func:`time_opengl` measures, until their
+    interval is tight or the cap. A row far from the front stops at its first frames: its
+    interval, from order statistics of those frames, is as honest as any and only wider,
+    and no tighter one could put it on the front. Each row says why it stopped
+    (``opengl_stop``: "converged", "capped" or "far from the front").
+    """
+    if not opengl_status()[0]:
+        return
+    first = [_gl_frames(scene, mode, more=False) for scene, _, mode in configs]
+    fields = [_gl_fields(*m) if m is not None else None for m in first]
+    drawn = [k for k, f in enumerate(fields) if f is not None]
+    near = near_front([rows[k] | fields[k] for k in drawn], "opengl_ms", error)
+    for k, is_near in zip(drawn, near):
+        if is_near:
+            scene, _, mode = configs[k]
+            more = _gl_frames(scene, mode, before=first[k][0])
+            if more is not None:
+                fields[k] = _gl_fields(first[k][0] + more[0], more[1])
+        else:
+            fields[k]["opengl_stop"] = "far from the front"
+            fields[k]["opengl_capped"] = False
+    for row, f in zip(rows, fields):
+        row.update(f or {})
+
+
+def _gl_frames(scene: lm.Scene, mode: str, before: Sequence[float] = (), more: bool = True):
+    """``(ms, clock)``: frames of one set-up (:func:`compare.opengl.time_frames`, one
+    warm-up), :data:`GL_FRAMES` of them less those ``before``, and with ``more`` until
+    the interval over ``before`` and these is tight, :data:`GL_MAX_FRAMES` frames or
+    :func:`budget` (:data:`GL_MAX_SECONDS`) seconds; None where GL cannot draw the
+    configuration.
+
+    The clock is ``glFinish`` wall time on a software rasteriser (llvmpipe): its
+    ``GL_TIME_ELAPSED`` query spans only the rasteriser threads and leaves out the vertex
+    stage (fixed-function lighting, the vertex shader), so it would understate GL's frame
+    (``compare/opengl/timing.py``); elsewhere the timer query where the context has one.
+    """
     from . import opengl          # PyOpenGL: the optional gl extra
 
     renderer = opengl.info()["renderer"].lower()
     software = "llvmpipe" in renderer or "softpipe" in renderer
     t0 = time.perf_counter()
 
-    def more(samples: Sequence[float]) -> bool:
-        return (not converged(samples, GL_FRAMES) and len(samples) < GL_MAX_FRAMES
+    def go_on(samples: Sequence[float]) -> bool:
+        ms = list(before) + [s * 1e3 for s in samples]
+        return (more and not converged(ms, GL_FRAMES) and len(ms) < GL_MAX_FRAMES
                 and time.perf_counter() - t0 < budget(GL_MAX_SECONDS))
 
     try:
-        samples, about = opengl.time_frames(scene, mode, frames=GL_FRAMES, warmup=1,
-                                            method="glFinish wall time" if software else "auto", more=more)
+        samples, about = opengl.time_frames(scene, mode, frames=max(1, GL_FRAMES - len(before)), warmup=1,
+                                            method="glFinish wall time" if software else "auto", more=go_on)
     except (ValueError, RuntimeError):        # a configuration GL cannot draw (e.g. beyond GL_MAX_LIGHTS)
         return None
-    ms = [s * 1e3 for s in samples]
+    return [s * 1e3 for s in samples], about["method"]
+
+
+def _gl_fields(ms: Sequence[float], clock: str) -> dict:
     med, lo, hi = median_ci(ms)
-    return {"opengl_ms": med, "opengl_ms_ci": [lo, hi], "opengl_runs": len(ms),
-            "opengl_capped": not converged(ms, GL_FRAMES), "opengl_clock": about["method"]}
+    done = converged(ms, GL_FRAMES)
+    return {"opengl_ms": med, "opengl_ms_ci": [lo, hi], "opengl_runs": len(ms), "opengl_capped": not done,
+            "opengl_stop": "converged" if done else "capped", "opengl_clock": clock}
 
 
 _GL_STATUS: list = []

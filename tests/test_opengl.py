@@ -237,3 +237,35 @@ def test_the_reports_opengl_time_is_a_median_with_its_interval(mode):
     nine = localmodel.load_scene({"options": {"extended": True, "max_lights": 9}, "lights": lights,
                                   "objects": [{"shape": "sphere", "transform": [{"translate": [0, 0, -4]}]}]})
     assert ours.time_opengl(nine, mode) is None
+
+
+@needs_gl
+def test_opengl_timing_stops_early_only_far_from_the_front():
+    """compare.timing.time_opengl_rows: a configuration dominated by a cheaper, more
+    accurate one and not tied with it in time keeps its first GL_FRAMES frames (its
+    interval honest, only wider); the front's row is measured as time_opengl measures."""
+    from compare import timing as ours
+    from compare.rows import near_front
+
+    coarse = localmodel.load_scene("seed-example-2", slices=8, stacks=8)
+    fine = localmodel.load_scene("seed-example-2", slices=300, stacks=300)       # ~180k triangles: far dearer
+    configs = [(coarse, None, "gouraud"), (fine, None, "gouraud")]
+    rows = [{"mode": "gouraud", "level": 8, "de2000_mean": 1.0},                  # cheaper and better: the front
+            {"mode": "gouraud", "level": 300, "de2000_mean": 5.0}]
+    ours.time_opengl_rows(rows, configs)
+    front, far = rows
+    assert far["opengl_ms"] > 2 * front["opengl_ms"]                             # not tied: the case is as meant
+    assert near_front(rows, "opengl_ms") == [True, False]
+    assert far["opengl_stop"] == "far from the front" and far["opengl_runs"] == ours.GL_FRAMES
+    assert not far["opengl_capped"]
+    lo, hi = far["opengl_ms_ci"]
+    assert 0 < lo <= far["opengl_ms"] <= hi
+    assert front["opengl_stop"] in ("converged", "capped") and front["opengl_runs"] >= ours.GL_FRAMES
+    assert front["opengl_capped"] == (front["opengl_stop"] == "capped")
+
+    rows[1]["de2000_mean"] = 0.5                  # now the dear one is more accurate: both are on the front
+    for r in rows:
+        for k in [k for k in r if k.startswith("opengl_")]:
+            del r[k]
+    ours.time_opengl_rows(rows, configs)
+    assert all(r["opengl_stop"] in ("converged", "capped") for r in rows)

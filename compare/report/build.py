@@ -125,11 +125,16 @@ def time_cell(row: dict, key: str):
         return None
     ci = row.get(f"{key}_ci")
     suffix = _interval_text(ci) if ci else None
-    if row.get("capped" if key != "opengl_ms" else "opengl_capped"):
+    capped = row.get("capped" if key != "opengl_ms" else "opengl_capped")
+    far = key == "opengl_ms" and row.get("opengl_stop") == "far from the front"
+    if capped:
         suffix = (suffix or "") + " capped"
-    return {"value": row[key], "suffix": suffix,
-            "title": "median [95 % confidence interval]" + (" (the run cap was reached first)"
-                                                           if row.get("capped") else "")}
+    title = "median [95 % confidence interval]"
+    if capped:
+        title += " (the run cap was reached first)"
+    elif far:
+        title += f" from {row.get('opengl_runs')} frames: far from the front, no tighter interval could put it there"
+    return {"value": row[key], "suffix": suffix, "title": title}
 
 
 def time_column(title: str, key: str) -> Column:
