@@ -4,7 +4,7 @@
     compare.report.write_scene(comparison, "reports/seed-example-2")   # present it
 
 :func:`write_scene` draws the figures and error maps :mod:`compare.report.build` asks for
-(:mod:`compare.report.plots`), writes the page (:mod:`compare.report.html`),
+(:mod:`compare.report.plots`, in worker processes: :mod:`compare.report.drawing`), writes the page (:mod:`compare.report.html`),
 ``images.exr`` (every image, variance and error map as one multi-layer float32 OpenEXR,
 layers named by :func:`compare.report.exr.exr_layers`) and ``results.json``
 (:meth:`SceneComparison.save`) into a folder built beside its destination
@@ -23,18 +23,9 @@ from localmodel._files import build_folder, ensure_folder
 
 from ..comparison import SceneComparison, StudyComparison
 from . import build, exr, html, plots, study_page
+from .drawing import draw
 
 __all__ = ["write_scene", "write_study", "write_index", "draw", "build", "html", "plots"]
-
-
-def draw(folder: str, figures: Sequence[dict] = (), maps: Sequence[dict] = (), arrays: dict | None = None) -> None:
-    """Draw :mod:`compare.report.build`'s figures and error maps into ``folder``."""
-    for f in figures:
-        getattr(plots, f["plot"])(path=os.path.join(folder, f["file"]), **f["args"])
-    for m in maps:
-        os.makedirs(os.path.join(folder, os.path.dirname(m["file"])), exist_ok=True)
-        plots.error_map(os.path.join(folder, m["file"]), arrays[m["map"]], title=m["title"], label=m["bar"],
-                        vmin=m["vmin"], vmax=m["vmax"], symmetric=m["symmetric"], cmap=m["cmap"])
 
 
 def write_scene(comparison: SceneComparison, folder: str | os.PathLike) -> str:

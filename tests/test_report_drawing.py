@@ -1,0 +1,53 @@
+"""A page's figures drawn in worker processes (compare.report.drawing): the same files as
+drawn in this process, byte for byte, an error in a worker raised here, and no worker left
+when draw returns (nothing may run beside a later timed section)."""
+
+from __future__ import annotations
+
+import multiprocessing
+
+import numpy as np
+import pytest
+
+from compare.report import drawing
+
+
+def jobs():
+    rng = np.random.default_rng(3)
+    rows = [{"mode": m, "level": n, "de2000_mean": float(e), "kernel_ms": float(t), "kernel_ms_ci": [t * 0.9, t * 1.1]}
+            for m in ("flat", "gouraud", "phong") for n, e, t in zip((8, 16, 32), rng.uniform(0.5, 9, 3),
+                                                                       rng.uniform(0.1, 3, 3))]
+    figures = [{"file": f"fig-{k}.png", "plot": "error_vs_tessellation",
+                "args": {"rows": rows, "metric": "de2000_mean", "title": f"figure {k}", "xlabel": "level"}}
+               for k in range(4)]
+    maps = [{"file": f"maps/map-{k}.png", "map": f"m{k}", "title": f"map {k}", "bar": "ΔE00", "vmin": 0.0,
+             "vmax": None, "symmetric": False, "cmap": None} for k in range(4)]
+    arrays = {f"m{k}": rng.uniform(0, 5, (30, 40)) for k in range(4)}
+    return figures, maps, arrays
+
+
+def test_workers_draw_the_same_files_as_this_process(tmp_path):
+    figures, maps, arrays = jobs()
+    (tmp_path / "one").mkdir()
+    (tmp_path / "two").mkdir()
+    drawing.draw(str(tmp_path / "one"), figures, maps, arrays, processes=1)
+    drawing.draw(str(tmp_path / "two"), figures, maps, arrays, processes=2)
+    files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one").rglob("*.png"))
+    assert len(files) == 8
+    for f in files:
+        assert (tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes(), f
+    assert multiprocessing.active_children() == []                 # the pool is gone when draw returns
+
+
+def test_a_figure_that_fails_in_a_worker_raises_here(tmp_path):
+    figures, maps, arrays = jobs()
+    arrays["m2"] = np.zeros(7)                                     # not an (H, W) map
+    with pytest.raises(ValueError, match=r"expected an \(H, W\) map"):
+        drawing.draw(str(tmp_path), figures, maps, arrays, processes=2)
+
+
+def test_the_number_of_workers_follows_the_environment(monkeypatch):
+    monkeypatch.setenv(drawing.ENV, "1")
+    assert drawing.workers() == 1
+    monkeypatch.setenv(drawing.ENV, "3")
+    assert drawing.workers() == (3 if "forkserver" in multiprocessing.get_all_start_methods() else 1)
