@@ -17,7 +17,8 @@ Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
 from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant first)
 
 from . import cache
-from .decomposition import MaterialsTable, ModelErrorDecomposition, decompose, materials_table
+from .decomposition import ModelErrorDecomposition, decompose
+from .materials import MaterialsTable, materials_table
 from .exact import Hits, part_masks, trace
 from .fitting import Fit, fit, fit_gl_material, fit_to_gl
 from .physical import physical_mapping

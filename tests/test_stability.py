@@ -558,7 +558,7 @@ def test_cli_bad_scene_file_names_file_field_and_rule(tmp_path):
 
 
 def test_the_stability_command_is_wired_into_shadecmp():
-    from compare.cli import build_parser, cmd_stability
+    from compare.cli import COMMANDS, build_parser, cmd_stability
 
     args = build_parser().parse_args(["stability", "--case", "spot_cutoff_180"])
-    assert args.func is cmd_stability and args.case == ["spot_cutoff_180"] and args.scene is None
+    assert COMMANDS[args.command] is cmd_stability and args.case == ["spot_cutoff_180"] and args.scene is None

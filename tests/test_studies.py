@@ -578,11 +578,11 @@ def test_a_process_running_another_variant_refuses_the_study():
 
 
 def test_the_study_command_is_wired_into_shadecmp_and_bad_input_exits_2(tmp_path):
-    from compare.cli import _command_line, build_parser, cmd_study
+    from compare.cli import COMMANDS, _command_line, build_parser, cmd_study
 
     argv = ["study", "s.toml", "-o", "out", "--scheduler", "tcp://h:8786", "--variant", "cuda_ad_rgb"]
     args = build_parser().parse_args(argv)
-    assert args.func is cmd_study and args.scheduler == "tcp://h:8786" and args.variant == "cuda_ad_rgb"
+    assert COMMANDS[args.command] is cmd_study and args.scheduler == "tcp://h:8786" and args.variant == "cuda_ad_rgb"
     assert _command_line(argv) == "shadecmp study s.toml -o out --scheduler tcp://h:8786 --variant cuda_ad_rgb"
 
     bad = write(tmp_path / "bad.toml", 'scenes = ["seed-example-2"]\nmodes = ["toon"]\n')

@@ -21,24 +21,20 @@ with ``map`` the key of the comparison's array.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import numpy as np
 
 from ..comparison import SceneComparison
-from ..metrics import JND_CIEDE2000, METRICS, metric_label
+from ..metrics import JND_CIEDE2000, metric_label
 from ..rows import cost_order
 from ..stats import CONFIDENCE, MAX_RUNS, MAX_SECONDS, TARGET_HALF_WIDTH, TIE_MARGIN, tie_margin, tied
-from .html import format_cell
+from .cells import (MODE_LABELS, TIER_LABELS, Column, interval_text, level_label, metric_column, mode_label,
+                    number_text, parameter_text, table, time_column)
+from .model_error import decomposition_sentence, model_error_section
 
-__all__ = ["MODE_LABELS", "TIER_LABELS", "TIMING_NOTE", "Column", "table", "mode_label", "level_label",
-           "image_label", "number_text", "parameter_text", "time_text", "time_column", "equal_quality_table",
-           "summary", "scene_page", "index_entry", "strip_images", "notebook_view", "viewer_images"]
-
-MODE_LABELS = {"flat": "Flat", "gouraud": "Gouraud", "phong": "Phong", "exact": "Exact (model error)",
-               "path tracer": "Path tracer"}
-TIER_LABELS = {"exact": "Exact (true surface)", "physical": "Physical (Mitsuba)"}
+__all__ = ["TIMING_NOTE", "image_label", "time_text", "equal_quality_table", "summary", "scene_page", "index_entry",
+           "strip_images", "notebook_view", "viewer_images"]
 
 TIMING_NOTE = (f"Times: the median of warm runs with its {CONFIDENCE:.0%} confidence interval (order statistics), "
                f"repeated until the interval's half-width is ≤ {TARGET_HALF_WIDTH:.0%} of the median or "
@@ -55,96 +51,10 @@ TIMING_NOTE = (f"Times: the median of warm runs with its {CONFIDENCE:.0%} confid
 """How the report's times were measured (:mod:`compare.timing`, :mod:`compare.stats`), in words."""
 
 
-def mode_label(mode: str) -> str:
-    return MODE_LABELS.get(mode, mode)
-
-
-def level_label(level, name: str = "slices = stacks") -> str:
-    """A level as the page writes it: ``16`` → ``"16×16"`` (slices = stacks, sides = rings),
-    ``"grid 8"`` (a teapot's), ``"5,000 triangles"`` (a mesh's level of detail); None → ``""``."""
-    if level is None:
-        return ""
-    if name == "triangles":
-        return f"{level:,} triangles"
-    if name == "grid":
-        return f"grid {level}"
-    return f"{level}×{level}"
-
-
-def parameter_text(v) -> str:
-    """A study parameter's value as a label: ``0.5``, ``(4, 8)``."""
-    if isinstance(v, (list, tuple)):
-        return "(" + ", ".join(parameter_text(x) for x in v) + ")"
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
-def number_text(x) -> str:
-    return format_cell(x)
-
-
-# ---- Tables ----------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Column:
-    """A table column: its title, how a row gives its cell (a key or a function), and
-    whether the lowest or highest value is marked best (``"min"``, ``"max"`` or None)."""
-
-    title: str
-    value: str | Callable[[dict], object]
-    best: str | None = None
-
-    def cell(self, row: dict):
-        return self.value(row) if callable(self.value) else row.get(self.value)
-
-
-def _better(key: str) -> str | None:
-    """"min" or "max" for a metric key (a region's too), from the metric registry."""
-    m = METRICS.get(key) or METRICS.get(key.partition("_")[2])
-    return None if m is None else ("min" if m.better == "lower" else "max")
-
-
-def table(title: str, columns: Sequence[Column], rows: Sequence[dict], note: str | None = None,
-          mark_best: bool = True) -> dict:
-    """A table for :func:`compare.report.html.write_report` from column specifications."""
-    best = {i: c.best for i, c in enumerate(columns) if c.best and mark_best}
-    return {"title": title, "columns": [c.title for c in columns], "rows": [[c.cell(r) for c in columns] for r in rows],
-            "best": best, "note": note}
-
-
-def _metric(key: str, title: str | None = None) -> Column:
-    return Column(title or metric_label(key), key, _better(key))
-
-
-def _interval_text(ci) -> str:
-    return f"[{number_text(ci[0])}, {number_text(ci[1])}]"
-
-
-def time_cell(row: dict, key: str):
-    """A time as its median with the interval beside it (a cell), or None."""
-    if row.get(key) is None:
-        return None
-    ci = row.get(f"{key}_ci")
-    suffix = _interval_text(ci) if ci else None
-    capped = row.get("capped" if key != "opengl_ms" else "opengl_capped")
-    far = key == "opengl_ms" and row.get("opengl_stop") == "far from the front"
-    if capped:
-        suffix = (suffix or "") + " capped"
-    title = "median [95 % confidence interval]"
-    if capped:
-        title += " (the run cap was reached first)"
-    elif far:
-        title += f" from {row.get('opengl_runs')} frames: far from the front, no tighter interval could put it there"
-    return {"value": row[key], "suffix": suffix, "title": title}
-
-
-def time_column(title: str, key: str) -> Column:
-    return Column(title, lambda r, key=key: time_cell(r, key))
-
-
 ERROR_COLUMNS = (
     Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"),
-    _metric("rmse", "RMSE"), _metric("de2000_mean"), _metric("de2000_p95", "p95 ΔE00"),
-    _metric("de2000_above_jnd"), _metric("flip_mean", "FLIP"), _metric("ssim"),
+    metric_column("rmse", "RMSE"), metric_column("de2000_mean"), metric_column("de2000_p95", "p95 ΔE00"),
+    metric_column("de2000_above_jnd"), metric_column("flip_mean", "FLIP"), metric_column("ssim"),
     Column("silhouette px", "silhouette_pixels"), Column("object edge px", "object_edge_pixels"),
 )
 
@@ -162,7 +72,7 @@ SWEEP_COLUMNS = (
     Column("mode", lambda r: mode_label(r["mode"])), Column("level", "level"), Column("triangles", "triangles"),
     Column("light evaluations", "light_evaluations"), Column("flops / frame", "flops_per_frame"),
     time_column("kernel ms", "kernel_ms"), time_column("host ms", "host_ms"), time_column("OpenGL ms", "opengl_ms"),
-    _metric("rmse", "RMSE"), _metric("de2000_mean"), _metric("de2000_p95", "p95 ΔE00"),
+    metric_column("rmse", "RMSE"), metric_column("de2000_mean"), metric_column("de2000_p95", "p95 ΔE00"),
     Column("silhouette px", "silhouette_pixels"),
 )
 
@@ -185,7 +95,7 @@ def _present(columns, rows) -> list[Column]:
 
 
 def _mode_table(rows: Sequence[dict], title: str, note: str | None = None, mark_best: bool = True) -> dict:
-    columns = [*ERROR_COLUMNS, *(_metric(f"{g}_de2000_mean", f"{g} ΔE00") for g in _regions(rows))]
+    columns = [*ERROR_COLUMNS, *(metric_column(f"{g}_de2000_mean", f"{g} ΔE00") for g in _regions(rows))]
     return table(title, _present(columns, rows), rows, note, mark_best)
 
 
@@ -194,7 +104,7 @@ def _cost_table(rows: Sequence[dict], title: str, note: str | None = None) -> di
 
 
 def _sweep_table(rows: Sequence[dict], title: str) -> dict:
-    columns = [*SWEEP_COLUMNS, *(_metric(f"{g}_de2000_mean", f"{g} ΔE00") for g in _regions(rows))]
+    columns = [*SWEEP_COLUMNS, *(metric_column(f"{g}_de2000_mean", f"{g} ΔE00") for g in _regions(rows))]
     return table(title, _present(columns, rows), rows, mark_best=False)
 
 
@@ -264,7 +174,7 @@ def _highlight_sentences(c: SceneComparison) -> list[str]:
 
 def time_text(row: dict, key: str = "kernel_ms") -> str:
     ci = row.get(f"{key}_ci")
-    return f"{number_text(row[key])} ms" + (f" {_interval_text(ci)}" if ci else "")
+    return f"{number_text(row[key])} ms" + (f" {interval_text(ci)}" if ci else "")
 
 
 def _ties(rows: Sequence[dict], name: str, key: str = "kernel_ms") -> list[str]:
@@ -374,7 +284,7 @@ def summary(c: SceneComparison) -> list[str]:
                  f"{number_text(model)}, mean ΔE00 {number_text(c.model_error['de2000_mean'])}; its share of model² + shading² "
                  f"per mode: " + ", ".join(shares) + ".")
         if c.model_error.get("parts"):
-            s.append(_decomposition_sentence(c.model_error))
+            s.append(decomposition_sentence(c.model_error))
     if c.crossover:
         bits = []
         for x in c.crossover:
@@ -389,95 +299,6 @@ def summary(c: SceneComparison) -> list[str]:
         s.append("Equal time against physics, where the path tracer becomes more accurate than each mode: "
                  + "; ".join(bits) + ".")
     return s
-
-
-# ---- Where the model error comes from ----------------------------------------------------------
-
-def _main_parts(parts: Sequence[dict], share: float = 0.01) -> list[dict]:
-    """The parts that matter: not within noise of zero, and at least ``share`` of Σ‖part‖²
-    or a mean ΔE00 of one just-noticeable difference; largest share first."""
-    return sorted((p for p in parts if not p["within_noise"] and (p["share"] >= share or (
-        p.get("de2000_mean") or 0.0) >= JND_CIEDE2000)), key=lambda p: -p["share"])
-
-
-def _decomposition_sentence(me: dict) -> str:
-    """The summary's sentence: which parts make the model error, with their shares and
-    mean ΔE00, and which are within noise of zero."""
-    main = _main_parts(me["parts"])
-    zero = [p["label"] for p in me["parts"] if p["within_noise"]]
-    bits = [f"{p['label']} ({number_text(100 * p['share'])} % of the parts' squared size, mean ΔE00 "
-            f"{number_text(p['de2000_mean'])})" for p in main]
-    s = "It comes from " + ("; ".join(bits) if bits else "no part above its noise") + " (ΔE00 does not add up " \
-        "over parts; their squared sizes do)."
-    if zero:
-        s += " Within noise of zero: " + ", ".join(zero) + "."
-    return s + " (Where the model error comes from, below.)"
-
-
-def _model_error_section(c: SceneComparison) -> tuple[dict | None, list[dict]]:
-    """``(section, figures)``: the page's "Where the model error comes from" (its
-    sentences, figures and tables) and the figures to draw; None without a decomposition."""
-    me = c.model_error or {}
-    if not me.get("parts"):
-        note = me.get("decomposition_note")
-        return ({"sentences": [f"The model error's decomposition was {note}."], "plots": [], "tables": []}
-                if note else None), []
-    parts = me["parts"]
-    order = " → ".join(["exact"] + [p["part"] for p in parts])
-    sentences = [f"A chain of renders along the same rays, each adding one physical effect to the exact tier, in the "
-                 f"order {order}; part k is image(k) − image(k−1), so the parts add up to the model error exactly. "
-                 f"Shares are of Σ‖part‖² over the compared pixels; \"within noise\" is RMSE ≤ 3× its noise "
-                 f"(docs: the reference tiers)."]
-    sentences += [p["sentence"] for p in parts if p["part"] not in ("machinery",) or not p["within_noise"]]
-    rows = [p | {"orders_share": (f"{number_text(100 * p['orders']['share'][0])}–"
-                                  f"{number_text(100 * p['orders']['share'][1])} %") if p.get("orders") else "—",
-                 "noise": "within noise of zero" if p["within_noise"] else ""} for p in parts]
-    total = me["total"]
-    tables = [table("Where the model error comes from: its parts, in the chain's order",
-                    [Column("part", "label"), Column("RMSE", "rmse"), Column("noise of the RMSE", "rmse_noise"),
-                     Column("mean ΔE00 vs the step before", "de2000_mean"),
-                     Column("mean luminance change", "mean_luminance_change"),
-                     Column("share", lambda r: f"{number_text(100 * r['share'])} %"),
-                     Column("share over the orders", "orders_share"), Column("", "noise")], rows, mark_best=False,
-                    note=f"Total (the last step against the exact tier): RMSE {number_text(total['rmse'])}, mean ΔE00 "
-                         f"{number_text(total['de2000_mean'])}, mean luminance change "
-                         f"{number_text(total['mean_luminance_change'])}; {me.get('spp')} paths per ray.")]
-    if c.materials:
-        tables.append(_materials_table(c.materials))
-    figures = [{"file": "model-error-parts.png", "title": "The model error's parts",
-                "caption": "Each bar is one part's share of Σ‖part‖², in the chain's order; the label gives its "
-                           "mean ΔE00 against the step before.",
-                "plot": "decomposition_bars", "args": {"parts": parts}}]
-    keys = [m for m in c.map_index if m["kind"] == "part" and m["key"] in c.maps]
-    if keys:
-        figures.append({"file": "model-error-part-maps.png", "title": "Each part's image",
-                        "caption": "The signed change of luminance (Y of linear sRGB) each part makes, on one "
-                                   "symmetric scale; red brighter, blue darker.",
-                        "plot": "part_maps", "args": {"maps": [c.maps[m["key"]] for m in keys],
-                                                      "labels": [next(p["label"] for p in parts
-                                                                      if p["part"] == m["part"]) for m in keys]}})
-    plots = [{"title": f["title"], "file": f["file"], "caption": f["caption"]} for f in figures]
-    return {"sentences": sentences, "plots": plots, "tables": tables}, figures
-
-
-def _materials_table(materials: Sequence[dict]) -> dict:
-    """The fitted materials: per lit object GL's shininess, the closed-form and fitted α and
-    the residuals."""
-    rows = []
-    for m in materials:
-        for dist, f in (m.get("fits") or {}).items() or [(None, {})]:
-            rows.append({"object": f"{m['object']} ({m['shape']})", "shininess": m["shininess"],
-                         "lobe": m["lobe"] or "none", "dist": dist or "—",
-                         "closed": m["alpha_closed_form"], "alpha": f.get("alpha"),
-                         "res": f.get("residual_lobe"), "res_closed": f.get("residual_lobe_closed_form")})
-    return table("Fitted physical materials: GL's lobe as a microfacet BSDF",
-                 [Column("object", "object"), Column("GL shininess n", "shininess"), Column("GL lobe", "lobe"),
-                  Column("distribution", "dist"), Column("α, closed form √(2/(n+2))", "closed"),
-                  Column("α, fitted", "alpha"), Column("lobe residual, fitted", "res", "min"),
-                  Column("lobe residual, closed form", "res_closed")], rows, mark_best=False,
-                 note="Least squares on BRDF values over a grid of directions (Mitsuba's BSDF.eval, Dr.Jit's AD), "
-                      "started from the closed form; a residual is the relative L2 error of the BSDF's lobe against "
-                      "GL's (docs: the reference tiers, fitted materials).")
 
 
 # ---- Images and error maps --------------------------------------------------------------------
@@ -645,7 +466,7 @@ def scene_page(c: SceneComparison) -> tuple[dict, list[dict], list[dict]]:
     """``(report, figures, maps)``: the page's data for :func:`compare.report.html.write_report`
     (figure and map files named, not yet drawn), the figures and the error maps to draw."""
     figures, maps = _figures(c), _maps(c)
-    model_section, model_figures = _model_error_section(c)
+    model_section, model_figures = model_error_section(c)
     figures += model_figures
     mapping = _mapping_table(c)
     tables = [_mode_table(c.modes, "Shading error against the exact tier, at the scene's tessellation", ERROR_NOTE),

@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from localmodel._files import atomic_write
 
 from ..metrics import JND_CIEDE2000, metric_label
-from .build import parameter_text
+from .cells import parameter_text
 
 __all__ = ["error_map", "error_vs_tessellation", "error_vs_time", "parameter_plot", "grid_plot", "decomposition_bars",
            "part_maps", "COLOURS", "MARKERS"]

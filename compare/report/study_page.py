@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from ..comparison import StudyComparison
 from ..metrics import metric_label
-from .build import Column, equal_quality_table, mode_label, number_text, parameter_text, table, time_column, time_text
+from .build import equal_quality_table, time_text
+from .cells import Column, mode_label, number_text, parameter_text, table, time_column
 
 __all__ = ["study_page"]
 
