@@ -104,6 +104,9 @@ def _versions() -> dict:
             except ImportError as e:
                 missing.append(f"{dist} ({_one_line(e)})")
     found["Python"] = platform.python_version()
+    from localmodel.lod import simplifier_version      # numpy only; after the packages are found
+
+    found["simplifier"] = simplifier_version()        # the mesh levels' (localmodel.lod)
     text = ", ".join(f"{k} {v}" if v else f"{k} (not installed)" for k, v in found.items())
     if found["shadecmp"] is None:
         text = text.replace("shadecmp (not installed)", "shadecmp (a source tree, not installed)")

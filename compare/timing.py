@@ -32,7 +32,6 @@ import time
 from collections.abc import Sequence
 
 import localmodel as lm
-from localmodel import lod
 from localmodel._platform import VARIANT, dr
 
 from .rows import near_front
@@ -264,7 +263,6 @@ def environment() -> dict:
     backend = ("CUDA" if VARIANT.startswith("cuda") else "LLVM (CPU)") + f", Mitsuba variant {VARIANT}"
     gl_ok, gl_line = opengl_status()
     versions = {k.lower().replace(".", ""): v for k, v in by_name["versions"]["data"]["versions"].items()}
-    versions["simplifier"] = lod.simplifier_version()       # the mesh levels' (localmodel.lod)
     return {"hardware": f"{cpu_name()}, {cpu_count()} cores, {platform.system()} {platform.machine()}",
             "backend": backend, "opengl": gl_line, "versions": versions,
             "checks": [{"title": c["title"], "status": c["status"], "lines": c["lines"]} for c in result["checks"]]}

@@ -29,8 +29,8 @@ from ..comparison import SceneComparison
 from ..metrics import JND_CIEDE2000, metric_label
 from ..rows import cost_order
 from ..stats import CONFIDENCE, MAX_RUNS, MAX_SECONDS, TARGET_HALF_WIDTH, TIE_MARGIN, tie_margin, tied
-from .cells import (MODE_LABELS, TIER_LABELS, Column, interval_text, level_label, metric_column, mode_label,
-                    number_text, parameter_text, table, time_column)
+from .cells import (TIER_LABELS, Column, interval_text, level_label, metric_column, mode_label,
+                    number_text, table, time_column)
 from .model_error import decomposition_sentence, model_error_section
 
 __all__ = ["TIMING_NOTE", "image_label", "time_text", "equal_quality_table", "summary", "scene_page", "index_entry",
