@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
-import gltf_files as gf  # noqa: E402  (the tests' hand-written glTF files)
+import gltf_files as gf  # the tests' hand-written glTF files
 
-import localmodel as lm  # noqa: E402
+import localmodel as lm
 
 
 def sparse_case(folder: Path) -> tuple[Path, np.ndarray]:

@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 from localmodel import geometry, lod
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
-from meshes import bumpy  # noqa: E402  (the tests' small meshes: one icosphere for both)
+from meshes import bumpy  # the tests' small meshes: one icosphere for both
 
 
 def pyfqmr_(P, F, n):

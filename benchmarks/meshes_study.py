@@ -23,7 +23,7 @@ import reference
 from compare.metrics import metrics
 
 sys.path.insert(0, "tests")
-from meshes import bumpy, write_ply  # noqa: E402
+from meshes import bumpy, write_ply
 
 
 def main():

@@ -170,7 +170,7 @@ def worker() -> None:
         task = json.loads(line)
         try:
             out = {"ok": True, **run(task)}
-        except Exception as e:  # report it to the parent, keep serving
+        except Exception as e:  # noqa: BLE001  (report it to the parent, keep serving)
             out = {"ok": False, "error": f"{type(e).__name__}: {e}"}
         print(json.dumps(out), flush=True)
 

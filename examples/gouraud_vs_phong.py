@@ -14,11 +14,11 @@ import sys
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-import localmodel as lm  # noqa: E402
-import reference  # noqa: E402
-from compare import analysis  # noqa: E402
+import localmodel as lm
+import reference
+from compare import analysis
 
 out = sys.argv[1] if len(sys.argv) > 1 else "reports/example"
 os.makedirs(out, exist_ok=True)

@@ -47,7 +47,7 @@ def _site_dirs() -> list[str]:
         import site
 
         dirs += list(site.getsitepackages()) + [site.getusersitepackages()]
-    except Exception:               # an embedded interpreter without site's functions
+    except Exception:  # noqa: BLE001  (an embedded interpreter without site's functions)
         pass
     dirs += [p for p in sys.path if p and p.endswith(("site-packages", "dist-packages"))]
     return list(dict.fromkeys(os.path.abspath(d) for d in dirs))

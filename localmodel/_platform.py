@@ -58,9 +58,9 @@ if _chosen is None:
     mi.set_variant(VARIANT)
 
 if VARIANT.startswith("cuda"):
-    import drjit.cuda.ad as jit  # noqa: E402
+    import drjit.cuda.ad as jit
 else:
-    import drjit.llvm.ad as jit  # noqa: E402
+    import drjit.llvm.ad as jit
 
 __all__ = ["dr", "mi", "jit", "VARIANT"]
 

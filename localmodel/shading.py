@@ -28,7 +28,8 @@ from typing import Literal
 import numpy as np
 
 from ._platform import dr, jit, to_jit
-from .lighting import LightingSetup, MaterialArrays, _Table, color_sum, light, precision_types, unit_normal
+from .lighting import LightingSetup, MaterialArrays, color_sum, light, precision_types, unit_normal
+from .lighting.state import _Table
 from .scene import Scene, load_scene
 from .visibility import VisibilityBuffer, geometry_key, visibility
 

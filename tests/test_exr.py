@@ -23,7 +23,7 @@ from compare.report import write_scene
 from localmodel.errors import FileError
 from localmodel.imageio import read_exr_layers, write_exr_layers
 
-import OpenEXR  # noqa: E402
+import OpenEXR
 
 
 def exr_channels(path) -> tuple[dict, dict]:

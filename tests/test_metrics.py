@@ -356,7 +356,9 @@ def test_ldr_flip_reads_the_images_as_linear():
     rng = np.random.default_rng(3)
     reference = random_image(seed=3)
     image = np.clip(reference + 0.1 * rng.standard_normal(reference.shape), 0, 1)
-    encode = lambda a: colour.cctf_encoding(a, function="sRGB").astype(np.float32)
+    def encode(a):
+        return colour.cctf_encoding(a, function="sRGB").astype(np.float32)
+
     flip_map, _, _ = flip_evaluator.evaluate(encode(reference), encode(image), "LDR",
                                              inputsRGB=True, applyMagma=False)
     assert abs(metrics(image, reference)["flip_mean"] - float(flip_map.mean())) < 1e-4

@@ -100,7 +100,9 @@ def blinn_albedo_normal_incidence(s):
     With ωi = n, ωo = 2(n·h)h − n, cosθo = 2x² − 1 and dωo = 4x dωh for x = n·h, so
     A = (s+8)/(8π) ∫ x^s (2x² − 1) 4x · 2π dx over x ∈ [1/√2, 1].
     """
-    F = lambda x: 2 * x ** (s + 4) / (s + 4) - x ** (s + 2) / (s + 2)
+    def F(x):
+        return 2 * x ** (s + 4) / (s + 4) - x ** (s + 2) / (s + 2)
+
     return (s + 8) * (F(1.0) - F(2 ** -0.5))
 
 

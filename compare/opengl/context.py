@@ -51,7 +51,7 @@ def _step(what: str, call, hint: str = ""):
     naming the call, the EGL error and what to install."""
     try:
         result = call()
-    except Exception as e:  # PyOpenGL raises EGLError for EGL_FALSE / EGL_NO_* results
+    except Exception as e:  # noqa: BLE001  (PyOpenGL raises EGLError for EGL_FALSE / EGL_NO_* results)
         raise RuntimeError(f"{what} failed ({_egl_error(e)}){hint}") from None
     if not result:
         raise RuntimeError(f"{what} failed{hint}")
@@ -66,14 +66,14 @@ def _create():
     try:
         from OpenGL import EGL
         EGL.eglGetError            # loads libEGL
-    except Exception as e:
+    except Exception as e:  # noqa: BLE001  (whatever PyOpenGL raises when libEGL is missing)
         raise RuntimeError(f"no EGL library ({_one_line(e)}){_NO_DRIVER}") from None
 
     display = EGL.EGL_NO_DISPLAY
     try:
         from OpenGL.EGL.EXT.platform_base import eglGetPlatformDisplayEXT
         display = eglGetPlatformDisplayEXT(EGL_PLATFORM_SURFACELESS_MESA, EGL.EGL_DEFAULT_DISPLAY, None)
-    except Exception:  # extension missing: fall back to the default display
+    except Exception:  # noqa: BLE001  (extension missing: fall back to the default display)
         display = EGL.EGL_NO_DISPLAY
     if not display:
         display = _step("eglGetDisplay", lambda: EGL.eglGetDisplay(EGL.EGL_DEFAULT_DISPLAY), _NO_DRIVER)
@@ -124,7 +124,7 @@ def available() -> tuple[bool, str]:
             _context = _create()
             from OpenGL import GL
             GL.glGetString(GL.GL_VERSION)
-        except Exception as e:  # any failure means: no real GL on this machine
+        except Exception as e:  # noqa: BLE001  (any failure means: no real GL on this machine)
             why = " ".join(str(e).split()) if type(e) is RuntimeError else _one_line(e)
             _failure = f"no OpenGL context: {why}"
             _context = None

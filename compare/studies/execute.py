@@ -256,7 +256,9 @@ def _dask(plan: Plan, todo: list, store: ResultStore, out: Outcome, given: dict,
     for stamp, msg in events:
         if isinstance(msg, dict) and msg.get("action") == "remove-worker" and stamp >= t_start \
                 and not msg.get("expected", False):
-            ours = lambda keys: sorted({dask_keys[k] for k in keys if k in dask_keys})
+            def ours(keys):
+                return sorted({dask_keys[k] for k in keys if k in dask_keys})
+
             out.lost_workers.append({"worker": msg.get("worker"), "time": stamp,
                                      "processing": ours(msg.get("processing-tasks", ())),
                                      "lost_results": ours(msg.get("lost-computed-tasks", ()))})

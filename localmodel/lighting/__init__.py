@@ -33,7 +33,7 @@ from __future__ import annotations
 from .cone import NARROW_CUTOFF, cos_cutoff, spot_cone
 from .kernel import color_sum, light
 from .numerics import unit_normal
-from .state import LightingSetup, MaterialArrays, Precision, _Table, normal_bound, precision_types
+from .state import LightingSetup, MaterialArrays, Precision, normal_bound, precision_types
 
 __all__ = ["Precision", "precision_types", "MaterialArrays", "LightingSetup", "light", "color_sum",
            "unit_normal", "cos_cutoff", "spot_cone", "NARROW_CUTOFF", "normal_bound"]

@@ -410,7 +410,7 @@ def _document(rd: _Reading) -> tuple[dict, list[dict], list[str], dict]:
     if not objects:
         raise SceneError(rd.path, "", "the scene has no shapes; there is nothing for GL to draw")
     seen = set()
-    rows[:] = [r for r in rows if not (key := tuple(r.values())) in seen and not seen.add(key)]  # a shared BSDF once
+    rows[:] = [r for r in rows if (key := tuple(r.values())) not in seen and not seen.add(key)]  # a shared BSDF once
 
     # ---- Emitters ----
     ambient = np.zeros(3)

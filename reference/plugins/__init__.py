@@ -19,6 +19,6 @@ equivalent uses Mitsuba's own plugins instead (``diffuse``, ``point``, ``directi
 ``constant``, ``area``; :func:`reference.physical.mitsuba_scene`).
 """
 
-from . import glpath, glphong, glspot, glterms  # noqa: F401  (each registers its plugin)
+from . import glpath, glphong, glspot, glterms  # each registers its plugin
 
 __all__ = ["glphong", "glspot", "glterms", "glpath"]
