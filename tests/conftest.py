@@ -25,6 +25,37 @@ def reference_cache_in_a_temporary_folder(tmp_path_factory):
         yield str(folder)
 
 
+# ---- Hypothesis: examples are a function of the test, not of what ran before ----------------
+# Recent hypothesis (6.177 here) draws some numbers, with a chance of 5-15 % each, from a pool of
+# "local constants": the literals of every module in sys.modules outside site-packages and
+# test folders, re-read whenever sys.modules grows. A derandomized test's examples then depend
+# on which modules earlier tests imported: tests/test_stability.py's battery imports
+# reference.* (reference/tiers.py's DEFAULT_STDERR = 0.005, reference/subdivision.py's 0.125,
+# ...), and with those two literals in the pool tests/test_properties.py drew other scenes and
+# passed, while alone it failed. The pool is pinned empty for the session, so that the examples
+# are a function of the test and of hypothesis's version alone, in any order
+# (tests/test_properties.py checks it).
+
+def pin_hypothesis_local_constants() -> bool:
+    """Pin hypothesis's pool of local constants to an empty one; False where this hypothesis
+    has no such pool (older than 6.131) or keeps it elsewhere."""
+    try:
+        from hypothesis.internal.conjecture import providers
+        from hypothesis.internal.constants_ast import Constants
+    except ImportError:
+        return False
+    if not hasattr(providers, "_get_local_constants"):
+        return False
+    empty = Constants()
+    providers._get_local_constants = lambda: empty
+    providers.CONSTANTS_CACHE.cache.clear()
+    return True
+
+
+def pytest_configure(config):
+    pin_hypothesis_local_constants()
+
+
 # ---- Slow tests ------------------------------------------------------------------------------
 
 def _in_ci() -> bool:

@@ -4,21 +4,28 @@ Stated bounds (compare.stability): away from the equation's discontinuities (a t
 n·L = 0, a spot cone's edge, n·h = 0 for shininess below 1: within 1e-6, see
 ``stability._band``), float32 is within FLOAT32_BOUND = 3e-5 of float64, relatively, with
 values below 5% of the sample's largest measured against that 5% (1.5e-6 of it
-absolute); float64 is within 1e-9 of the independent longdouble evaluation.
+absolute); float64 is within 1e-9 of the independent longdouble evaluation. Neither bound
+is claimed where the equation leaves the precision's range (``bounds.beyond_range``, the
+battery's "range" rule): there the kernel saturates or flushes, as documented.
 
-Reproducible: ``derandomize=True`` (the examples are a function of the test), and each
+Reproducible: ``derandomize=True`` and hypothesis's pool of local constants pinned
+(tests/conftest.py), so the examples are a function of the test, whatever ran before; each
 example's points come from a numpy generator seeded by the example.
 """
 
 from __future__ import annotations
 
+import importlib
+import sys
+
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as hs
 
 import localmodel as lm
 from compare.stability import independent as ind
 from compare.stability import judge as st
+from compare.stability.bounds import beyond_range
 
 SETTINGS = dict(derandomize=True, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -94,24 +101,44 @@ def outside_band(scene, V, n, front):
     return ~st._band(scene, V, n, None, front)
 
 
+SATURATING = {     # found by hypothesis: att = 1/(1.02e-278·d²) ≈ 1e278 takes the ambient term beyond float32's range
+    "camera": {"width": 8, "height": 8, "eye": [0.0, 0.0, 0.0], "center": [0.0, 0.0, -1.0]},
+    "light_model": {"ambient": [0.0, 0.0, 0.0]}, "options": {"clamp": False},
+    "lights": [{"position": [0.0, 0.0, 1.0, 1.0], "ambient": [0.0, 1.0, 0.0], "diffuse": [0.0, 0.0, 0.0],
+                "specular": [0.0, 0.0, 0.0], "attenuation": [0.0, 0.0, 1.0210511422532396e-278]}],
+    "objects": [{"shape": "sphere", "material": {"ambient": [0.0, 1.0, 0.0], "diffuse": [0.0, 0.0, 0.0],
+                                                 "specular": [0.0, 0.0, 0.0], "shininess": 0.0}}],
+}
+
+
 @settings(max_examples=20, **SETTINGS)
 @given(scene=scenes(), seed=hs.integers(0, 2 ** 32 - 1), renormalize=hs.booleans())
+@example(scene=lm.load_scene(SATURATING), seed=0, renormalize=False)
 def test_random_scenes_are_finite_float32_is_within_the_bound_and_clamps_hold(scene, seed, renormalize):
     V, n, front = points(scene, seed)
     x32 = st.kernel_colour(scene, V, n, None, front, "float32", renormalize)
     x64 = st.kernel_colour(scene, V, n, None, front, "float64", renormalize)
     # finite output, never NaN, for every valid scene
     assert np.isfinite(x32).all() and np.isfinite(x64).all()
-    # float32 within the stated bound of float64, away from the discontinuities
+    # away from the discontinuities, and where the equation stays within the precision's range
+    # (the battery's "range" rule: beyond it the kernel saturates or flushes, documented, and
+    # no bound is claimed)
+    ref, _, peak = st.reference_colour(scene, V, n, None, front, ind.Arithmetic(), normalize=renormalize,
+                                       att_cap=st.F64_MAX, limit=st.F64_MAX, peak=True)
     keep = outside_band(scene, V, n, front)
-    rel, _ = st._errors(x32[keep], x64[keep], scale_of(x64[keep]))
-    assert rel.max(initial=0.0) <= st.FLOAT32_BOUND, (rel.max(), np.flatnonzero(keep)[np.argmax(rel)])
     # float64 against the independent high-precision evaluation (the documented result at
     # singular points, e.g. L = −E)
-    ref, _ = st.reference_colour(scene, V, n, None, front, ind.Arithmetic(), normalize=renormalize,
-                                 att_cap=st.F64_MAX, limit=st.F64_MAX)
-    rel64, _ = st._errors(x64[keep], ref[keep], scale_of(x64[keep]))
+    keep64 = keep & ~beyond_range(peak, ref, "float64")
+    rel64, _ = st._errors(x64[keep64], ref[keep64], scale_of(x64[keep64]))
     assert rel64.max(initial=0.0) <= 1e-9
+    # float32 within the stated bound of float64
+    beyond = beyond_range(peak, ref, "float32")
+    keep32 = keep & ~beyond
+    rel, _ = st._errors(x32[keep32], x64[keep32], scale_of(x64[keep32]))
+    assert rel.max(initial=0.0) <= st.FLOAT32_BOUND, (rel.max(), np.flatnonzero(keep32)[np.argmax(rel)])
+    # beyond it, saturation towards the true value's sign, or 0: a relative error of at most 1
+    rel_beyond, _ = st._errors(x32[beyond], ref[beyond], scale_of(ref[beyond]))
+    assert rel_beyond.max(initial=0.0) <= 1.0
     # clamping: no negative colour (and none above 1) when clamp is on
     if scene.options.clamp:
         assert x32.min() >= 0.0 and x32.max() <= 1.0
@@ -152,3 +179,31 @@ def test_gouraud_and_flat_vertex_colours_are_finite_and_clamped(scene, seed):
     assert np.isfinite(c).all()
     if scene.options.clamp:
         assert c.min() >= 0.0 and c.max() <= 1.0
+
+
+# ---- The examples are a function of the test ------------------------------------------------
+
+def test_the_examples_do_not_depend_on_the_modules_imported_before(tmp_path, monkeypatch):
+    """Hypothesis draws some numbers from the literals of the modules in sys.modules; with that
+    pool pinned (tests/conftest.py), a module of new literals imported between two runs of a
+    derandomized test changes none of its examples, so no test file changes another's verdict."""
+    drawn = []
+
+    @settings(max_examples=100, **SETTINGS)
+    @given(x=hs.floats(-4.0, 4.0), k=hs.integers(0, 2 ** 32 - 1))
+    def draw(x, k):
+        drawn.append((x, k))
+
+    draw()
+    before, drawn[:] = list(drawn), []
+    name = "shadecmp_module_of_new_literals"
+    literals = [round(0.001 * i - 3.9, 3) for i in range(0, 7800, 37)] + [7919 * i for i in range(1, 200)]
+    (tmp_path / f"{name}.py").write_text("".join(f"C{i} = {v!r}\n" for i, v in enumerate(literals)))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, name, raising=False)
+    importlib.import_module(name)
+    try:
+        draw()
+    finally:
+        sys.modules.pop(name, None)
+    assert drawn == before

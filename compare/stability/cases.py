@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from .bounds import EPS32, FLOOR_FRACTION
+from .bounds import EPS32, FLOOR_FRACTION, RANGE_REASON
 
 __all__ = ["CASES", "Case", "Probe", "scene_cases"]
 
@@ -542,10 +542,6 @@ def _colour_probe(light_scale: float, material_scale: float, clamp: bool, negati
     return Probe(_load(doc), V, n)
 
 
-_RANGE_REASON = ("the value exceeds float32's range (3.4e38): the kernel saturates there (documented) and float64 "
-                 "holds the true value")
-
-
 # -- refused input ------------------------------------------------------------------------------
 
 def _refused(doc):
@@ -631,7 +627,7 @@ def _battery() -> list[Case]:
         Case("non_unit_normals", "degenerate", "|n| = 1e-3, 0.5, 2, 10 without GL_NORMALIZE (GL uses them as given)",
              lambda: _normals_probe([1e-3, 0.5, 2.0, 10.0], False)),
         Case("non_unit_normals_extreme", "degenerate", "|n| = 1e-30, 1e30 without GL_NORMALIZE",
-             lambda: _normals_probe([1e-30, 1e30], False), reason=_RANGE_REASON.replace(
+             lambda: _normals_probe([1e-30, 1e30], False), reason=RANGE_REASON.replace(
                  "the value", "(1e30·n̂·h)^10 = 1e300"), loss_bound=1.0),
         Case("non_unit_normals_normalize", "degenerate", "|n| = 1e-30, 1e-3, 2, 1e30 with GL_NORMALIZE",
              lambda: _normals_probe([1e-30, 1e-3, 2.0, 1e30], True)),
@@ -664,11 +660,11 @@ def _battery() -> list[Case]:
         Case("colour_light_1e30_clamped", "colour", "light colours 1e30, clamp on", lambda: _colour_probe(1e30, 1.0, True)),
         Case("colour_material_1e30", "colour", "material colours 1e30, clamp off", lambda: _colour_probe(1.0, 1e30, False)),
         Case("colour_overflow", "colour", "light 1e30 × material 1e30 (1e60), clamp off",
-             lambda: _colour_probe(1e30, 1e30, False), reason=_RANGE_REASON, loss_bound=1.0),
+             lambda: _colour_probe(1e30, 1e30, False), reason=RANGE_REASON, loss_bound=1.0),
         Case("colour_overflow_clamped", "colour", "light 1e30 × material 1e30, clamp on",
              lambda: _colour_probe(1e30, 1e30, True)),
         Case("colour_overflow_opposite_signs", "colour", "±1e30 lights × 1e30 material, clamp off (∞ − ∞ without "
-             "saturation)", lambda: _colour_probe(1e30, 1e30, False, "overflow"), reason=_RANGE_REASON.replace(
+             "saturation)", lambda: _colour_probe(1e30, 1e30, False, "overflow"), reason=RANGE_REASON.replace(
                  "holds the true value", "holds the true value; saturated terms of opposite signs cancel to 0 "
                  "instead of NaN"), loss_bound=1.0),
         Case("colour_overflow_opposite_signs_clamped", "colour", "±1e30 lights × 1e30 material, clamp on",

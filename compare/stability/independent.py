@@ -268,7 +268,7 @@ def _max0(A, x):
 
 
 def light(V, n, material, scene, A: Arithmetic | None = None, *, delta=None, normalize: bool | None = None,
-          att_cap=np.inf, lights: Sequence[EyeLight] | None = None):
+          att_cap=np.inf, lights: Sequence[EyeLight] | None = None, peak: bool = False):
     """Primary and secondary colours, unclamped, at eye-space points, and the singular mask.
 
     Parameters
@@ -284,17 +284,29 @@ def light(V, n, material, scene, A: Arithmetic | None = None, *, delta=None, nor
         Added to V in arithmetic A (a point a tiny offset from a representable one).
     att_cap : float
         The attenuation where k0 = 0 and d = 0 (shadecmp: the precision's largest value).
+    peak : bool
+        Also return, per point, the largest magnitude of any quantity the equation forms
+        on the way (the attenuation, att·spot, the power (n·h)^s, each light's weighted
+        terms, the running sums): what :func:`compare.stability.bounds.beyond_range`
+        holds against a precision's range.
 
     Returns
     -------
     (primary, secondary, singular) : arrays of A, (N, 3), (N, 3), and bool (N,)
         ``secondary`` is the specular sum with ``separate_specular``, else zeros.
         ``singular`` marks points where the equation is undefined and the documented
-        convention was used.
+        convention was used. With ``peak``, a fourth item: (N,) array of A.
     """
     A = A or Arithmetic()
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        return _light(V, n, material, scene, A, delta, normalize, att_cap, lights)
+        out = _light(V, n, material, scene, A, delta, normalize, att_cap, lights)
+    return out if peak else out[:3]
+
+
+def _magnitude(x):
+    """|x| per point: the largest over channels of an (N, 3) array, or |x| of an (N,) one."""
+    a = np.abs(x)
+    return a.max(axis=1) if a.ndim == 2 else a
 
 
 def _light(V, n, material, scene, A, delta, normalize, att_cap, lights):
@@ -314,6 +326,7 @@ def _light(V, n, material, scene, A, delta, normalize, att_cap, lights):
     spec_used = bool(np.any(s_m != 0))
     c = np.tile(e_m + a_m * A.array(scene.light_model.ambient[:3]), (N, 1)).astype(A.dtype)
     spec_total = np.full((N, 3), A.scalar(0.0), dtype=A.dtype)
+    peak = _magnitude(c)
     if scene.light_model.local_viewer:
         E, v_zero = _unit(A, -V)
         if spec_used and shin != 0:
@@ -363,27 +376,34 @@ def _light(V, n, material, scene, A, delta, normalize, att_cap, lights):
         spec = np.where(f, power, A.scalar(0.0))[:, None] * s_m * li.specular
         c = c + w * amb_diff
         spec_total = spec_total + w * spec
+        for x in (att, w[:, 0], power, w * amb_diff, w * spec, c, spec_total):
+            peak = np.maximum(peak, _magnitude(x))
     if scene.light_model.separate_specular:
-        return c, spec_total, singular
-    return c + spec_total, np.full((N, 3), A.scalar(0.0), dtype=A.dtype), singular
+        return c, spec_total, singular, peak
+    total = c + spec_total
+    return total, np.full((N, 3), A.scalar(0.0), dtype=A.dtype), singular, np.maximum(peak, _magnitude(total))
 
 
 def color(V, n, material, scene, A: Arithmetic | None = None, *, delta=None, normalize=None,
-          att_cap=np.inf, limit=None, lights=None):
+          att_cap=np.inf, limit=None, lights=None, peak: bool = False):
     """Final colour with GL's clamps (vertex colour clamp, then the colour sum), and the
     singular mask: ``(colour (N, 3) of A, singular (N,) bool)``.
 
     ``limit``: clip the unclamped colour to ±limit (shadecmp's saturation at the
-    precision's largest finite value).
+    precision's largest finite value). ``peak``: also return the largest magnitude formed
+    on the way, per point (:func:`light`; the unclamped sum included).
     """
     A = A or Arithmetic()
-    p, s, singular = light(V, n, material, scene, A, delta=delta, normalize=normalize, att_cap=att_cap,
-                           lights=lights)
+    p, s, singular, top = light(V, n, material, scene, A, delta=delta, normalize=normalize, att_cap=att_cap,
+                                lights=lights, peak=True)
+    top = np.maximum(top, _magnitude(p + s))
     if scene.options.clamp:
         p = np.clip(p, 0, 1)
         s = np.clip(s, 0, 1)
-        return np.clip(p + s, 0, 1).astype(A.dtype), singular
-    c = p + s
-    if limit is not None:
-        c = np.clip(c, -limit, limit)
-    return c.astype(A.dtype), singular
+        c = np.clip(p + s, 0, 1).astype(A.dtype)
+    else:
+        c = p + s
+        if limit is not None:
+            c = np.clip(c, -limit, limit)
+        c = c.astype(A.dtype)
+    return (c, singular, top) if peak else (c, singular)

@@ -27,6 +27,13 @@ case's colour scale (by default the largest |r| of the case), so that values nea
 are measured against the case's magnitude. ULPs: |x − r| over the float32 spacing at
 the same max(|r|, FLOOR_FRACTION·scale).
 
+Points beyond float32's range (the "range" rule, :func:`compare.stability.bounds.beyond_range`:
+some channel of the true colour above 3.4e38 in magnitude) are measured apart, as
+``range_points`` and ``max_rel_err_beyond_range``: the kernel saturates there (documented),
+so they are held to a relative error of at most 1 (saturation towards the true value's sign)
+instead of :data:`FLOAT32_BOUND`, and a case whose error there exceeds that bound is a
+"precision loss".
+
 Run it: ``shadecmp stability [SCENE] [--json PATH]``; from Python, :func:`stability`
 returns plain rows and :func:`stability_table` the report's table.
 """
@@ -39,7 +46,7 @@ import time
 import numpy as np
 
 from .bounds import (BAND, DISCONTINUITY_REASON, F32_MAX, F64_MAX, FLOAT32_BOUND, FLOAT64_BOUND,
-                     FLOOR_FRACTION, VERDICTS)
+                     FLOOR_FRACTION, RANGE_REASON, VERDICTS, beyond_range)
 from .cases import _SPEC_ONLY, CASES, Case, Probe, _doc, _load, _unit, scene_cases
 
 __all__ = ["TABLE_COLUMNS", "format_markdown", "format_table", "kernel_colour", "reference_colour", "run_case",
@@ -83,14 +90,17 @@ def kernel_colour(scene, V, n, index=None, front=None, precision="float32", reno
 
 
 def reference_colour(scene, V, n, index, front, A, *, delta=None, normalize=False, att_cap=np.inf, limit=None,
-                     object_space=False):
-    """The independent evaluation at the same points: (colour (N, 3) longdouble, singular (N,))."""
+                     object_space=False, peak=False):
+    """The independent evaluation at the same points: (colour (N, 3) longdouble, singular (N,)),
+    and with ``peak`` a third item, the largest magnitude the equation forms on the way at each
+    point ((N,) longdouble; :func:`compare.stability.independent.light`, for :func:`beyond_range`)."""
     from . import independent as ind
 
     count = len(V)
     index = np.zeros(count, int) if index is None else np.asarray(index)
     out = np.zeros((count, 3), dtype=np.longdouble)
     singular = np.zeros(count, bool)
+    top = np.zeros(count, dtype=np.longdouble)
     lights = ind.eye_lights(scene, A)
     norm = normalize or scene.options.normalize
     two = scene.light_model.two_side
@@ -106,6 +116,7 @@ def reference_colour(scene, V, n, index, front, A, *, delta=None, normalize=Fals
             c = np.clip(np.array(obj.color[:3], np.longdouble), 0, 1) if scene.options.clamp else \
                 np.array(obj.color[:3], np.longdouble)
             out[sel] = c
+            top[sel] = np.abs(c).max()
             continue
         fr = np.ones(sel.sum(), bool) if (front is None or not two) else np.asarray(front)[sel]
         for side, mat in ((True, obj.material), (False, obj.back_material)):
@@ -113,12 +124,13 @@ def reference_colour(scene, V, n, index, front, A, *, delta=None, normalize=Fals
             if not part.any():
                 continue
             nn = nk[part] if side else -nk[part]
-            c, s = ind.color(Vk[part], nn, mat, scene, A, delta=None if dk is None else dk[part], normalize=norm,
-                             att_cap=att_cap, limit=limit, lights=lights)
+            c, s, p = ind.color(Vk[part], nn, mat, scene, A, delta=None if dk is None else dk[part],
+                                normalize=norm, att_cap=att_cap, limit=limit, lights=lights, peak=True)
             idx = np.flatnonzero(sel)[part]
             out[idx] = A.to_longdouble(c)
             singular[idx] = s
-    return out, singular
+            top[idx] = A.to_longdouble(p)
+    return (out, singular, top) if peak else (out, singular)
 
 
 def _ulp32(x):
@@ -193,6 +205,7 @@ def _band(scene, V, n, index, front, threshold=BAND):
 def _row(case: Case, what: str, **k) -> dict:
     row = {"case": case.name, "group": case.group, "kind": case.kind, "what": what,
            "reference": k.pop("reference", case.arithmetic), "points": 0, "singular_points": 0, "band_points": 0,
+           "range_points": 0, "max_rel_err_beyond_range": 0.0,
            "nan_count": 0, "inf_count": 0, "nan_count_float64": 0, "inf_count_float64": 0,
            "max_rel_err": 0.0, "p99_rel_err": 0.0, "max_ulp": 0.0, "max_rel_err_outside_band": 0.0,
            "max_rel_err_float32_vs_float64": 0.0, "max_rel_err_float64": 0.0, "bound": FLOAT32_BOUND,
@@ -226,6 +239,11 @@ def _judge(row, case: Case, probe: Probe | None, singular_ok: bool, extra_fail: 
         row["reason"] = (f"error {max(band32, band64):.3g} of the case's scale at a discontinuity (at most {jump:.3g}, "
                          "twice the largest value, expected)")
         return row
+    if row["max_rel_err_beyond_range"] > 1.0:
+        row["verdict"] = "fail"
+        row["reason"] = (f"relative error {row['max_rel_err_beyond_range']:.3g} beyond float32's range: the kernel "
+                         "must saturate there, towards the true value's sign (at most 1)")
+        return row
     band_loss = row["band_points"] and (row["max_rel_err"] > FLOAT32_BOUND or row["max_rel_err_float64"] > FLOAT64_BOUND)
     notes = [DISCONTINUITY_REASON] if band_loss else []
     if out32 <= FLOAT32_BOUND and out64 <= FLOAT64_BOUND:
@@ -235,6 +253,9 @@ def _judge(row, case: Case, probe: Probe | None, singular_ok: bool, extra_fail: 
         elif singular_any:
             row["verdict"] = "undefined (documented)"
             notes = [reason or "documented singular result"]
+        elif row["max_rel_err_beyond_range"] > FLOAT32_BOUND:
+            row["verdict"] = "precision loss"
+            notes = [reason or RANGE_REASON]
         else:
             row["verdict"] = "ok"
         row["reason"] = "; ".join(notes)
@@ -266,7 +287,8 @@ def _measure_points(case: Case, probe: Probe, V, n, x32, x64, pixels=None, what=
     """Compare kernel outputs x32, x64 at the probe's points with the reference."""
     A, arithmetic = _arithmetic(case.arithmetic)
     kw = dict(normalize=probe.renormalize, object_space=probe.object_space)
-    ref, singular = reference_colour(probe.scene, V, n, probe.index, probe.front, A, delta=probe.delta, **kw)
+    ref, singular, peak = reference_colour(probe.scene, V, n, probe.index, probe.front, A, delta=probe.delta,
+                                           peak=True, **kw)
     # The documented results: the precision's attenuation cap and saturation, and (for an
     # input the coordinates cannot hold) the value at the representable input.
     doc_delta = None if probe.expect_kernel_as_given else probe.delta
@@ -280,6 +302,8 @@ def _measure_points(case: Case, probe: Probe, V, n, x32, x64, pixels=None, what=
     Ve, ne = _eye_inputs(probe)
     band = _band(probe.scene, Ve, ne, probe.index, probe.front) & ~singular
     regular = ~singular
+    # beyond float32's range (the "range" rule): the kernel saturates there, measured apart
+    beyond = beyond_range(peak, ref) & regular & ~band
     scale = probe.scale
     if scale is None:
         vals = np.abs(ref[regular & np.isfinite(ref).all(axis=1)])
@@ -298,14 +322,16 @@ def _measure_points(case: Case, probe: Probe, V, n, x32, x64, pixels=None, what=
     if inf32 and np.isfinite(doc32[np.isinf(x32).any(axis=1)]).all():
         extra = f"{inf32} points are ±∞ in float32 where the documented result is finite"
     sel = np.flatnonzero(regular)
-    out = np.flatnonzero(regular & ~band)
+    out = np.flatnonzero(regular & ~band & ~beyond)
+    out64 = np.flatnonzero(regular & ~band & ~beyond_range(peak, ref, "float64"))
     inb = np.flatnonzero(band)
     row = _row(case, what or case.what, reference=arithmetic, points=len(V), singular_points=int(singular.sum()),
                documented_points=int(documented.sum()),
-               band_points=int(band.sum()), nan_count=nan32, inf_count=inf32, nan_count_float64=nan64,
+               band_points=int(band.sum()), range_points=int(beyond.sum()),
+               max_rel_err_beyond_range=_finite_max(rel32[beyond]), nan_count=nan32, inf_count=inf32, nan_count_float64=nan64,
                inf_count_float64=inf64, max_rel_err=_finite_max(rel32[sel]), p99_rel_err=_p99(rel32[sel]),
                max_ulp=_finite_max(ulp32[sel]), max_rel_err_outside_band=_finite_max(rel32[out]),
-               max_rel_err_float64_outside_band=_finite_max(rel64[out]),
+               max_rel_err_float64_outside_band=_finite_max(rel64[out64]),
                band_abs_err=_finite_max(_abs_err(x32[inb], ref[inb], scale)) if inb.size else 0.0,
                band_abs_err_float64=_finite_max(_abs_err(x64[inb], ref[inb], scale)) if inb.size else 0.0,
                max_rel_err_float32_vs_float64=_finite_max(rel3264[sel]), max_rel_err_float64=_finite_max(rel64[sel]),
