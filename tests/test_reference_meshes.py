@@ -100,6 +100,22 @@ def test_exact_tier_of_a_mesh_is_its_finest_mesh_and_says_so():
     assert err["phong"] < err["gouraud"] < err["flat"], err
 
 
+def test_the_exact_tier_gives_unit_normals_at_every_mesh_hit(tmp_path):
+    """Inside a triangle the interpolated vertex normal is shorter than 1 (down to 0.93 on
+    icosphere(1)'s faces, 1 − 7e-5 on its Loop refinement, in this view); the exact tier
+    renormalises it, on the finest mesh as on a coarse reference mesh."""
+    P, F = icosphere(1)
+    coarse = tmp_path / "coarse.obj"
+    coarse.write_text("".join(f"v {float(x)!r} {float(y)!r} {float(z)!r}\n" for x, y, z in P)
+                      + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
+    for scene, kind in ((mesh_scene(P, F), "subdivision"), (mesh_scene(P, F, reference=str(coarse)), "mesh")):
+        surfs = reference.surfaces(scene)
+        assert surfs[0].kind == kind
+        hits = reference.trace(scene, surfs=surfs)
+        assert hits.valid.sum() > 500
+        np.testing.assert_allclose(np.linalg.norm(hits.N[hits.valid], axis=1), 1.0, rtol=0, atol=1e-6)
+
+
 def test_every_level_of_detail_has_the_same_reference():
     P, F = bumpy(3)
     scene = mesh_scene(P, F)

@@ -79,6 +79,59 @@ def test_reported_standard_error_is_honest_between_independent_references():
     np.testing.assert_array_equal(a.image, c.image)
 
 
+@pytest.mark.parametrize("spp", [2, 3, 4])
+def test_reported_variance_is_honest_at_very_low_spp(spp):
+    """At 2-4 paths a variance estimate is too noisy for z-scores (two paths that happen to
+    agree give a variance at the floor), but its mean is still right: over the pixels, the
+    squared difference of independent references equals the sum of their reported variances.
+    A variance of the mean divided by n instead of n − 1 gives (n − 1)/n of it: 1/2 at 2 paths."""
+    scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.5, 0.5, 0.5]}],
+                     [ball(diffuse=[0.6, 0.6, 0.6], specular=[0.3, 0.3, 0.3], shininess=20.0)],
+                     ambient=(0.4, 0.4, 0.4))
+    squared, reported = 0.0, 0.0
+    for seed in (1, 3, 5, 7):
+        a = reference.render(scene, "physical", spp=spp, seed=seed, cache=False, progress=False)
+        b = reference.render(scene, "physical", spp=spp, seed=seed + 1, cache=False, progress=False)
+        assert a.spp == b.spp == spp
+        noisy = (a.variance + b.variance) > 0
+        squared += float(((a.image - b.image) ** 2)[noisy].sum())
+        reported += float((a.variance + b.variance)[noisy].sum())
+    assert 0.9 < squared / reported < 1.1, squared / reported
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_the_variance_of_the_mean_is_the_unbiased_sample_variance_over_n(n):
+    """The physical tier's running estimate (reference.physical._Estimate, traced in its own
+    Dr.Jit loop) against numpy's ``var(ddof=1) / n`` of the same paths. The paths stand in for
+    glpath's: three uniform numbers per path from Mitsuba's independent sampler, drawn again
+    outside the loop from the same seed."""
+    import drjit as dr
+    import mitsuba as mi
+    from reference.physical import FLOAT_FLOOR, _Estimate
+
+    class UniformPaths:
+        def sample_beyond(self, mscene, sampler, ray, si):
+            return mi.Color3f(sampler.next_1d(), sampler.next_1d(), 2.0 * sampler.next_1d())
+
+    rays = 512
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(7, rays)
+    ray = mi.Ray3f(dr.zeros(mi.Point3f, rays), dr.zeros(mi.Vector3f, rays) + mi.Vector3f(0.0, 0.0, -1.0))
+    estimate = _Estimate(rays)
+    estimate.trace(UniformPaths(), None, sampler, ray, None, n)
+    again = mi.load_dict({"type": "independent"})
+    again.seed(7, rays)
+    paths = []
+    for _ in range(n):
+        paths.append(np.array(UniformPaths().sample_beyond(None, again, None, None), np.float64).T)
+        again.advance()
+    paths = np.stack(paths)                                        # (n, rays, 3)
+    assert estimate.n == n
+    np.testing.assert_allclose(np.array(estimate.mean).T, paths.mean(axis=0), rtol=1e-12)
+    want = np.maximum(paths.var(axis=0, ddof=1) / n, (FLOAT_FLOOR * paths.mean(axis=0)) ** 2)
+    np.testing.assert_allclose(np.array(estimate.variance).T, want, rtol=1e-9)
+
+
 def test_stderr_target_is_met_or_the_cap_is_reported():
     scene = scene_of([{"position": [1.0, 1.0, 1.0, 0.0], "diffuse": [0.5, 0.5, 0.5]}],
                      [ball(diffuse=[0.6, 0.6, 0.6], specular=[0.3, 0.3, 0.3], shininess=20.0)],
