@@ -136,7 +136,7 @@ def test_random_scenes_are_finite_float32_is_within_the_bound_and_clamps_hold(sc
     keep32 = keep & ~beyond
     rel, _ = st._errors(x32[keep32], x64[keep32], scale_of(x64[keep32]))
     assert rel.max(initial=0.0) <= st.FLOAT32_BOUND, (rel.max(), np.flatnonzero(keep32)[np.argmax(rel)])
-    # beyond it, saturation towards the true value's sign, or 0: a relative error of at most 1
+    # beyond it, a saturated value or 0: a relative error of at most 1
     rel_beyond, _ = st._errors(x32[beyond], ref[beyond], scale_of(ref[beyond]))
     assert rel_beyond.max(initial=0.0) <= 1.0
     # clamping: no negative colour (and none above 1) when clamp is on

@@ -80,6 +80,25 @@ def test_coverage_is_llvmpipes_on_scenes_with_clipping_and_shared_edges():
         np.testing.assert_array_equal(front[ref >= 0], ref_front[ref >= 0])
 
 
+def test_a_sample_exactly_on_a_horizontal_or_vertical_edge_goes_by_the_top_left_rule():
+    # Diamonds of four triangles meeting at y = 0: with an odd image height their horizontal
+    # edges run through the centres of the view's middle row (window y = 22.5), where only the
+    # fill rule decides the owner. The large diamond takes the general setup, the small one
+    # (within 2x2 pixels) the one for small triangles; the middle sample of 3x3 per pixel is
+    # the pixel's centre, so supersampling must give it the same owner.
+    P = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]]
+    F = [[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1]]
+    diamond = {"shape": "mesh", "positions": P, "faces": F, "normals": [[0, 0, 1]] * 5}
+    scene = scene_of({**diamond, "transform": [{"translate": [0.0, 0.0, -3.0]}]},
+                     {**diamond, "transform": [{"translate": [1.5, 0.0, -3.0]}, {"scale": [0.06, 0.06, 1.0]}]},
+                     size=(63, 45))
+    ref, _ = numpy_raster.rasterize(scene)
+    one = prims(lm.visibility(scene))[:, :, 0]
+    assert (ref >= 4).sum() >= 1 and (ref[22] >= 0).sum() > 20       # the small diamond; the edge row
+    np.testing.assert_array_equal(one, ref)
+    np.testing.assert_array_equal(prims(lm.visibility(scene, 3))[:, :, 4], one)
+
+
 def test_window_coordinates_snap_to_subpixel_bits():
     # Fewer subpixel bits move edges by up to half a coarser step: ownership changes at
     # some edge samples, and the numpy reference with the same bits agrees.

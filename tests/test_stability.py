@@ -15,6 +15,7 @@ import localmodel as lm
 from compare.stability import cases as stc
 from compare.stability import independent as ind
 from compare.stability import judge as st
+from compare.stability.bounds import FLUSH_REASON, RANGE_REASON
 from localmodel.lighting import cos_cutoff
 
 from cli_in_process import run_main
@@ -285,6 +286,29 @@ def test_a_documented_result_not_met_is_a_fail():
     x = st.kernel_colour(probe.scene, probe.V, probe.n, None, None, "float32")
     row = st._measure_points(case, probe, probe.V, probe.n, x + 0.1, x.astype(np.float64))
     assert row["verdict"] == "fail" and "documented" in row["reason"]
+
+
+def test_points_beyond_float32s_range_are_measured_apart_and_named():
+    """Cases that declare no reason: where the equation leaves float32's range
+    (bounds.beyond_range) the kernel saturates (above) or flushes to 0 (below); the judge
+    counts those points apart, holds them to a relative error of 1 instead of the bound, and
+    names the range as the reason, while the other points keep the bound."""
+    mixed = stc.Case("mixed", "degenerate", "|n| = 1e-30 and 1e30, no reason declared",
+                     lambda: stc._normals_probe([1e-30, 1e30], False))
+    row = st.run_case(mixed)
+    assert 0 < row["range_points"] == row["range_points_above"] < row["points"]
+    assert row["max_rel_err_outside_band"] <= st.FLOAT32_BOUND < row["max_rel_err_beyond_range"] <= 1.0
+    assert row["verdict"] == "precision loss" and row["reason"] == RANGE_REASON
+    below = st.run_case(stc.Case("below", "colour", "1e-30 × 1e-30, no reason declared",
+                                 lambda: stc._colour_probe(1e-30, 1e-30, False)))
+    assert below["range_points"] == below["points"] and below["range_points_above"] == 0
+    assert below["verdict"] == "precision loss" and below["reason"] == FLUSH_REASON
+    # below the range a value other than 0 (or the true one) is more than the true value off: a fail
+    case = next(c for c in st.CASES if c.name == "colour_1e-30_product")
+    probe = case.build()
+    x64 = st.kernel_colour(probe.scene, probe.V, probe.n, None, None, "float64")
+    row = st._measure_points(case, probe, probe.V, probe.n, np.full_like(x64, 1e-40), x64)
+    assert row["verdict"] == "fail" and "beyond float32's range" in row["reason"], row["reason"]
 
 
 def test_a_refused_case_naming_another_field_fails():

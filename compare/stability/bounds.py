@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["BAND", "DISCONTINUITY_REASON", "EPS32", "F32_MAX", "F64_MAX", "FLOAT32_BOUND", "FLOAT64_BOUND",
-           "FLOOR_FRACTION", "RANGE_REASON", "VERDICTS", "beyond_range"]
+           "FLOOR_FRACTION", "FLUSH_REASON", "RANGE_REASON", "VERDICTS", "beyond_range"]
 
 FLOAT32_BOUND = 3e-5
 """Relative error bound of the float32 kernel where the equation is well conditioned
@@ -35,8 +35,12 @@ F64_MAX = float(np.finfo(np.float64).max)
 
 RANGE_REASON = ("the value exceeds float32's range (3.4e38): the kernel saturates there (documented) and float64 "
                 "holds the true value")
-"""The "range" reason: why a point beyond float32's range (:func:`beyond_range`) is not held
-to :data:`FLOAT32_BOUND`."""
+"""The "range" reason: why a point beyond float32's range (:func:`beyond_range`, above it) is
+not held to :data:`FLOAT32_BOUND`."""
+
+FLUSH_REASON = ("the value is below float32's smallest normal number (1.2e-38): the kernel flushes it to 0 there "
+                "(documented) and float64 holds it")
+"""The same below the range: a colour under float32's smallest normal number."""
 
 
 def beyond_range(peak, colour, precision: str = "float32") -> np.ndarray:

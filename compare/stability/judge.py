@@ -30,7 +30,8 @@ the same max(|r|, FLOOR_FRACTION·scale).
 Points beyond float32's range (the "range" rule, :func:`compare.stability.bounds.beyond_range`:
 some channel of the true colour above 3.4e38 in magnitude) are measured apart, as
 ``range_points`` and ``max_rel_err_beyond_range``: the kernel saturates there (documented),
-so they are held to a relative error of at most 1 (saturation towards the true value's sign)
+so they are held to a relative error of at most 1 (a saturated value, or 0: never more than
+the true value off)
 instead of :data:`FLOAT32_BOUND`, and a case whose error there exceeds that bound is a
 "precision loss".
 
@@ -46,7 +47,7 @@ import time
 import numpy as np
 
 from .bounds import (BAND, DISCONTINUITY_REASON, F32_MAX, F64_MAX, FLOAT32_BOUND, FLOAT64_BOUND,
-                     FLOOR_FRACTION, RANGE_REASON, VERDICTS, beyond_range)
+                     FLOOR_FRACTION, FLUSH_REASON, RANGE_REASON, VERDICTS, beyond_range)
 from .cases import _SPEC_ONLY, CASES, Case, Probe, _doc, _load, _unit, scene_cases
 
 __all__ = ["TABLE_COLUMNS", "format_markdown", "format_table", "kernel_colour", "reference_colour", "run_case",
@@ -205,7 +206,7 @@ def _band(scene, V, n, index, front, threshold=BAND):
 def _row(case: Case, what: str, **k) -> dict:
     row = {"case": case.name, "group": case.group, "kind": case.kind, "what": what,
            "reference": k.pop("reference", case.arithmetic), "points": 0, "singular_points": 0, "band_points": 0,
-           "range_points": 0, "max_rel_err_beyond_range": 0.0,
+           "range_points": 0, "range_points_above": 0, "max_rel_err_beyond_range": 0.0,
            "nan_count": 0, "inf_count": 0, "nan_count_float64": 0, "inf_count_float64": 0,
            "max_rel_err": 0.0, "p99_rel_err": 0.0, "max_ulp": 0.0, "max_rel_err_outside_band": 0.0,
            "max_rel_err_float32_vs_float64": 0.0, "max_rel_err_float64": 0.0, "bound": FLOAT32_BOUND,
@@ -242,7 +243,7 @@ def _judge(row, case: Case, probe: Probe | None, singular_ok: bool, extra_fail: 
     if row["max_rel_err_beyond_range"] > 1.0:
         row["verdict"] = "fail"
         row["reason"] = (f"relative error {row['max_rel_err_beyond_range']:.3g} beyond float32's range: the kernel "
-                         "must saturate there, towards the true value's sign (at most 1)")
+                         "must saturate or flush to 0 there (at most 1)")
         return row
     band_loss = row["band_points"] and (row["max_rel_err"] > FLOAT32_BOUND or row["max_rel_err_float64"] > FLOAT64_BOUND)
     notes = [DISCONTINUITY_REASON] if band_loss else []
@@ -255,7 +256,7 @@ def _judge(row, case: Case, probe: Probe | None, singular_ok: bool, extra_fail: 
             notes = [reason or "documented singular result"]
         elif row["max_rel_err_beyond_range"] > FLOAT32_BOUND:
             row["verdict"] = "precision loss"
-            notes = [reason or RANGE_REASON]
+            notes = [reason or (RANGE_REASON if row["range_points_above"] else FLUSH_REASON)]
         else:
             row["verdict"] = "ok"
         row["reason"] = "; ".join(notes)
@@ -328,6 +329,7 @@ def _measure_points(case: Case, probe: Probe, V, n, x32, x64, pixels=None, what=
     row = _row(case, what or case.what, reference=arithmetic, points=len(V), singular_points=int(singular.sum()),
                documented_points=int(documented.sum()),
                band_points=int(band.sum()), range_points=int(beyond.sum()),
+               range_points_above=int((beyond & (peak > F32_MAX)).sum()),
                max_rel_err_beyond_range=_finite_max(rel32[beyond]), nan_count=nan32, inf_count=inf32, nan_count_float64=nan64,
                inf_count_float64=inf64, max_rel_err=_finite_max(rel32[sel]), p99_rel_err=_p99(rel32[sel]),
                max_ulp=_finite_max(ulp32[sel]), max_rel_err_outside_band=_finite_max(rel32[out]),
