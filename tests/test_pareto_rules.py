@@ -10,7 +10,7 @@ strict or loose (tools/mutants.toml: ``pareto-tied-cost``, ``pareto-equal-error`
 
 from __future__ import annotations
 
-from compare.analysis import equal_quality, pareto_front
+from compare.rows import equal_quality, pareto_front
 
 
 def row(mode, level, error, ms, ci, flops, triangles):
