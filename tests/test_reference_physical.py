@@ -102,12 +102,12 @@ def test_reported_variance_is_honest_at_very_low_spp(spp):
 @pytest.mark.parametrize("n", [2, 3, 4])
 def test_the_variance_of_the_mean_is_the_unbiased_sample_variance_over_n(n):
     """The physical tier's running estimate (reference.physical._Estimate, traced in its own
-    Dr.Jit loop) against numpy's ``var(ddof=1) / n`` of the same paths. The paths stand in for
-    glpath's: three uniform numbers per path from Mitsuba's independent sampler, drawn again
-    outside the loop from the same seed."""
+    Dr.Jit loop) against numpy's ``var(ddof=1) / n`` of the same paths. The paths (a
+    Transport's) stand in for glpath's: three uniform numbers per path from Mitsuba's
+    independent sampler, drawn again outside the loop from the same seed."""
     import drjit as dr
     import mitsuba as mi
-    from reference.physical import FLOAT_FLOOR, _Estimate
+    from reference.physical import FLOAT_FLOOR, Transport, _Estimate
 
     class UniformPaths:
         def sample_beyond(self, mscene, sampler, ray, si):
@@ -118,7 +118,9 @@ def test_the_variance_of_the_mean_is_the_unbiased_sample_variance_over_n(n):
     sampler.seed(7, rays)
     ray = mi.Ray3f(dr.zeros(mi.Point3f, rays), dr.zeros(mi.Vector3f, rays) + mi.Vector3f(0.0, 0.0, -1.0))
     estimate = _Estimate(rays)
-    estimate.trace(UniformPaths(), None, sampler, ray, None, n)
+    paths_of = UniformPaths()
+    estimate.trace(Transport(None, lambda sampler, ray, si: paths_of.sample_beyond(None, sampler, ray, si)), sampler,
+                   ray, None, n)
     again = mi.load_dict({"type": "independent"})
     again.seed(7, rays)
     paths = []
