@@ -107,6 +107,19 @@ def _normal_to_eye(surface: Surface, n_obj):
     return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
+def _nearer_root(a, b, c, t0):
+    """``(t, disc)``: the root of a·t² + 2b·t + c = 0 nearest ``t0`` (the proxy's hit: the
+    visible side), inf where it is not finite, by the stable pair of formulas (q = −(b +
+    sign(b)·√disc), t = q/a and c/q); ``disc`` = b² − a·c (< 0: no real root)."""
+    disc = b * b - a * c
+    q = -(b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = q / a, c / q
+    t1 = np.where(np.isfinite(t1), t1, np.inf)
+    t2 = np.where(np.isfinite(t2), t2, np.inf)
+    return np.where(np.abs(t1 - t0) <= np.abs(t2 - t0), t1, t2), disc
+
+
 def _sphere(surface: Surface, o, d, t0):
     """Closed-form ray-sphere hit in object space, the root nearest ``t0``."""
     r = surface.params["radius"]
@@ -114,14 +127,8 @@ def _sphere(surface: Surface, o, d, t0):
     a = np.einsum("ij,ij->i", dd, dd)
     b = np.einsum("ij,ij->i", oo, dd)
     c = np.einsum("ij,ij->i", oo, oo) - r * r
-    disc = b * b - a * c
+    t, disc = _nearer_root(a, b, c, t0)
     ok = disc >= 0.0
-    q = -(b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1, t2 = q / a, c / q
-    t1 = np.where(np.isfinite(t1), t1, np.inf)
-    t2 = np.where(np.isfinite(t2), t2, np.inf)
-    t = np.where(np.abs(t1 - t0) <= np.abs(t2 - t0), t1, t2)
     # One Newton step on |p|² − r² polishes the cancellation in c when the eye is far.
     p = oo + t[:, None] * dd
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -156,13 +163,7 @@ def _cylinder(surface: Surface, o, d, t0):
     a = dd[:, 0] ** 2 + dd[:, 1] ** 2
     b = oo[:, 0] * dd[:, 0] + oo[:, 1] * dd[:, 1]
     c = oo[:, 0] ** 2 + oo[:, 1] ** 2 - r * r
-    disc = b * b - a * c
-    q = -(b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1, t2 = q / a, c / q
-    t1 = np.where(np.isfinite(t1), t1, np.inf)
-    t2 = np.where(np.isfinite(t2), t2, np.inf)
-    t = np.where(np.abs(t1 - t0) <= np.abs(t2 - t0), t1, t2)
+    t, disc = _nearer_root(a, b, c, t0)
     p = oo + t[:, None] * dd
     with np.errstate(divide="ignore", invalid="ignore"):
         step = (p[:, 0] ** 2 + p[:, 1] ** 2 - r * r) / (2.0 * (p[:, 0] * dd[:, 0] + p[:, 1] * dd[:, 1]))
