@@ -43,8 +43,8 @@ from localmodel import Scene
 from localmodel._platform import dr, jit, mi, to_jit
 
 from .exact import Hits, shade_exact, unit_rays
-from .physical import (FLOAT_FLOOR, MAX_GROWTH, PATHS_PER_LAUNCH, PILOT_SPP, material_bsdf, mitsuba_scene,
-                       paths_needed, physical_mapping, stderr_summary)
+from .physical import (FLOAT_FLOOR, PATHS_PER_LAUNCH, PILOT_SPP, material_bsdf, mitsuba_scene, more_paths,
+                       physical_mapping, stderr_summary)
 from .plugins.glspot import gl_spot_profile
 from .surfaces import Surface, mitsuba_shape
 
@@ -420,11 +420,7 @@ def render_chain(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, 
                     reached, deterministic, means, var = measure()
                     if deterministic or sums.n >= target or (reached <= stderr and sums.n >= min_spp):
                         break
-                    want = max(paths_needed(sums.n, reached, stderr) if reached > stderr else sums.n, min_spp)
-                    more = min(want, max(MAX_GROWTH * sums.n, min_spp), target) - sums.n
-                    if more <= 0:
-                        more = min(target, max(sums.n + 1, sums.n * 5 // 4)) - sums.n
-                    render(more)
+                    render(more_paths(sums.n, reached, stderr, min_spp, target))
         finally:
             bar.close()
         capped = adaptive and reached > stderr

@@ -545,6 +545,17 @@ def paths_needed(n: int, reached: float, target: float) -> int:
     return int(math.ceil(n * (reached / target) ** 2 * MARGIN))
 
 
+def more_paths(n: int, reached: float, target_stderr: float, min_spp: int, max_paths: int) -> int:
+    """The next round's paths per ray of an adaptive render at ``n`` paths whose standard
+    error is ``reached``: what :func:`paths_needed` says the target needs (at least
+    ``min_spp`` in all), at most :data:`MAX_GROWTH` times the paths so far and ``max_paths``
+    in all; where the estimate says the target is met but the measure says not (by a
+    hair), a quarter more. The one rule of the physical tier and the model error's chain."""
+    want = max(paths_needed(n, reached, target_stderr) if reached > target_stderr else n, min_spp)
+    more = min(want, max(MAX_GROWTH * n, min_spp), max_paths) - n
+    return more if more > 0 else min(max_paths, max(n + 1, n * 5 // 4)) - n
+
+
 def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dict, *,
                     spp: int | None = None, stderr: float | None = None, seed: int = 0,
                     max_spp: int = 1024, min_spp: int = 16, quantile: float | None = None,
@@ -631,13 +642,7 @@ def render_physical(scene: Scene, surfs: list[Surface], hits: Hits, mapping: dic
                     reached = measure()
                     if e.deterministic or e.n >= target or (reached <= stderr and e.n >= min_spp):
                         break
-                    want = max(paths_needed(e.n, reached, stderr) if reached > stderr else e.n, min_spp)
-                    more = min(want, max(MAX_GROWTH * e.n, min_spp), target) - e.n
-                    if more <= 0:
-                        # The estimate says the target is met, the measure says not (by a
-                        # hair): a quarter more paths.
-                        more = min(target, max(e.n + 1, e.n * 5 // 4)) - e.n
-                    render(more)
+                    render(more_paths(e.n, reached, stderr, min_spp, target))
         finally:
             bar.close()
     capped = adaptive and bool(history) and history[-1]["stderr"] > stderr

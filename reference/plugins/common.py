@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from localmodel._platform import dr, mi
@@ -64,3 +65,24 @@ def prop_float(props, name: str, default: float) -> float:
 
 def prop_bool(props, name: str, default: bool) -> bool:
     return bool(props[name]) if name in props else bool(default)
+
+
+LOBES = ("phong", "blinn")
+"""The specular lobes of OpenGL's model: the lecture's R·V and GL's half vector."""
+
+
+def gl_material_props(plugin: str, props, diffuse: Sequence[float], lobe: str) -> tuple:
+    """``(diffuse, specular, shininess, lobe, two_sided)`` of a GL material given to the
+    BSDF ``plugin`` (its ``diffuse`` and ``lobe`` defaults), checked: reflectances
+    non-negative, shininess finite and ≥ 0, the lobe one of :data:`LOBES`."""
+    d = prop_rgb(props, "diffuse", diffuse)
+    s = prop_rgb(props, "specular", (0.0, 0.0, 0.0))
+    shininess = prop_float(props, "shininess", 0.0)
+    lobe = props.get("lobe", lobe)
+    if lobe not in LOBES:
+        raise ValueError(f"{plugin}: 'lobe' must be one of {LOBES}, got {lobe!r}")
+    if min(d) < 0 or min(s) < 0:
+        raise ValueError(f"{plugin}: 'diffuse' and 'specular' must be non-negative")
+    if not (shininess >= 0.0 and math.isfinite(shininess)):
+        raise ValueError(f"{plugin}: 'shininess' must be finite and >= 0, got {shininess}")
+    return d, s, shininess, lobe, prop_bool(props, "two_sided", False)

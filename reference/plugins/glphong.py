@@ -33,17 +33,15 @@ References
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 from localmodel._platform import dr, mi
 
-from .common import mean3, pow0, prop_bool, prop_float, prop_rgb
+from .common import gl_material_props, mean3, pow0
 
 __all__ = ["GLPhongBSDF", "clamp_energy"]
 
-_LOBES = ("phong", "blinn")
 
 
 # --------------------------------------------------------------------------------------
@@ -152,20 +150,7 @@ class GLPhongBSDF(mi.BSDF):
 
     def __init__(self, props):
         mi.BSDF.__init__(self, props)
-        d = prop_rgb(props, "diffuse", (0.5, 0.5, 0.5))
-        s = prop_rgb(props, "specular", (0.0, 0.0, 0.0))
-        shininess = prop_float(props, "shininess", 0.0)
-        lobe = props.get("lobe", "phong")
-        self.two_sided = prop_bool(props, "two_sided", False)
-
-        if lobe not in _LOBES:
-            raise ValueError(f"glphong: 'lobe' must be one of {_LOBES}, got {lobe!r}")
-        if min(d) < 0 or min(s) < 0:
-            raise ValueError("glphong: 'diffuse' and 'specular' must be non-negative")
-        if not (shininess >= 0.0 and math.isfinite(shininess)):
-            raise ValueError(f"glphong: 'shininess' must be finite and >= 0, got {shininess}")
-
-        self.lobe = lobe
+        d, s, shininess, self.lobe, self.two_sided = gl_material_props("glphong", props, (0.5, 0.5, 0.5), "phong")
         # Opaque: a sweep over materials reuses one compiled kernel.
         self.diffuse = dr.opaque(mi.Color3f, d)
         self.specular = dr.opaque(mi.Color3f, s)

@@ -43,11 +43,10 @@ import math
 
 from localmodel._platform import dr, mi
 
-from .common import pow0, prop_bool, prop_float, prop_rgb, prop_vec3
+from .common import gl_material_props, pow0, prop_vec3
 
 __all__ = ["GLTermsBSDF"]
 
-_LOBES = ("phong", "blinn")
 
 
 class GLTermsBSDF(mi.BSDF):
@@ -91,18 +90,7 @@ class GLTermsBSDF(mi.BSDF):
 
     def __init__(self, props):
         mi.BSDF.__init__(self, props)
-        d = prop_rgb(props, "diffuse", (0.0, 0.0, 0.0))
-        s = prop_rgb(props, "specular", (0.0, 0.0, 0.0))
-        shininess = prop_float(props, "shininess", 0.0)
-        lobe = props.get("lobe", "blinn")
-        if lobe not in _LOBES:
-            raise ValueError(f"glterms: 'lobe' must be one of {_LOBES}, got {lobe!r}")
-        if min(d) < 0 or min(s) < 0:
-            raise ValueError("glterms: 'diffuse' and 'specular' must be non-negative")
-        if not (shininess >= 0.0 and math.isfinite(shininess)):
-            raise ValueError(f"glterms: 'shininess' must be finite and >= 0, got {shininess}")
-        self.lobe = lobe
-        self.two_sided = prop_bool(props, "two_sided", False)
+        d, s, shininess, self.lobe, self.two_sided = gl_material_props("glterms", props, (0.0, 0.0, 0.0), "blinn")
         self.viewer = None
         if "viewer" in props:
             v = prop_vec3(props, "viewer", (0.0, 0.0, 1.0))
