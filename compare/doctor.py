@@ -220,9 +220,7 @@ def _jit_checks() -> tuple[dict, dict, dict]:
     if cuda:
         cuda_text = "CUDA: present (SHADECMP_VARIANT=cuda_ad_rgb runs on it)"
     else:
-        import ctypes.util
-
-        driver = ctypes.util.find_library("cuda")
+        driver = _cuda_driver()
         cuda_text = "CUDA: none (" + (f"driver {driver} found, but Dr.Jit found no CUDA device" if driver
                                       else "no CUDA driver: libcuda.so not found") + ")"
     usable = [v for v in _platform.VARIANTS if v in compiled and (cuda or not v.startswith("cuda"))]
@@ -386,6 +384,21 @@ def _output(folder: str) -> dict:
 def exit_code(checks) -> int:
     """0 all ok, 1 only optional things missing (``warn``), 2 something a report needs."""
     return max((STATUS_EXIT[c["status"]] for c in checks), default=0)
+
+
+def _cuda_driver() -> str | None:
+    """The CUDA driver library's name if the dynamic loader finds it, else None: a
+    ``dlopen``, not :func:`ctypes.util.find_library`, which runs a C compiler (``gcc
+    -Wl,-t``) to search, and a machine without a compiler must not need one."""
+    import ctypes
+
+    for name in ("libcuda.so.1", "libcuda.so", "nvcuda.dll", "libcuda.dylib"):
+        try:
+            ctypes.CDLL(name)
+            return name
+        except OSError:
+            continue
+    return None
 
 
 def diagnose(output: str | None = "reports", *, browser: bool = True, opengl: bool = True) -> dict:

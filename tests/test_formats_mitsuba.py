@@ -822,7 +822,7 @@ def test_a_study_grids_the_files_defaults_and_its_physical_tier_renders_the_file
     for r in refs:
         with open(tmp_path / "out" / "tasks" / f"{r['key']}.json", encoding="utf-8") as f:
             assert json.load(f)["mapping"]["source"] == lights_xml
-        got = np.load(tmp_path / "out" / "tasks" / f"{r['key']}.npz")["image"]
+        got = reference.cache.load(r["key"], str(tmp_path / "out" / "tasks"))["image"]      # the study's entry
         want = reference.render(localmodel.load_scene(lights_xml, lx=r["point"]["lx"]), "physical", spp=4,
                                 cache=False, progress=False)
         np.testing.assert_allclose(got, want.image, rtol=1e-6, atol=1e-9)
