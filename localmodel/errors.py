@@ -1,4 +1,6 @@
-"""The one error type of scene loading and validation."""
+"""The errors users see: a scene that breaks a rule (:class:`SceneError`) and a file that
+cannot be read or written (:class:`FileError`). Both pickle whole, so that one raised in a
+worker process (a figure, a study task) reaches the command line as it was."""
 
 from __future__ import annotations
 
@@ -24,6 +26,9 @@ class SceneError(ValueError):
         where = f"{source}: {field}" if field else source
         super().__init__(f"{where}: {rule}")
 
+    def __reduce__(self):                 # pickled whole: raised in a worker process, caught here
+        return type(self), (self.source, self.field, self.rule)
+
 
 class FileError(OSError):
     """A file or folder that cannot be read or written: the path, the operation and the
@@ -39,6 +44,17 @@ class FileError(OSError):
 
     def __str__(self) -> str:
         return self.args[0]
+
+    def __reduce__(self):                 # pickled whole: raised in a worker process, caught here
+        return _rebuild, (type(self), self.__dict__ | {"args": self.args})
+
+
+def _rebuild(cls, state: dict):
+    """A :class:`FileError` (or subclass) unpickled: its attributes and message as they were."""
+    e = cls.__new__(cls)
+    OSError.__init__(e, *state.pop("args"))
+    e.__dict__.update(state)
+    return e
 
 
 class NotOurs(FileError):

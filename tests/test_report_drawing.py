@@ -51,3 +51,19 @@ def test_the_number_of_workers_follows_the_environment(monkeypatch):
     assert drawing.workers() == 1
     monkeypatch.setenv(drawing.ENV, "3")
     assert drawing.workers() == (3 if "forkserver" in multiprocessing.get_all_start_methods() else 1)
+
+
+def test_a_file_error_in_a_worker_reaches_this_process_whole(tmp_path):
+    """A full disk in a worker is the same one-line FileError here (it pickles whole)."""
+    import pickle
+
+    from localmodel.errors import FileError, NotOurs, SceneError
+
+    for e in (FileError("out/x.png", "write", "No space left on device"), NotOurs("out", "-o"),
+              SceneError("s.toml", "camera.width", "must be > 0")):
+        back = pickle.loads(pickle.dumps(e))
+        assert type(back) is type(e) and str(back) == str(e) and back.__dict__ == e.__dict__
+    figures, maps, arrays = jobs()
+    (tmp_path / "maps").write_text("a file where the maps' folder would be")
+    with pytest.raises(OSError):
+        drawing.draw(str(tmp_path), figures, maps, arrays, processes=2)
