@@ -1,9 +1,11 @@
 """shadecmp against Mesa's llvmpipe, numpy and its own ray casting, side by side in one run.
 
-    python benchmarks/performance.py [--quick]
+    python benchmarks/performance.py [--quick] [--runs N] [--sections 3,4]
 
 Ratios, not absolutes: every comparison is measured in the same run, the two sides
-interleaved (A, B, A, B, ...) so that a change of the machine's load hits both. Every
+interleaved (A, B, A, B, ...) so that a change of the machine's load hits both. The frame
+ratios (sections 3 and 4) are the median of the per-pair ratios, with a distribution-free
+95 % interval for that median (order statistics of the pairs; :func:`median_interval`). Every
 timing is the median of several runs, each ended by ``dr.sync_thread()`` (Dr.Jit) or by
 ``glReadPixels`` (GL); first runs (compilation, GL's shader generation) are excluded and
 reported apart. The process's CPU time is printed beside the wall time of the Dr.Jit
@@ -72,6 +74,30 @@ def side_by_side(fns: dict, runs: int) -> dict:
     return {k: (statistics.median(w), statistics.median(c)) for k, (w, c) in out.items()}
 
 
+def median_interval(values, level=0.95):
+    """(median, low, high) of ``values``: ``[low, high]`` is the distribution-free interval
+    for the median from order statistics (the ranks where a Binomial(n, ½) count leaves at
+    most (1 − level)/2 in each tail); with fewer than 6 values it is the range."""
+    v = sorted(values)
+    n = len(v)
+    if n < 6:
+        return statistics.median(v), v[0], v[-1]
+    from math import comb
+    tail, j = 0.0, 0
+    while True:                      # largest j with P(X < j+1) <= (1 - level) / 2
+        nxt = tail + comb(n, j) / 2 ** n
+        if nxt > (1 - level) / 2:
+            break
+        tail, j = nxt, j + 1
+    j = max(j, 1)
+    return statistics.median(v), v[j - 1], v[n - j]
+
+
+def ratio_text(values, fmt="5.2f", unit=""):
+    m, lo, hi = median_interval(values)
+    return f"{m:{fmt}}{unit} [{lo:{fmt}}, {hi:{fmt}}]"
+
+
 def median_time(fn, runs):
     times = []
     for _ in range(runs):
@@ -124,22 +150,28 @@ def visibility_pair(scene, runs):
 
 def shadecmp_frame(scene, mode, runs):
     def frame():
-        vis = lm.visibility(scene)
-        return lm.resolve(vis, lm.shade(scene, vis, mode))
+        return lm.render(scene, mode)   # visibility, shade, resolve (eye geometry kept)
     first = median_time(frame, 1)   # compiles (or loads from the kernel cache)
     return frame, first
 
 
-def shadecmp_reshade(scene, mode, runs):
+def shadecmp_reshade(scene, mode):
+    """A re-shade of a cached visibility buffer, to numpy (its first call made here)."""
     vis = lm.visibility(scene)
-    return median_time(lambda: lm.resolve(vis, lm.shade(scene, vis, mode)), runs)
+
+    def reshade():
+        return lm.resolve(vis, lm.shade(scene, vis, mode))
+    reshade()
+    return reshade
 
 
 def mesa_frames(scene, modes, runs, ours: dict | None = None):
-    """Median llvmpipe frame per mode (clear, camera and lights from the scene file through
+    """llvmpipe frames per mode (clear, camera and lights from the scene file through
     GL/GLU, draw from vertex buffers uploaded once, glReadPixels, glFinish:
-    :func:`compare.opengl.frames.frames_of`), each run interleaved with a call of
-    ``ours[mode]`` when given (whose median comes back too)."""
+    :func:`compare.opengl.frames.frames_of`), each run interleaved with one call of every
+    function of ``ours[mode]`` (a dict name -> function) when given. Returns
+    ``({mode: (GL wall seconds per run, first frame)}, GL's description, {mode: {name:
+    wall seconds per run}})``."""
     from compare import opengl
     from compare.opengl.frames import frames_of
 
@@ -148,16 +180,16 @@ def mesa_frames(scene, modes, runs, ours: dict | None = None):
         return None, why, {}
     out, mine = {}, {}
     for mode in modes:
+        fns = (ours or {}).get(mode, {})
         with frames_of(scene, mode, readback=True) as frame:
             first = frame()
-            g, s = [], []
+            g, s = [], {name: [] for name in fns}
             for _ in range(runs):
                 g.append(frame())
-                if ours and mode in ours:
-                    s.append(timed(ours[mode])[0])
-        out[mode] = (statistics.median(g), first)
-        if s:
-            mine[mode] = statistics.median(s)
+                for name, fn in fns.items():
+                    s[name].append(timed(fn)[0])
+        out[mode] = (g, first)
+        mine[mode] = s
     return out, opengl.describe(), mine
 
 
@@ -289,87 +321,111 @@ def ms(x):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer runs, skip the report and the memory test")
+    ap.add_argument("--runs", type=int, help="runs per measurement (default 15, 5 with --quick)")
+    ap.add_argument("--sections", default="1,2,3,4,5,6,7", help="comma-separated sections to run (default all)")
     args = ap.parse_args()
-    runs = 5 if args.quick else 15
+    runs = args.runs or (5 if args.quick else 15)
+    want = {int(x) for x in args.sections.split(",")}
     print(f"# shadecmp {lm.__version__}, {os.cpu_count()} cores; medians of {runs} runs, interleaved\n")
 
     # ---- 1. Visibility ----
-    print("## 1. Visibility: rasterization (GL's rules) vs ray casting (median wall / process CPU)")
-    for label, scene in (("seed-example-2, 500², 319,300 triangles", lm.load_scene("seed-example-2")),
-                         ("64x64 sphere filling 1024²", filling_sphere())):
-        t = visibility_pair(scene, runs)
-        (rw, rc), (cw, cc) = t["raster"], t["raycast"]
-        print(f"   {label}: raster {ms(rw)} / {ms(rc)} CPU, raycast {ms(cw)} / {ms(cc)} CPU -> "
-              f"raster is {cw / rw:4.1f}x faster (CPU {cc / rc:4.1f}x; target >= 3)")
+    if 1 in want:
+        print("## 1. Visibility: rasterization (GL's rules) vs ray casting (median wall / process CPU)")
+        for label, scene in (("seed-example-2, 500², 319,300 triangles", lm.load_scene("seed-example-2")),
+                             ("64x64 sphere filling 1024²", filling_sphere())):
+            t = visibility_pair(scene, runs)
+            (rw, rc), (cw, cc) = t["raster"], t["raycast"]
+            print(f"   {label}: raster {ms(rw)} / {ms(rc)} CPU, raycast {ms(cw)} / {ms(cc)} CPU -> "
+                  f"raster is {cw / rw:4.1f}x faster (CPU {cc / rc:4.1f}x; target >= 3)")
 
     # ---- 2. Growth with triangles ----
-    print("\n## 2. Visibility time against triangles (sphere at 500², median wall)")
-    print(f"   {'tessellation':>12} {'triangles':>10} {'raster':>10} {'raycast':>10}  raycast/raster")
-    for k in (4, 8, 16, 32, 64, 128, 256, 400):
-        scene = sphere_at(k)
-        t = visibility_pair(scene, max(3, runs // 3))
-        tris = sum(len(o.mesh.faces) for o in scene.objects)
-        print(f"   {f'{k}x{k}':>12} {tris:10d} {ms(t['raster'][0])} {ms(t['raycast'][0])}  {t['raycast'][0] / t['raster'][0]:5.1f}x")
+    if 2 in want:
+        print("\n## 2. Visibility time against triangles (sphere at 500², median wall)")
+        print(f"   {'tessellation':>12} {'triangles':>10} {'raster':>10} {'raycast':>10}  raycast/raster")
+        for k in (4, 8, 16, 32, 64, 128, 256, 400):
+            scene = sphere_at(k)
+            t = visibility_pair(scene, max(3, runs // 3))
+            tris = sum(len(o.mesh.faces) for o in scene.objects)
+            print(f"   {f'{k}x{k}':>12} {tris:10d} {ms(t['raster'][0])} {ms(t['raycast'][0])}  {t['raycast'][0] / t['raster'][0]:5.1f}x")
 
     # ---- 3. Frames against Mesa ----
-    scene = two_light_scene()
-    tris = sum(len(o.mesh.faces) for o in scene.objects)
-    print(f"\n## 3. Frame: seed-example-2 + a second light, {scene.camera.width}x{scene.camera.height}, {tris} triangles")
-    frames, firsts = {}, {}
-    for mode in ("gouraud", "flat", "phong"):
-        frames[mode], firsts[mode] = shadecmp_frame(scene, mode, runs)
-    mesa, info, ours = mesa_frames(scene, ("gouraud", "flat"), runs, ours=frames)
-    print(f"   Mesa: {info}")
-    for mode in ("gouraud", "flat", "phong"):
-        frame_t = ours.get(mode) or side_by_side({mode: frames[mode]}, runs)[mode][0]
-        reshade = shadecmp_reshade(scene, mode, runs)
-        line = (f"   {mode:8s} shadecmp frame {ms(frame_t)} (first {firsts[mode]:5.2f} s), "
-                f"re-shade {ms(reshade)}")
-        if mesa and mode in mesa:
-            g, g_first = mesa[mode]
-            line += (f" | llvmpipe frame {ms(g)} (first {g_first:5.2f} s) | frame ratio shadecmp/Mesa "
-                     f"{frame_t / g:5.2f} (target <= 0.15), Mesa/re-shade {g / reshade:5.1f}x")
-        print(line)
-
-    # ---- 4. Per-pixel Phong frame against numpy's lighting ----
-    print("\n## 4. Per-pixel Phong, 64x64 sphere filling 1024², 8 lights, float32")
-    sc = filling_sphere()
-    V, n = covered_points(sc)
-
-    def phong_frame():
-        vis = lm.visibility(sc)
-        return lm.resolve(vis, lm.shade(sc, vis, "phong"))
-    t = side_by_side({"frame": phong_frame}, runs)["frame"]
-    t_np = median_time(lambda: numpy_phong_f32(V, n, sc), max(3, runs // 5))
-    print(f"   shadecmp whole frame {ms(t[0])} (CPU {ms(t[1])}) for {len(V)} covered pixels | numpy float32 "
-          f"lighting alone {ms(t_np)} ({len(V) * 8 / t_np:.3g} evaluations/s) -> {t_np / t[0]:.0f}x (target >= 50)")
-
-    # ---- 5. The lighting kernel ----
-    print("\n## 5. Lighting kernel, 1024² points")
-    for n_lights in (1, 8):
-        sc, V, n = lit_points(n_lights)
-        for precision in ("float32", "float64"):
-            run = kernel(sc, V, n, precision)
-            run()
-            t = median_time(run, runs)
-            ops, width = flops_per_lane(run)
-            evals = V.shape[0] * n_lights / t
-            line = (f"   {n_lights} light{'s' if n_lights > 1 else ' '} {precision}: {t * 1e3:7.2f} ms, "
-                    f"{evals:.3g} light evaluations/s, {ops / n_lights:.0f} flops per evaluation (IR, {width} lanes)")
-            if precision == "float32":
-                # Peak: cores x 2.6 GHz x lanes x 2 (FMA) x 2 FMA units.
-                peak_flops = (os.cpu_count() or 1) * 2.6e9 * width * 2 * 2
-                peak_evals = peak_flops / (ops / n_lights)
-                line += f"; peak estimate {peak_evals:.3g}/s -> {evals / peak_evals:.0%} of it"
-                if n_lights == 8:
-                    line += " (target >= 1e9/s)"
+    if 3 in want:
+        scene = two_light_scene()
+        tris = sum(len(o.mesh.faces) for o in scene.objects)
+        print(f"\n## 3. Frame: seed-example-2 + a second light, {scene.camera.width}x{scene.camera.height}, {tris} triangles")
+        frames, firsts, ours = {}, {}, {}
+        for mode in ("gouraud", "flat", "phong"):
+            frames[mode], firsts[mode] = shadecmp_frame(scene, mode, runs)
+            ours[mode] = {"frame": frames[mode], "reshade": shadecmp_reshade(scene, mode)}
+        mesa, info, mine = mesa_frames(scene, ("gouraud", "flat"), runs, ours=ours)
+        print(f"   Mesa: {info}")
+        print("   medians; [ ] the 95 % interval of the median of the interleaved per-run ratios")
+        for mode in ("gouraud", "flat", "phong"):
+            if mesa and mode in mesa:
+                f, r = mine[mode]["frame"], mine[mode]["reshade"]
+            else:
+                t = {k: ([], []) for k in ours[mode]}
+                for _ in range(runs):
+                    for k, fn in ours[mode].items():
+                        t[k][0].append(timed(fn)[0])
+                f, r = t["frame"][0], t["reshade"][0]
+            line = (f"   {mode:8s} shadecmp frame {ms(statistics.median(f))} (first {firsts[mode]:5.2f} s), "
+                    f"re-shade {ms(statistics.median(r))}")
+            if mesa and mode in mesa:
+                g, g_first = mesa[mode]
+                line += (f" | llvmpipe frame {ms(statistics.median(g))} (first {g_first:5.2f} s) | frame ratio "
+                         f"shadecmp/Mesa {ratio_text([a / b for a, b in zip(f, g)])} (target <= 0.15), Mesa/re-shade "
+                         f"{ratio_text([b / a for a, b in zip(r, g)], '5.1f', 'x')} (target >= 50x)")
             print(line)
 
-    if not args.quick:
+    # ---- 4. Per-pixel Phong frame against numpy's lighting ----
+    if 4 in want:
+        print("\n## 4. Per-pixel Phong, 64x64 sphere filling 1024², 8 lights, float32")
+        sc = filling_sphere()
+        V, n = covered_points(sc)
+
+        def phong_frame():
+            return lm.render(sc, "phong")
+        phong_frame()
+        numpy_phong_f32(V, n, sc)
+        t, c, t_np = [], [], []
+        for _ in range(runs):                                 # interleaved: frame, numpy, frame, ...
+            w, cpu = timed(phong_frame)
+            t.append(w)
+            c.append(cpu)
+            t_np.append(timed(lambda: numpy_phong_f32(V, n, sc))[0])
+        mt, mnp = statistics.median(t), statistics.median(t_np)
+        print(f"   shadecmp whole frame {ms(mt)} (CPU {ms(statistics.median(c))}) for {len(V)} covered pixels | numpy "
+              f"float32 lighting alone {ms(mnp)} ({len(V) * 8 / mnp:.3g} evaluations/s) -> "
+              f"{ratio_text([b / a for a, b in zip(t, t_np)], '.0f', 'x')} (median of per-run ratios, 95 % interval; "
+              "target >= 50x)")
+
+    # ---- 5. The lighting kernel ----
+    if 5 in want:
+        print("\n## 5. Lighting kernel, 1024² points")
+        for n_lights in (1, 8):
+            sc, V, n = lit_points(n_lights)
+            for precision in ("float32", "float64"):
+                run = kernel(sc, V, n, precision)
+                run()
+                t = median_time(run, runs)
+                ops, width = flops_per_lane(run)
+                evals = V.shape[0] * n_lights / t
+                line = (f"   {n_lights} light{'s' if n_lights > 1 else ' '} {precision}: {t * 1e3:7.2f} ms, "
+                        f"{evals:.3g} light evaluations/s, {ops / n_lights:.0f} flops per evaluation (IR, {width} lanes)")
+                if precision == "float32":
+                    # Peak: cores x 2.6 GHz x lanes x 2 (FMA) x 2 FMA units.
+                    peak_flops = (os.cpu_count() or 1) * 2.6e9 * width * 2 * 2
+                    peak_evals = peak_flops / (ops / n_lights)
+                    line += f"; peak estimate {peak_evals:.3g}/s -> {evals / peak_evals:.0%} of it"
+                    if n_lights == 8:
+                        line += " (target >= 1e9/s)"
+                print(line)
+    if not args.quick and 6 in want:
         cold, warm = report_times()
         print(f"\n## 6. shadecmp report seed-example-2: cold {cold:.1f} s (target < 60), warm {warm:.1f} s (target < 10)")
+    if not args.quick and 7 in want:
         print(f"\n## 7. Peak RSS, seed-example-1 at 1024², three modes: {peak_rss_gib():.2f} GiB (target < 2)")
-
 
 if __name__ == "__main__":
     main()
