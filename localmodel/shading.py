@@ -148,7 +148,7 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
         raise ValueError("the visibility buffer was computed for another geometry or camera; "
                          "compute it again with localmodel.visibility(scene)")
     T = precision_types(precision)
-    cov = vis.covered                     # shade the covered samples only, scatter back below
+    cov = vis._lanes()                    # shade the covered samples only, scatter back below
     if cov.count == 0:
         return dr.zeros(T.Array3, cov.total)
     plan, constants, signature = _prepared(scene, T, mode, cov.total)
@@ -156,18 +156,22 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
     inputs = {"constants": constants,
               "geometry": {k: g[k] for k in _GEOMETRY[plan.kind]},
               "samples": {"prim": cov.prim, "b1": cov.b1, "b2": cov.b2, "object": cov.object, "index": cov.index,
-                          **({"front": cov.front} if plan.two_side else {})}}
+                          "live": cov.live, **({"front": cov.front} if plan.two_side else {})}}
     if not frozen:
-        return _shade_body(plan, inputs)
-    key = (signature, cov.count, len(cov.geometry.positions), len(cov.geometry.faces))
-    with _FROZEN_LOCK:                    # one recording or replay at a time, from any thread
-        body = _FROZEN.get(key)
-        if body is None:
-            body = _FROZEN[key] = _freeze(plan)
-            while len(_FROZEN) > KEEP_FROZEN:
-                _FROZEN.popitem(last=False)
-        _FROZEN.move_to_end(key)
-        return _without_gc(body, inputs)
+        out = _shade_body(plan, inputs)
+    else:
+        key = (signature, cov.lanes, len(cov.geometry.positions), len(cov.geometry.faces))
+        with _FROZEN_LOCK:                # one recording or replay at a time, from any thread
+            body = _FROZEN.get(key)
+            if body is None:
+                body = _FROZEN[key] = _freeze(plan)
+                while len(_FROZEN) > KEEP_FROZEN:
+                    _FROZEN.popitem(last=False)
+            _FROZEN.move_to_end(key)
+            out = _without_gc(body, inputs)
+    if cov.count is None and vis._settle():   # the pass's end: its lanes did not hold it
+        return shade(scene, vis, mode, precision, frozen)
+    return out
 
 
 def _without_gc(body, inputs):
@@ -296,7 +300,8 @@ def _shade_body(plan: _Plan, inputs: dict):
 
     c = objects.finish(setup, color_sum(primary, secondary, setup.clamp, _limit(setup)), obj, valid)
     out = dr.zeros(T.Array3, plan.total)
-    dr.scatter(out, c, s["index"])
+    # the lanes past the live count are a capacity's padding (localmodel.raster.capacity)
+    dr.scatter(out, c, s["index"], dr.arange(jit.UInt32, dr.width(s["index"])) < s["live"])
     return out
 
 
@@ -372,5 +377,5 @@ def render(scene, mode: Mode = "phong", precision: str = "float32", samples: int
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    vis = visibility(scene, samples)
+    vis = visibility(scene, samples, wait=False)   # the frame's one synchronisation: shade's end
     return resolve(vis, shade(scene, vis, mode, precision))

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ import numpy as np
 
 from . import raster as _raster
 from ._platform import dr, jit, mi, to_jit
+from .raster import capacity as _capacity
 from .scene import Scene
 
 __all__ = ["EyeGeometry", "VisibilityBuffer", "CoveredSamples", "METHODS", "eye_geometry", "geometry_key",
@@ -204,30 +206,42 @@ class VisibilityBuffer:
     object : UInt32      object index
     front : Bool         the triangle faces the viewer: counter-clockwise in window
                          coordinates (GL 2.1 eq. 2.6; for ray casting, ``geometry.face_front``)
-    seconds : float      wall time of the visibility pass (synchronised)
+    seconds : float or None
+        wall time of the visibility pass (synchronised); None for a pass not waited for
+        (``visibility(..., wait=False)``)
     setup_seconds : float  eye-space transform + acceleration structure build (0: kept)
     method : str         ``"raster"`` or ``"raycast"``
     stats : RasterStats or None
         Work of a rasterization pass (:class:`localmodel.raster.RasterStats`: triangles
         submitted, clipped, rasterized and covering a sample, candidate samples, fragments
-        per triangle); None for ray casting.
+        per triangle, the capacities it ran with and its re-runs); None for ray casting.
+
+    A rasterization pass launched with capacities (:mod:`localmodel.raster.capacity`) and
+    not waited for ends when something reads it: :func:`~localmodel.shading.shade` at the
+    end of its own work, or any attribute above. That end reads the pass's counts once and,
+    if one exceeded its capacity, rasterizes again (``stats.reruns``), so every value read
+    is the exact pass's.
     """
 
     width: int
     height: int
     samples: int
     geometry: EyeGeometry
-    seconds: float
+    seconds: float | None
     setup_seconds: float = 0.0
     method: str = "raycast"
-    stats: object = None
-    _samples: object = field(default=None, repr=False)   # the per-sample fields, or a function making them
+    _samples: object = field(default=None, repr=False)   # ray casting's per-sample fields
+    _frame: object = field(default=None, repr=False)     # a rasterization pass (_RasterFrame)
+
+    @property
+    def stats(self):
+        return self._frame.settled()["stats"] if self._frame is not None else None
 
     @cached_property
     def _per_sample(self) -> dict:
         """The per-sample fields: given (ray casting), or made on first use from the
         compacted covered samples (rasterization, where shading needs the compact ones only)."""
-        return self._samples() if callable(self._samples) else self._samples
+        return self._frame.settled()["per_sample"]() if self._frame is not None else self._samples
 
     valid = property(lambda self: self._per_sample["valid"], doc="Bool: coverage")
     prim = property(lambda self: self._per_sample["prim"], doc="UInt32: global face index")
@@ -241,6 +255,9 @@ class VisibilityBuffer:
     def covered(self) -> "CoveredSamples":
         """The covered samples alone (gathered once): shading works on these and scatters
         the result back, so uncovered background costs nothing."""
+        if self._frame is not None:
+            out = self._frame.settled()
+            return _exact(out["covered"], self.geometry, out["samples"])
         index = dr.compress(self.valid)
         count = dr.width(index)
         fields_ = dict(prim=dr.gather(jit.UInt32, self.prim, index), b1=dr.gather(jit.Float, self.b1, index),
@@ -248,7 +265,27 @@ class VisibilityBuffer:
                        front=dr.gather(jit.Bool, self.front, index))
         dr.eval(index, fields_)
         return CoveredSamples(geometry=self.geometry, index=index, count=count, total=dr.width(self.valid),
-                              **fields_)
+                              live=dr.opaque(jit.UInt32, count), **fields_)
+
+    def _lanes(self) -> "CoveredSamples":
+        """The covered samples as the pass launched them, without waiting for its end:
+        with capacities, ``capacity`` lanes of which the first ``live`` (on the device) are
+        covered samples, ``count`` None until the pass ends. What
+        :func:`~localmodel.shading.shade` reads, so that every frame of a structure has the
+        same lanes. Ray casting's are :attr:`covered`."""
+        if self._frame is None:
+            return self.covered
+        cov = self._frame.out["covered"]
+        count = None if self._frame.pending else self._frame.out["counts"]["covered"]
+        return CoveredSamples(geometry=self.geometry, index=cov["index"], prim=cov["prim"], b1=cov["b1"],
+                              b2=cov["b2"], object=cov["object"], front=cov["front"], count=count,
+                              total=self._frame.out["samples"], live=cov["live"])
+
+    def _settle(self) -> bool:
+        """End a pass launched with capacities (one host read, waiting for everything
+        launched): True if a count had exceeded its capacity and the pass was rasterized
+        again, so that what was computed from :meth:`_lanes` must be computed again."""
+        return self._frame.settle() if self._frame is not None else False
 
     @cached_property
     def objects(self) -> np.ndarray:
@@ -263,11 +300,64 @@ class VisibilityBuffer:
         return v.reshape(self.height, self.width, self.samples ** 2).mean(axis=2)
 
 
+class _RasterFrame:
+    """One rasterization pass of a visibility buffer: launched with the capacities of the
+    previous pass of its structure (:mod:`localmodel.raster.capacity`), or counting on the
+    host for the first; :meth:`settled` is the pass once its counts are read and fit."""
+
+    def __init__(self, geo: EyeGeometry, camera, samples: int, subpixel_bits: int):
+        self.geo, self.camera, self.samples, self.bits = geo, camera, samples, subpixel_bits
+        self.key = _capacity.structure_key(geo, camera, samples, subpixel_bits)
+        self._lock = threading.Lock()
+        self.out = _raster.rasterize(geo, camera, samples, subpixel_bits, capacity=_capacity.capacity_of(self.key))
+        self.pending = not self.out["stats"].counts             # counts left on the device
+        if not self.pending:
+            _capacity.remember(self.key, self.out["counts"], used=self.out["stats"].capacity)
+
+    def settle(self) -> bool:
+        """Read the counts (waiting for the pass and whatever was launched after it); where
+        one exceeded its capacity, rasterize again counting exactly. True if it did."""
+        with self._lock:
+            if not self.pending:
+                return False
+            cap = self.out["stats"].capacity
+            counts = {k: v if isinstance(v, int) else int(v[0]) for k, v in self.out["counts"].items()}
+            if not _capacity.overflowed(cap, counts):
+                _capacity.remember(self.key, counts, used=cap)
+                self.out["counts"] = self.out["stats"].counts = counts
+                self.pending = False
+                return False
+            _capacity.count_rerun()
+            self.out = _raster.rasterize(self.geo, self.camera, self.samples, self.bits)
+            self.out["stats"].reruns = 1
+            _capacity.remember(self.key, self.out["counts"], used=self.out["stats"].capacity)
+            self.pending = False
+            return True
+
+    def settled(self) -> dict:
+        self.settle()
+        return self.out
+
+
+def _exact(cov: dict, geo: EyeGeometry, total: int) -> "CoveredSamples":
+    """The covered samples of a settled pass, one lane each (the padding lanes of a pass
+    launched with capacities dropped)."""
+    count = int(cov["live"][0])
+    fields_ = {k: cov[k] for k in ("index", "prim", "b1", "b2", "object", "front")}
+    if dr.width(cov["index"]) != count:                 # gathered when read
+        first = dr.arange(jit.UInt32, count)
+        fields_ = {k: dr.gather(type(v), v, first) for k, v in fields_.items()}
+    return CoveredSamples(geometry=geo, count=count, total=total, live=cov["live"], **fields_)
+
+
 @dataclass(frozen=True, eq=False)
 class CoveredSamples:
     """The covered samples of a :class:`VisibilityBuffer`, compacted: ``index`` (UInt32,
     into the full sample order) and the same fields as the buffer, one per covered
-    sample; ``valid`` is True for all of them."""
+    sample; ``valid`` is True for all of them. ``count`` is their number (None while a
+    pass launched with capacities has not ended: then the arrays have one lane per unit of
+    capacity and ``live``, UInt32 of width 1 on the device, says how many are covered
+    samples); ``live`` is that count on the device."""
 
     geometry: EyeGeometry
     index: object
@@ -275,10 +365,16 @@ class CoveredSamples:
     b1: object
     b2: object
     object: object
-    count: int
+    count: int | None
     total: int
     front: object = None
     valid: bool = True
+    live: object = None
+
+    @property
+    def lanes(self) -> int:
+        """Lanes of the arrays (``count``, or the capacity)."""
+        return dr.width(self.index)
 
 
 def pixel_objects(valid: np.ndarray, obj: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
@@ -334,7 +430,7 @@ METHODS = ("raster", "raycast")
 
 
 def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = None, method: str = "raster",
-               subpixel_bits: int = _raster.SUBPIXEL_BITS) -> VisibilityBuffer:
+               subpixel_bits: int = _raster.SUBPIXEL_BITS, wait: bool = True) -> VisibilityBuffer:
     """Which triangle every sample sees: by GL's rasterization rules, or by ray casting.
 
     Parameters
@@ -353,6 +449,12 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
         sample positions against the exact triangles.
     subpixel_bits : int
         ``GL_SUBPIXEL_BITS`` of the rasterizer (llvmpipe: 8).
+    wait : bool
+        Return with the pass done and timed (``seconds``). False (rasterization): return
+        as soon as it is launched, with no host synchronisation where the previous frame of
+        the same structure gave the capacities (:mod:`localmodel.raster.capacity`); the
+        pass ends when it is read (:func:`~localmodel.shading.shade` reads it at the end
+        of its own work: one synchronisation for the frame), and ``seconds`` is None.
 
     Notes
     -----
@@ -368,20 +470,16 @@ def visibility(scene: Scene, samples: int = 1, geometry: EyeGeometry | None = No
     geo = geometry if geometry is not None else eye_geometry(scene)
     if method == "raster":
         geo.raster_inputs()
-        dr.sync_thread()
+        if wait:
+            dr.sync_thread()
         t0 = time.perf_counter()
-        out = _raster.rasterize(geo, scene.camera, samples, subpixel_bits)
-        dr.sync_thread()
-        vis = VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
-                               geometry=geo, seconds=time.perf_counter() - t0, setup_seconds=t0 - t_setup,
-                               method=method, stats=out["stats"], _samples=out["per_sample"])
-        # The rasterizer resolves the covered samples alone (compacted); the full-size
-        # fields are made from them only if read.
-        cov = out["covered"]
-        vis.__dict__["covered"] = CoveredSamples(
-            geometry=geo, index=cov["index"], prim=cov["prim"], b1=cov["b1"], b2=cov["b2"], object=cov["object"],
-            front=cov["front"], count=dr.width(cov["index"]), total=out["samples"])
-        return vis
+        frame = _RasterFrame(geo, scene.camera, samples, subpixel_bits)
+        if wait:
+            frame.settle()
+            dr.sync_thread()
+        return VisibilityBuffer(width=scene.camera.width, height=scene.camera.height, samples=samples,
+                                geometry=geo, seconds=time.perf_counter() - t0 if wait else None,
+                                setup_seconds=t0 - t_setup, method=method, _frame=frame)
     mscene = _mitsuba_scene(geo)
     dr.sync_thread()
     t0 = time.perf_counter()

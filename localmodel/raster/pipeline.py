@@ -36,6 +36,7 @@ from functools import cached_property
 import numpy as np
 
 from .._platform import dr, jit, to_jit
+from .capacity import Capacity, padded
 from .clip import clip_triangles
 from .depth import _EMPTY, _depth_buffer, _depth_test, _fragments, _inline_depth
 from .fragments import _lane_set, _row_lanes, _rows
@@ -55,6 +56,18 @@ class RasterStats:
         Triangles drawn (all objects).
     triangles_clipped : int
         Triangles that crossed a plane of the view volume and went through the clipper.
+    capacity : Capacity
+        The lanes the pass launched where a count is data
+        (:mod:`~localmodel.raster.capacity`).
+    counted : bool
+        The pass read its counts on the host as it went (no capacities were given: the
+        first frame of a structure, or a re-run).
+    reruns : int
+        Passes of this frame rasterized again because a count exceeded its capacity (0, or
+        1: the first pass's work is thrown away and the second counts exactly).
+    counts : dict
+        The pass's data-dependent counts (``lanes``, ``fan_lanes``, ``covered``,
+        ``clipped``: ints), what a capacity must hold.
 
     The other counts (properties) are computed on first use, on the host, from per-
     triangle and per-lane counters the first pass kept.
@@ -66,6 +79,10 @@ class RasterStats:
     _small: object = field(default=None, repr=False)
     _drawn: object = field(default=None, repr=False)
     _depth: object = field(default=None, repr=False)     # keeps the depth buffer's memory
+    capacity: Capacity | None = None
+    counted: bool = True
+    reruns: int = 0
+    counts: dict = field(default_factory=dict)
 
     @cached_property
     def fragments_per_triangle(self) -> np.ndarray:
@@ -97,7 +114,8 @@ class RasterStats:
         return int(self.fragments_per_triangle.sum())
 
 
-def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS) -> dict:
+def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS,
+              capacity: Capacity | None = None) -> dict:
     """Rasterize an :class:`~localmodel.visibility.EyeGeometry` as GL does (:mod:`localmodel.raster`).
 
     Parameters
@@ -110,15 +128,25 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
         k: k×k samples per pixel (1: pixel centres, as GL without multisampling).
     subpixel_bits : int
         ``GL_SUBPIXEL_BITS``: window x/y are snapped to 2^-bits pixel.
+    capacity : Capacity, optional
+        Launch that many lanes where a count is data, and read no count on the host
+        (:mod:`~localmodel.raster.capacity`; with ``capacity.clipped``, the triangle counts
+        are read once, to clip); the counts stay on the device for the frame's end to
+        compare (:func:`localmodel.raster.capacity.overflowed`). None: read each count when
+        it is needed (three host synchronisations) and launch it with a margin
+        (:func:`~localmodel.raster.capacity.padded`). Both launch the same kernels.
 
     Returns
     -------
-    dict with ``covered`` (the covered samples, compacted, in sample order: ``index``
-    (UInt32, VisibilityBuffer sample order), ``prim`` (UInt32), ``b1``, ``b2`` (Float,
-    perspective-correct barycentrics of corners 1 and 2), ``depth`` (Float, −z_eye),
-    ``object`` (UInt32), ``front`` (Bool, GL's facing)), ``samples`` (the number of
-    samples), ``per_sample`` (a function making the same fields for every sample, 0/False
-    where nothing is covered, plus ``valid``) and ``stats`` (:class:`RasterStats`).
+    dict with ``covered`` (the covered samples, compacted, in sample order, one per lane:
+    ``index`` (UInt32, VisibilityBuffer sample order), ``prim`` (UInt32), ``b1``, ``b2``
+    (Float, perspective-correct barycentrics of corners 1 and 2), ``depth`` (Float,
+    −z_eye), ``object`` (UInt32), ``front`` (Bool, GL's facing), and ``live`` (UInt32 of
+    width 1: how many lanes are covered samples; the lanes past it are padding, index 0)),
+    ``samples`` (the number of samples), ``per_sample`` (a function making the same fields
+    for every sample, 0/False where nothing is covered, plus ``valid``), ``counts``
+    (``lanes``, ``fan_lanes``, ``covered``, ``clipped``: ints where read, else UInt32 of
+    width 1 on the device) and ``stats`` (:class:`RasterStats`).
     """
     W, H, k = camera.width, camera.height, samples
     grid = _Grid(W, H, k, subpixel_bits)
@@ -157,16 +185,27 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
     dr.eval(packed, info, clip, rows, records, drawn)  # one kernel, with the small ones' first pass
     # one prefix sum: the lanes' offsets (low 32 bits) and the clipped count (high)
     packed_offset = dr.prefix_sum(packed)
-    dr.eval(packed_offset)
-    last = int(packed_offset[T - 1]) + int(packed[T - 1]) if T else 0
-    n_lanes, n_clip = last & 0xFFFFFFFF, last >> 32
-    packed = packed_offset
+    offset = jit.UInt32(packed_offset & jit.UInt64(0xFFFFFFFF))
+    if T:
+        tail = jit.UInt32(T - 1)
+        last = dr.gather(jit.UInt64, packed_offset, tail) + dr.gather(jit.UInt64, packed, tail)
+        needed, clipped = jit.UInt32(last & jit.UInt64(0xFFFFFFFF)), jit.UInt32(last >> 32)
+    else:
+        needed = clipped = dr.opaque(jit.UInt32, 0, 1)
+    dr.eval(needed, clipped)                            # the counts, on the device
+    counts = dict(lanes=needed, clipped=clipped, fan_lanes=0)
+    if capacity is None or capacity.clipped:            # read them (a synchronisation): to count, to clip
+        counts.update(lanes=int(needed[0]), clipped=int(clipped[0]))
+        n_clip = counts["clipped"]
+        fits = capacity is not None and counts["lanes"] <= capacity.lanes
+        lanes = capacity.lanes if fits else padded(counts["lanes"])
+    else:
+        n_clip = 0                                      # assumed; checked at the frame's end
+        lanes = capacity.lanes
+    launched = dict(lanes=lanes, fan_lanes=capacity.fan_lanes if capacity is not None else padded(0))
 
-    sets, owners = [], []
-    if n_lanes:
-        owner, row = _rows(rows, jit.UInt32(packed & jit.UInt64(0xFFFFFFFF)), n_lanes)
-        sets.append(_row_lanes(main_source, owner, row, grid))
-        owners.append((owner, None))
+    owner, row, active = _rows(rows, offset, lanes, live=needed)
+    sets, owners = [_row_lanes(main_source, owner, row, grid, active)], [(owner, None)]
     fan_prim = None
 
     # ---- Triangles through a plane of the view volume: the clipper's fan triangles ----
@@ -194,36 +233,63 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS)
             dr.scatter(info, fan_info, fan_prim, fst.has_area)
             dr.scatter(drawn, True, fan_prim, fcount > 0)
             dr.eval(fcount, info, drawn)
-            fowner, frow, flanes = _lane_set(fcount)
-            if flanes:
-                sets.append(_row_lanes(fan_source, fowner, frow, grid))
-                owners.append((fowner, fan_prim))
+            fowner, frow, ftotal, factive, launched["fan_lanes"] = _lane_set(
+                fcount, capacity.fan_lanes if capacity is not None else None)
+            counts["fan_lanes"] = ftotal if capacity is not None else int(ftotal[0])
+            sets.append(_row_lanes(fan_source, fowner, frow, grid, factive))
+            owners.append((fowner, fan_prim))
 
     # ---- Depth test: the rows; the small triangles' second pass ----
     first = _depth_test(depth, sets, grid, records)
     target = depth[0]
 
     # ---- Resolve: the covered samples, compacted, and their triangle's barycentrics ----
-    index = dr.compress(target != jit.UInt64(_EMPTY))   # the covered samples, in sample order
-    cov = _resolve(index, target, vt, inputs, info, grid)
-    out = dict(covered=cov, samples=S, per_sample=lambda: _full_size(target, cov, S))
+    index, live, launched["covered"] = _compact(target, capacity.covered if capacity is not None else None)
+    counts["covered"] = live if capacity is not None else int(live[0])
+    cov = _resolve(index, live, target, vt, inputs, info, grid)
+    out = dict(covered=cov, samples=S, per_sample=lambda: _full_size(target, cov, S), counts=counts)
+    launched = Capacity(**launched, clipped=n_clip > 0 or (capacity is not None and capacity.clipped))
+    read = all(isinstance(v, int) for v in counts.values())
     stats = RasterStats(triangles_submitted=T, triangles_clipped=n_clip,
                         _sets=[(ow, fp, cv) for (ow, fp), cv in zip(owners, first)],
-                        _small=_fragments(records["bits"]), _drawn=drawn, _depth=depth)
+                        _small=_fragments(records["bits"]), _drawn=drawn, _depth=depth, capacity=launched,
+                        counted=capacity is None, counts=counts if read else {})
     out["stats"] = stats
     return out
 
 
-def _resolve(index, target, vt, inputs, info, grid: _Grid) -> dict:
+def _compact(target, capacity: int | None = None):
+    """The covered samples (stored key not the cleared one) in sample order, one lane each:
+    an exclusive prefix sum of the coverage gives each its lane. Launches ``capacity``
+    lanes, or without one reads the count on the host (a synchronisation) and launches it
+    with a margin (:func:`~localmodel.raster.capacity.padded`); samples past the lanes are
+    dropped (the count, on the device, says so at the frame's end). Returns ``(index, live,
+    lanes)``: UInt32 of width ``lanes`` (0 in the lanes past the count), the count (UInt32
+    of width 1, evaluated) and the lanes."""
+    S = dr.width(target)
+    covered = jit.UInt32(target != jit.UInt64(_EMPTY))
+    lane = dr.prefix_sum(covered)
+    tail = jit.UInt32(S - 1)
+    live = dr.gather(jit.UInt32, lane, tail) + dr.gather(jit.UInt32, covered, tail)
+    dr.eval(live)
+    lanes = capacity if capacity is not None else padded(int(live[0]))
+    index = dr.zeros(jit.UInt32, lanes)
+    dr.scatter(index, dr.arange(jit.UInt32, S), lane, (covered != 0) & (lane < lanes))
+    return index, live, lanes
+
+
+def _resolve(index, live, target, vt, inputs, info, grid: _Grid) -> dict:
     """Per covered sample (``index``, VisibilityBuffer order): its triangle, the
     perspective-correct barycentrics (GL 2.1 eq. 3.9 in homogeneous form), −z_eye, object
     and facing (``info``: object | front << 31 per triangle). Evaluated arrays, one entry
-    per covered sample."""
+    per lane, and ``live`` (UInt32 of width 1: the covered samples); the lanes past
+    ``live`` read nothing (their fields are those of triangle 0)."""
     if dr.width(index) == 0:
         return dict(index=index, prim=jit.UInt32(), b1=jit.Float(), b2=jit.Float(), depth=jit.Float(),
-                    object=jit.UInt32(), front=jit.Bool())
+                    object=jit.UInt32(), front=jit.Bool(), live=live)
     W, H, k = grid.width, grid.height, grid.k
-    key = dr.gather(jit.UInt64, target, index)
+    active = dr.arange(jit.UInt32, dr.width(index)) < live
+    key = dr.gather(jit.UInt64, target, index, active)
     prim = jit.UInt32(key & jit.UInt64(0xFFFFFFFF))
     pix, sub = (index, 0) if k == 1 else (index // (k * k), index % (k * k))
     col, row = pix % W, pix // W
@@ -248,7 +314,7 @@ def _resolve(index, target, vt, inputs, info, grid: _Grid) -> dict:
     b1, b2 = e[1] * inv, e[2] * inv
     tri = dr.gather(jit.UInt32, info, prim)
     out = dict(index=index, prim=prim, b1=b1, b2=b2, depth=(1.0 - b1 - b2) * v[0][2] + b1 * v[1][2] + b2 * v[2][2],
-               object=tri & 0x7FFFFFFF, front=(tri >> 31) != 0)
+               object=tri & 0x7FFFFFFF, front=(tri >> 31) != 0, live=live)
     dr.eval(out)
     return out
 
@@ -260,7 +326,8 @@ def _full_size(target, cov, S: int) -> dict:
     out = dict(valid=valid, prim=dr.zeros(jit.UInt32, S), b1=dr.zeros(jit.Float, S), b2=dr.zeros(jit.Float, S),
                depth=dr.zeros(jit.Float, S), object=dr.zeros(jit.UInt32, S), front=dr.zeros(jit.Bool, S))
     if dr.width(cov["index"]):
+        active = dr.arange(jit.UInt32, dr.width(cov["index"])) < cov["live"]
         for name in ("prim", "b1", "b2", "depth", "object", "front"):
-            dr.scatter(out[name], cov[name], cov["index"])
+            dr.scatter(out[name], cov[name], cov["index"], active)
     dr.eval(out)
     return out
