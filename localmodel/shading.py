@@ -27,7 +27,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._platform import dr, jit, to_jit
+from ._platform import VARIANT, dr, jit, to_jit
 from .lighting import LightingSetup, MaterialArrays, _Table, color_sum, light, precision_types, unit_normal
 from .scene import Scene, load_scene
 from .visibility import VisibilityBuffer, geometry_key, visibility
@@ -158,7 +158,7 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
               "samples": {"prim": cov.prim, "b1": cov.b1, "b2": cov.b2, "object": cov.object, "index": cov.index,
                           "live": cov.live, **({"front": cov.front} if plan.two_side else {})}}
     if not frozen:
-        out = _shade_body(plan, inputs)
+        c = _shade_body(plan, inputs)
     else:
         key = (signature, cov.lanes, len(cov.geometry.positions), len(cov.geometry.faces))
         with _FROZEN_LOCK:                # one recording or replay at a time, from any thread
@@ -168,10 +168,40 @@ def shade(scene: Scene, vis: VisibilityBuffer, mode: Mode = "phong", precision: 
                 while len(_FROZEN) > KEEP_FROZEN:
                     _FROZEN.popitem(last=False)
             _FROZEN.move_to_end(key)
-            out = _without_gc(body, inputs)
+            c = _without_gc(body, inputs)
+    out = _image(c, cov, T)
     if cov.count is None and vis._settle():   # the pass's end: its lanes did not hold it
         return shade(scene, vis, mode, precision, frozen)
     return out
+
+
+def _image(c, cov, T):
+    """The colour of every sample (Array3 of ``cov.total``): the lanes' colours ``c``
+    scattered to their samples (the lanes past ``cov.live`` are a capacity's padding), 0
+    elsewhere. On the LLVM backend the three components are planes of one zeroed numpy
+    buffer that the arrays map, 64-byte aligned (as :func:`~localmodel._platform.to_jit`),
+    so that :func:`resolve` hands numpy a view of them instead of a copy."""
+    S = cov.total
+    live = dr.arange(jit.UInt32, cov.lanes) < cov.live
+    if not VARIANT.startswith("llvm"):
+        out = dr.zeros(T.Array3, S)
+        dr.scatter(out, c, cov.index, live)
+        return out
+    step = 64 // np.dtype(T.np).itemsize
+    stride = -(-S // step) * step
+    buf = np.zeros(3 * stride + step, T.np)
+    off = (-buf.ctypes.data % 64) // buf.itemsize
+    planes = buf[off:off + 3 * stride].reshape(3, stride)
+    out = T.Array3(*(T.Float(planes[k, :S]) for k in range(3)))
+    dr.scatter(out, c, cov.index, live)
+    dr.eval(out)
+    _PLANES[planes.ctypes.data] = buf
+    return out
+
+
+_PLANES: "weakref.WeakValueDictionary[int, np.ndarray]" = weakref.WeakValueDictionary()
+"""The numpy buffers that shade's colours map, by the address of their first plane (kept
+alive by the colour's arrays, and by the images that view them)."""
 
 
 def _without_gc(body, inputs):
@@ -250,7 +280,8 @@ class _Plan:
 
 def _shade_body(plan: _Plan, inputs: dict):
     """The frame from its inputs (constants, eye-space geometry, covered samples): what
-    :func:`shade` freezes. Reads no value from the scene, only the plan's structure."""
+    :func:`shade` freezes. Reads no value from the scene, only the plan's structure.
+    Returns the colour of every lane (Array3; :func:`_image` puts them at their samples)."""
     T = plan.setup.T
     setup, objects = plan.objects.bound(plan.setup, inputs["constants"])
     g, s = inputs["geometry"], inputs["samples"]
@@ -298,11 +329,7 @@ def _shade_body(plan: _Plan, inputs: dict):
             primary = dr.select(front, primary, pb)
             secondary = None if secondary is None else dr.select(front, secondary, sb)
 
-    c = objects.finish(setup, color_sum(primary, secondary, setup.clamp, _limit(setup)), obj, valid)
-    out = dr.zeros(T.Array3, plan.total)
-    # the lanes past the live count are a capacity's padding (localmodel.raster.capacity)
-    dr.scatter(out, c, s["index"], dr.arange(jit.UInt32, dr.width(s["index"])) < s["live"])
-    return out
+    return objects.finish(setup, color_sum(primary, secondary, setup.clamp, _limit(setup)), obj, valid)
 
 
 def _light_points(V, n, index, front, objects: _Objects, setup: LightingSetup, unit_normals: bool = False):
@@ -345,11 +372,42 @@ def shade_points(scene: Scene, V, n, index, front, valid, precision: str = "floa
 
 
 def resolve(vis: VisibilityBuffer, colour) -> np.ndarray:
-    """Box-filter the samples into an image: numpy (height, width, 3), row 0 at the top."""
+    """Box-filter the samples into an image: numpy (height, width, 3), row 0 at the top.
+
+    ``colour`` (Array3, one value per sample, as :func:`shade` returns it) stays on the
+    device until this asks for it. A colour from :func:`shade` on the LLVM backend already
+    lies in numpy's memory, as three planes of one buffer: with one sample per pixel the
+    image is a view of them (strided: channel by channel), no copy, and it shares memory
+    with ``colour``; with k×k samples it is their mean, a new array. Any other colour is
+    transferred once, interleaved.
+    """
     k2 = vis.samples ** 2
+    planes = _planes_of(colour, vis.height * vis.width * k2)
+    if planes is not None:
+        img = planes.reshape(3, vis.height, vis.width, k2)
+        return (img[..., 0] if k2 == 1 else img.mean(axis=3)).transpose(1, 2, 0)
     # One interleaved transfer (dr.ravel: x0 y0 z0 x1 ...) instead of three and a stack.
     img = np.array(dr.ravel(colour)).reshape(vis.height, vis.width, k2, 3)
     return img[:, :, 0, :] if k2 == 1 else img.mean(axis=2)
+
+
+def _planes_of(colour, size: int):
+    """The (3, size) numpy view of the planes that ``colour``'s components map
+    (:func:`_image`), or None when they are not such planes. Reading the components'
+    addresses waits for the kernels that write them."""
+    if not VARIANT.startswith("llvm") or dr.depth_v(colour) != 2 or len(colour) != 3 or dr.width(colour) != size:
+        return None
+    views = [np.asarray(colour[k]) for k in range(3)]
+    buf = _PLANES.get(views[0].ctypes.data)
+    if buf is None:
+        return None
+    item = buf.itemsize
+    start = views[0].ctypes.data - buf.ctypes.data
+    stride = views[1].ctypes.data - views[0].ctypes.data
+    if (views[0].dtype != buf.dtype or stride < size * item or stride % item
+            or views[2].ctypes.data - views[1].ctypes.data != stride or start + 2 * stride + size * item > buf.nbytes):
+        return None
+    return np.ndarray((3, size), buf.dtype, buffer=buf, offset=start, strides=(stride, item))
 
 
 def render(scene, mode: Mode = "phong", precision: str = "float32", samples: int = 1) -> np.ndarray:
