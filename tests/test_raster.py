@@ -128,6 +128,35 @@ def test_the_nearer_fragment_wins_and_at_equal_depth_the_first_drawn():
     assert all(np.array_equal(runs[0], r) for r in runs[1:])
 
 
+def test_the_coarse_depth_test_skips_only_fragments_that_cannot_pass():
+    # Big triangles whose back faces cover the view: a front-facing wall and a copy of it
+    # drawn after it (ties: the first drawn wins), two back-facing sheets through the wall
+    # at opposite slopes (along a row each goes from behind the wall to in front of it), and
+    # a coarse sphere cut open by the near plane and the view's sides (its back faces
+    # show). Front faces first, then back faces against the cells' largest stored keys:
+    # the same buffer and the same fragment counts as the plain test, with 2x2 samples too.
+    wall = {**sheet(2, 8.0), "transform": [{"translate": [0.0, 0.0, -3.0]}]}
+    backs = [{**sheet(2, 3.0), "transform": [{"translate": [1.2, y, -3.0]}, {"rotate": [180 + a, 0, 1, 0]},
+                                             {"translate": [0.4, 0.0, 0.0]}]}      # the crossing inside triangles
+             for y, a in ((0.8, 35.0), (-0.8, -35.0))]
+    cut = {"shape": "sphere", "slices": 9, "stacks": 7, "transform": [{"translate": [-1.0, -0.3, -0.7]}]}
+    scene = scene_of(wall, wall, *backs, cut, size=(97, 71), near=0.4)
+    geo = lm.eye_geometry(scene)
+    for samples in (1, 2):
+        plain = raster.rasterize(geo, scene.camera, samples, coarse_depth=False)
+        coarse = raster.rasterize(geo, scene.camera, samples, coarse_depth=True)
+        assert coarse["stats"].coarse_depth and not plain["stats"].coarse_depth
+        a, b = plain["per_sample"](), coarse["per_sample"]()
+        for name in ("valid", "prim", "b1", "b2", "front"):
+            np.testing.assert_array_equal(np.asarray(a[name]), np.asarray(b[name]), err_msg=name)
+        np.testing.assert_array_equal(plain["stats"].fragments_per_triangle, coarse["stats"].fragments_per_triangle)
+        valid = np.asarray(a["valid"])
+        obj, front = np.asarray(a["object"])[valid], np.asarray(a["front"])[valid]
+        assert set(np.unique(obj)) == {0, 2, 3, 4}               # the copy of the wall never wins
+        assert not front[obj == 2].any() and not front[obj == 4].all()   # back faces show
+        assert plain["stats"].triangles_clipped > 0
+
+
 def test_barycentrics_and_depth_are_the_perspective_correct_ones_of_ray_casting():
     scene = scene_of({"shape": "sphere", "slices": 16, "stacks": 12,
                       "transform": [{"translate": [0.2, 0.0, -4.0]}, {"rotate": [60, 1, 0.2, 0]}]}, size=(120, 90))

@@ -152,46 +152,108 @@ def _fragments(bits):
     return (b & 1) + ((b >> 1) & 1) + ((b >> 2) & 1) + ((b >> 3) & 1)
 
 
-def _row_depth(lanes: dict, grid: _Grid, depth):
-    """The depth test of the covered samples of every lane.
+COARSE_CELL = 16
+"""Pixels per cell of the coarse depth test (:func:`_coarse_max`): consecutive pixels of
+the visibility buffer's order, with all their samples."""
+
+COARSE_LANES = 16
+"""The coarse depth test runs where the row lanes are at least one per this many samples
+(big triangles: their back faces cover much of the screen); elsewhere its coarse buffer
+and second pass cost more than it skips (measured: docs/performance.md)."""
+
+
+def _row_depth(lanes: dict, grid: _Grid, depth, pick=None, coarse=None):
+    """The depth test of the covered samples of every lane (of the lanes ``pick``ed).
 
     Visits the lane's columns in a loop; at each, the window depth is llvmpipe's plane
     ``fma(dz/dy, y, fma(dz/dx, x, a0))``, clamped to [0, 1] and stored as Z32_UNORM does
     (``trunc(z·2^31)``); the fragment passes if z < 1 (LESS against the cleared 1.0), and
     its key (depth << 32 | triangle) goes into the depth buffer where it is lower than the
-    key there (:func:`_depth_write`). Returns per lane ``(covered, written)``: fragments,
-    and writes.
+    key there (:func:`_depth_write`). With ``coarse`` (the cells' largest stored keys,
+    :func:`_coarse_max`), the columns are taken cell by cell and a cell's columns are
+    skipped when every fragment there is covered (z < 1) and its lowest key is above the
+    cell's largest stored key: none of them can pass, whatever the order. The key is
+    monotonic along a row (every step of the plane is a rounding of a monotonic function of
+    the column), so its lowest over the columns is at one of their ends. Returns per lane
+    ``(covered, written)``: fragments (the skipped ones too), and writes.
     """
     first, n, g = lanes["first"], lanes["n"], lanes["g"]
+    if pick is not None:
+        n = dr.select(pick, n, 0)
     a0, dzdx, dzdy = lanes["a0"], lanes["dzdx"], lanes["dzdy"]
     yp = grid.sample_pixel(g)
     prim64 = jit.UInt64(lanes["prim"])
     base = _sample_index(jit.UInt32(0), g, grid) if grid.k == 1 else None
     end = first + n
 
+    def depth_at(c):
+        return dr.clip(dr.fma(dzdy, yp, dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)   # llvmpipe's order
+
+    def sample_at(c):
+        return base + c if base is not None else _sample_index(c, g, grid)
+
+    def fragments(start, stop, covered, lowered):
+        def cond(c, covered, lowered):
+            return c < stop
+
+        def body(c, covered, lowered):
+            zf = depth_at(c)
+            inside = zf < 1.0                           # LESS against the cleared 1.0
+            lower = _depth_write(depth, _key(zf, prim64), sample_at(c), inside)
+            return c + 1, covered + jit.UInt32(inside), lowered + jit.UInt32(lower)
+
+        return dr.while_loop((start, covered, lowered), cond, body)
+
+    zero = dr.zeros(jit.UInt32, dr.width(first))
+    if coarse is None:
+        _, covered, lowered = fragments(first, end, zero, zero)
+        return covered, lowered
+
+    k, B = grid.k, COARSE_CELL
+
     def cond(c, covered, lowered):
         return c < end
 
     def body(c, covered, lowered):
-        zf = dr.clip(dr.fma(dzdy, yp, dr.fma(dzdx, grid.sample_pixel(c), a0)), 0.0, 1.0)   # llvmpipe's order
-        inside = zf < 1.0                               # LESS against the cleared 1.0
-        sample = base + c if base is not None else _sample_index(c, g, grid)
-        lower = _depth_write(depth, _key(zf, prim64), sample, inside)
-        return c + 1, covered + jit.UInt32(inside), lowered + jit.UInt32(lower)
+        pixel = sample_at(c) // (k * k)                  # VisibilityBuffer pixel order
+        stop = dr.minimum(end, (c // k + (B - pixel % B)) * k)   # the cell's last column + 1
+        z0, z1 = depth_at(c), depth_at(stop - 1)
+        lowest = dr.minimum(_key(z0, prim64), _key(z1, prim64))
+        skip = (dr.maximum(z0, z1) < 1.0) & (lowest > dr.gather(jit.UInt64, coarse, pixel // B))
+        _, covered, lowered = fragments(c, dr.select(skip, c, stop), covered, lowered)
+        return stop, covered + dr.select(skip, stop - c, 0), lowered
 
-    zero = dr.zeros(jit.UInt32, dr.width(first))
     _, covered, lowered = dr.while_loop((first, zero, zero), cond, body)
     return covered, lowered
 
 
-def _depth_test(depth, sets, grid: _Grid, small: dict):
+def _coarse_max(target, grid: _Grid):
+    """The coarse depth buffer: per cell of :data:`COARSE_CELL` consecutive pixels (in
+    VisibilityBuffer order, with all their samples), the largest key stored there (UInt64).
+    A fragment of the cell with a higher key fails the test against every stored key of
+    the cell, now and after (stored keys only decrease)."""
+    return dr.block_reduce(dr.ReduceOp.Max, target, COARSE_CELL * grid.k ** 2)   # the last cell may be partial
+
+
+def _depth_test(depth, sets, grid: _Grid, small: dict, coarse: bool = False):
     """GL's depth test, exactly: LESS, and at equal depth the first drawn (the lower
     triangle index) wins. The lanes' rows are tested in one pass of atomic writes
     (:func:`_row_depth`); the small triangles, whose first pass (plain stores) ran in their
     setup kernel (:func:`_inline_depth`), get their atomic pass from their records
-    (:func:`_inline_exact`), after every first-pass write. Returns, per set, the lanes'
-    fragment counts."""
+    (:func:`_inline_exact`), after every first-pass write. With ``coarse``, the rows of
+    front-facing triangles go first, then the coarse depth buffer of what they and the
+    small triangles stored (:func:`_coarse_max`) lets the rows of back-facing ones skip
+    the cells they cannot pass. Returns, per set, the lanes' fragment counts."""
     dr.eval(sets)                                       # set the lanes up once
-    covered = [_row_depth(lanes, grid, depth)[0] for lanes in sets]
-    dr.eval(covered, _inline_exact(small, grid, depth))
+    if not coarse:
+        covered = [_row_depth(lanes, grid, depth)[0] for lanes in sets]
+        dr.eval(covered, _inline_exact(small, grid, depth))
+        return covered
+    front = [_row_depth(lanes, grid, depth, pick=lanes["front"])[0] for lanes in sets]
+    dr.eval(front, _inline_exact(small, grid, depth))
+    cmax = _coarse_max(depth[0], grid)
+    dr.eval(cmax)
+    back = [_row_depth(lanes, grid, depth, pick=~lanes["front"], coarse=cmax)[0] for lanes in sets]
+    covered = [a + b for a, b in zip(front, back)]
+    dr.eval(covered)
     return covered

@@ -73,7 +73,7 @@ def _row_lanes(source: Callable, owner, row, grid: _Grid, active=None) -> dict:
     tests, so the interval is exactly the samples whose three edge functions are positive
     (GL 2.1 §3.5.1, with the fill rule in the constants). Returns, per lane, ``first``
     (UInt32 column), ``n`` (UInt32, covered columns; 0 where not ``active``), ``g`` (UInt32
-    row), ``prim`` and the depth plane ``a0, dzdx, dzdy`` (Float).
+    row), ``prim``, the depth plane ``a0, dzdx, dzdy`` (Float) and GL's facing ``front``.
     """
     (x, y, z), prim = source(owner)
     st = _setup(x, y, z, grid)
@@ -104,4 +104,5 @@ def _row_lanes(source: Callable, owner, row, grid: _Grid, active=None) -> dict:
     if active is not None:                              # a lane past the live ones
         n = dr.select(active, n, 0.0)
     a0, dzdx, dzdy = st.depth_plane
-    return dict(first=jit.UInt32(dr.maximum(lo, 0.0)), n=jit.UInt32(n), g=g, prim=prim, a0=a0, dzdx=dzdx, dzdy=dzdy)
+    return dict(first=jit.UInt32(dr.maximum(lo, 0.0)), n=jit.UInt32(n), g=g, prim=prim, a0=a0, dzdx=dzdx, dzdy=dzdy,
+                front=st.front)

@@ -38,7 +38,7 @@ import numpy as np
 from .._platform import dr, jit, to_jit
 from .capacity import Capacity, padded
 from .clip import clip_triangles
-from .depth import _EMPTY, _depth_buffer, _depth_test, _fragments, _inline_depth
+from .depth import _EMPTY, COARSE_LANES, _depth_buffer, _depth_test, _fragments, _inline_depth
 from .fragments import _lane_set, _row_lanes, _rows
 from .triangles import SUBPIXEL_BITS, _counts, _Grid, _setup, _small
 from .vertex import _vertex_stage
@@ -62,6 +62,10 @@ class RasterStats:
     counted : bool
         The pass read its counts on the host as it went (no capacities were given: the
         first frame of a structure, or a re-run).
+    coarse_depth : bool
+        The rows were depth-tested front faces first, then back faces against a coarse
+        depth buffer (:func:`localmodel.raster.depth._depth_test`; where the row lanes are
+        many, :data:`localmodel.raster.depth.COARSE_LANES`).
     reruns : int
         Passes of this frame rasterized again because a count exceeded its capacity (0, or
         1: the first pass's work is thrown away and the second counts exactly).
@@ -81,6 +85,7 @@ class RasterStats:
     _depth: object = field(default=None, repr=False)     # keeps the depth buffer's memory
     capacity: Capacity | None = None
     counted: bool = True
+    coarse_depth: bool = False
     reruns: int = 0
     counts: dict = field(default_factory=dict)
 
@@ -115,7 +120,7 @@ class RasterStats:
 
 
 def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS,
-              capacity: Capacity | None = None) -> dict:
+              capacity: Capacity | None = None, coarse_depth: bool | None = None) -> dict:
     """Rasterize an :class:`~localmodel.visibility.EyeGeometry` as GL does (:mod:`localmodel.raster`).
 
     Parameters
@@ -135,6 +140,10 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS,
         compare (:func:`localmodel.raster.capacity.overflowed`). None: read each count when
         it is needed (three host synchronisations) and launch it with a margin
         (:func:`~localmodel.raster.capacity.padded`). Both launch the same kernels.
+    coarse_depth : bool, optional
+        Depth-test the rows front faces first, then back faces against a coarse depth
+        buffer (the same result, less work where back faces cover the screen). None: where
+        the row lanes are many (:data:`localmodel.raster.depth.COARSE_LANES`).
 
     Returns
     -------
@@ -240,7 +249,9 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS,
             owners.append((fowner, fan_prim))
 
     # ---- Depth test: the rows; the small triangles' second pass ----
-    first = _depth_test(depth, sets, grid, records)
+    coarse = coarse_depth if coarse_depth is not None else (
+        (launched["lanes"] + (launched["fan_lanes"] if n_clip else 0)) * COARSE_LANES >= S)
+    first = _depth_test(depth, sets, grid, records, coarse=coarse)
     target = depth[0]
 
     # ---- Resolve: the covered samples, compacted, and their triangle's barycentrics ----
@@ -253,7 +264,7 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS,
     stats = RasterStats(triangles_submitted=T, triangles_clipped=n_clip,
                         _sets=[(ow, fp, cv) for (ow, fp), cv in zip(owners, first)],
                         _small=_fragments(records["bits"]), _drawn=drawn, _depth=depth, capacity=launched,
-                        counted=capacity is None, counts=counts if read else {})
+                        counted=capacity is None, coarse_depth=coarse, counts=counts if read else {})
     out["stats"] = stats
     return out
 
