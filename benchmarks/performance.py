@@ -30,6 +30,10 @@ measurements: on a shared machine it moves less with the load of other programs.
 6. ``shadecmp report seed-example-2`` end to end, cold (empty reference cache) and warm.
 7. Peak resident memory of rendering seed-example-1 (the 800×800 torus, 1.28 M triangles)
    at 1024² in all three modes.
+8. Each step of issue 26 alone, A and B interleaved in one process (per-run ratio B/A):
+   the frame counting on the host (capacities forgotten) against the frame with the
+   previous frame's capacities; the plain depth test against the coarse one (a
+   visibility pass); the transfer of shade's colour against resolve's view of it.
 """
 
 from __future__ import annotations
@@ -283,6 +287,52 @@ def flops_per_lane(run):
     return ops, int(width.group(1)) if width else 1
 
 
+# ---- 8. Each step of issue 26 alone --------------------------------------------------------
+
+def ab_ratio(a, b, runs):
+    """(median A, median B, per-run B/A as (median, low, high)), A and B interleaved."""
+    for fn in (a, b, a, b):
+        fn()
+    ta, tb = [], []
+    for _ in range(runs):
+        ta.append(timed(a)[0])
+        tb.append(timed(b)[0])
+    return statistics.median(ta), statistics.median(tb), median_interval([y / x for x, y in zip(ta, tb)])
+
+
+def steps_alone(runs):
+    from localmodel import raster
+    from localmodel.raster import capacity
+
+    cases = (("seed-example-2 + a light, gouraud, 500²", two_light_scene(), "gouraud"),
+             ("64x64 sphere filling 1024², phong, 8 lights", filling_sphere(), "phong"))
+    for label, scene, mode in cases:
+        def counted():
+            capacity.forget()
+            return lm.render(scene, mode)
+
+        def launched():
+            return lm.render(scene, mode)
+        yield "frame: counting on the host -> with capacities", label, ab_ratio(counted, launched, runs)
+        geo = lm.eye_geometry(scene)
+
+        def plain():
+            return raster.rasterize(geo, scene.camera, coarse_depth=False)["counts"]["covered"]
+
+        def gated():
+            return raster.rasterize(geo, scene.camera)["counts"]["covered"]
+        yield "visibility: plain depth test -> coarse where it pays", label, ab_ratio(plain, gated, runs)
+        vis = lm.visibility(scene)
+
+        def transfer():
+            colour = lm.shade(scene, vis, mode)
+            return np.array(dr.ravel(colour)).reshape(vis.height, vis.width, 3)
+
+        def view():
+            return np.asarray(lm.resolve(vis, lm.shade(scene, vis, mode)))
+        yield "re-shade: shade + transfer -> shade + resolve's view", label, ab_ratio(transfer, view, runs)
+
+
 # ---- 6. and 7. End to end, memory ---------------------------------------------------------
 
 def report_times():
@@ -322,7 +372,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer runs, skip the report and the memory test")
     ap.add_argument("--runs", type=int, help="runs per measurement (default 15, 5 with --quick)")
-    ap.add_argument("--sections", default="1,2,3,4,5,6,7", help="comma-separated sections to run (default all)")
+    ap.add_argument("--sections", default="1,2,3,4,5,6,7,8", help="comma-separated sections to run (default all)")
     args = ap.parse_args()
     runs = args.runs or (5 if args.quick else 15)
     want = {int(x) for x in args.sections.split(",")}
@@ -426,6 +476,10 @@ def main():
         print(f"\n## 6. shadecmp report seed-example-2: cold {cold:.1f} s (target < 60), warm {warm:.1f} s (target < 10)")
     if not args.quick and 7 in want:
         print(f"\n## 7. Peak RSS, seed-example-1 at 1024², three modes: {peak_rss_gib():.2f} GiB (target < 2)")
+    if 8 in want:
+        print("\n## 8. Each step of issue 26 alone: A -> B interleaved, median wall, per-run B/A [95 % interval]")
+        for step, label, (ta, tb, (m, lo, hi)) in steps_alone(runs):
+            print(f"   {step}, {label}: {ms(ta)} -> {ms(tb)}, B/A {m:.3f} [{lo:.3f}, {hi:.3f}]")
 
 if __name__ == "__main__":
     main()
