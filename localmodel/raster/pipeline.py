@@ -213,8 +213,11 @@ def rasterize(geo, camera, samples: int = 1, subpixel_bits: int = SUBPIXEL_BITS,
         lanes = capacity.lanes
     launched = dict(lanes=lanes, fan_lanes=capacity.fan_lanes if capacity is not None else padded(0))
 
-    owner, row, active = _rows(rows, offset, lanes, live=needed)
-    sets, owners = [_row_lanes(main_source, owner, row, grid, active)], [(owner, None)]
+    sets, owners = [], []
+    if T:
+        owner, row, active = _rows(rows, offset, lanes, live=needed)
+        sets.append(_row_lanes(main_source, owner, row, grid, active))
+        owners.append((owner, None))
     fan_prim = None
 
     # ---- Triangles through a plane of the view volume: the clipper's fan triangles ----
