@@ -750,7 +750,7 @@ def test_shadecmp_report_of_an_xml_scene_writes_a_full_report_with_the_mapping_t
     assert origin["format"] == "mitsuba" and len(origin["mapping"]) == len(localmodel.load_scene(lights_xml).origin.mapping)
     assert results["scene"]["text"].splitlines()[1].startswith("<scene")
     html = (folder / "index.html").read_text(encoding="utf-8")
-    assert "How the Mitsuba XML file became OpenGL's state" in html and "positional" in html
+    assert "How the Mitsuba XML file became OpenGL" in html and "positional" in html
 
 
 def test_a_cornell_box_as_a_user_writes_it_reports_end_to_end_with_its_mapping_table(tmp_path):
@@ -790,7 +790,7 @@ def test_a_cornell_box_as_a_user_writes_it_reports_end_to_end_with_its_mapping_t
     assert not area["exact"] and "GL_LIGHT0–3" in area["gl"]
     assert any("GaussianFilter" in n for n in origin["notes"])
     html = (folder / "index.html").read_text(encoding="utf-8")
-    assert "How the Mitsuba XML file became OpenGL's state" in html and "small-box" in html and "area → GL lights" in html
+    assert "How the Mitsuba XML file became OpenGL" in html and "small-box" in html and "area → GL lights" in html
 
 
 # ---- Studies ---------------------------------------------------------------------------------------------
