@@ -69,7 +69,9 @@ from localmodel import Scene, load_scene
 from localmodel._files import content_key
 from localmodel.visibility import pixel_objects
 
-from . import cache as _cache
+from .cache import CorruptEntry, cache_key
+from .cache import load as load_entry
+from .cache import store as store_entry
 from .chain import ChainRender, render_chain
 from .materials import MaterialsTable, materials_table
 from .physical import FLOAT_FLOOR, MATERIALS, physical_mapping, stderr_summary
@@ -575,16 +577,16 @@ def decompose(scene, *, stderr: float | None = None, spp: int | None = None, see
         return _decompose(scene, progress=progress, **options)
     settings = {"decompose": scene.to_dict()} | options | {
         "order": list(order), "mask": None if mask is None else content_key([list(np.shape(mask)), np.packbits(np.asarray(mask, bool)).tobytes().hex()])}
-    key = _cache.cache_key(settings)
-    entry = _cache.load(key, cache_dir)
+    key = cache_key(settings)
+    entry = load_entry(key, cache_dir)
     if entry is not None:
         try:
             return ModelErrorDecomposition.from_entry(entry, entry.meta)
-        except _cache.CorruptEntry:
+        except CorruptEntry:
             pass                                  # deleted, with its warning: computed again below
     result = _decompose(scene, progress=progress, **options)
     arrays, meta = result.to_entry()
-    _cache.store(key, arrays, meta | {"scene": scene.name}, cache_dir)
+    store_entry(key, arrays, meta | {"scene": scene.name}, cache_dir)
     return result
 
 
