@@ -12,6 +12,16 @@
 ``clear()``, ``prune(max_bytes)``; ``shadecmp cache``).
 
 Imports flow ``localmodel`` ← ``reference`` ← ``compare``.
+
+Two threads may import this package at once. A Dask worker that joins a running study
+unpickles a :class:`Reference` it fetches from another worker (importing
+``reference.tiers``) on its event loop while its task thread runs ``import reference``.
+That is why no module here imports the package itself (``from . import module``,
+``import reference.module``): siblings are imported by name (``from .module import name``).
+Such an import waits until this ``__init__`` has finished, and this ``__init__`` waits for
+the module that is importing. Python breaks that deadlock by handing one thread a
+partly initialised module, and the result is an ImportError
+(``tests/test_architecture.py`` checks both).
 """
 
 from localmodel import _platform  # noqa: F401  (LLVM and the Mitsuba variant first)

@@ -89,7 +89,7 @@ from scipy.optimize import lsq_linear
 
 from localmodel._platform import dr, mi
 
-from . import plugins  # noqa: F401  (registers glphong)
+from .plugins import glphong  # noqa: F401  (registers it; see the package's docstring)
 
 __all__ = ["Grid", "direction_grid", "Family", "family", "Fit", "fit", "fit_gl_material", "fit_to_gl",
            "closed_form_alpha", "closed_form_shininess", "bsdf_values", "FAMILIES"]

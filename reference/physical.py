@@ -51,7 +51,7 @@ import numpy as np
 from localmodel import Scene
 from localmodel._platform import dr, mi, to_jit, jit
 
-from . import plugins  # noqa: F401  (registers glphong, glspot and glpath)
+from .plugins import glpath, glphong, glspot  # noqa: F401  (registers them; see the package's docstring)
 from .exact import Hits, unit_rays
 from .fitting import fit_gl_material
 from .plugins.glphong import clamp_energy

@@ -25,10 +25,13 @@ import numpy as np
 from localmodel import Scene, load_scene
 from localmodel.visibility import geometry_key, pixel_objects
 
-from . import cache as _cache
-from . import scene_file
+# Siblings by `from .module import name`, never `from . import module`: see the package's docstring.
+from .cache import CorruptEntry, cache_key, load as load_entry, store as store_entry
 from .exact import shade_exact, trace
 from .physical import MATERIALS, physical_mapping, pixel_stderr, render_physical, stderr_summary
+from .physical import forget as forget_physical
+from .scene_file import file_mapping, is_file_scene, transport as file_transport
+from .scene_file import forget as forget_file_scene
 from .surfaces import surfaces
 
 __all__ = ["TIERS", "Reference", "render", "DEFAULT_STDERR", "DEFAULT_MAX_SPP", "forget"]
@@ -150,7 +153,7 @@ class Reference:
             if name not in state:
                 try:
                     state[name] = state["_entry"][name] if name in state["_entry"] else None
-                except _cache.CorruptEntry:
+                except CorruptEntry:
                     if state["_rerender"] is None:
                         raise
                     fresh = state["_rerender"]()
@@ -207,12 +210,10 @@ def forget() -> None:
     """Drop what this process keeps between references of the same scene: traced first
     hits (:data:`_TRACED`) and the physical tier's Mitsuba scene
     (:func:`reference.physical.components`). Later references rebuild them."""
-    from . import physical
-
     with _TRACED_LOCK:
         _TRACED.clear()
-    physical.forget()
-    scene_file.forget()
+    forget_physical()
+    forget_file_scene()
 
 
 def _resolve(per_sample: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
@@ -293,7 +294,7 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
                      "max_spp": None if spp is not None else max_spp,
                      "min_spp": None if spp is not None else min_spp, "quantile": quantile,
                      "material": material}
-    key = _cache.cache_key(settings)
+    key = cache_key(settings)
     options = dict(spp=spp, stderr=stderr, seed=seed, samples=samples, max_spp=max_spp, min_spp=min_spp,
                    quantile=quantile, progress=progress, key=key, material=material)
     if not cache:
@@ -302,10 +303,10 @@ def render(scene, tier: str = "exact", spp: int | None = None, stderr: float | N
     def render_and_store() -> Reference:
         ref = _render(scene, tier, **options)
         arrays, meta = ref.to_entry()
-        _cache.store(key, arrays, meta | {"scene": scene.name}, cache_dir)
+        store_entry(key, arrays, meta | {"scene": scene.name}, cache_dir)
         return ref
 
-    entry = _cache.load(key, cache_dir)
+    entry = load_entry(key, cache_dir)
     if entry is not None:
         return Reference.from_entry(entry, entry.meta, rerender=render_and_store)
     return render_and_store()
@@ -330,9 +331,9 @@ def _render(scene: Scene, tier: str, *, spp, stderr, seed, samples, max_spp, min
         mapping = _exact_mapping(surfs, hits)
     else:
         transport = None
-        if scene_file.is_file_scene(scene):         # the file is its own physical truth
-            mapping = scene_file.file_mapping(scene)
-            transport = scene_file.transport(scene, mapping)
+        if is_file_scene(scene):         # the file is its own physical truth
+            mapping = file_mapping(scene)
+            transport = file_transport(scene, mapping)
         else:
             mapping = physical_mapping(scene, surfs, material)
         mapping["surfaces"] = [_surface_entry(s) for s in surfs]

@@ -6,7 +6,10 @@
 - imports flow localmodel ← reference ← compare;
 - no module over 700 lines but the data catalogues named here, each with its reason;
 - the command line, the metric registry and the row readers load no renderer (a fresh
-  interpreter, the same Python and path).
+  interpreter, the same Python and path);
+- no module of ``reference`` imports its own package or one above it, so two threads can
+  import ``reference`` at once (a Dask worker unpickling a Reference while its task
+  imports the package; see ``reference/__init__.py``).
 
 The import graph is built here with :mod:`ast`, independently of
 ``/work/shared/tools/import_circles.py`` and of the packages themselves (nothing here
@@ -184,6 +187,81 @@ def test_the_catalogues_named_exist_and_are_past_the_limit():
     for rel, why in CATALOGUES.items():
         assert why and (REPO / rel).is_file(), rel
         assert len((REPO / rel).read_text(encoding="utf-8").splitlines()) > MAX_LINES, f"{rel} is small again"
+
+
+# ---- Importing from two threads -------------------------------------------------------------------
+
+def imports_of_own_package(root: Path, packages=("reference",)) -> list[str]:
+    """``module:line statement`` for each import anywhere in a module's file that makes it
+    wait for a package it belongs to (its own or one above) to be initialised:
+    ``from . import x``, ``from .. import x``, ``from reference import x``, ``import
+    reference.x``. ``from .x import name`` (a module) waits only for that module. A
+    package's ``__init__`` importing its own modules is its own initialisation."""
+    mods = modules(root, packages)
+    is_package = {m for m, p in mods.items() if p.name == "__init__.py"}
+    found = []
+    for m, path in mods.items():
+        here = m if m in is_package else m.rpartition(".")[0]
+        above = {".".join(m.split(".")[:i]) for i in range(1, m.count(".") + 1)}    # packages m is inside
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+            if isinstance(node, ast.Import):
+                waits = [a.name.partition(".")[0] for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    parts = here.split(".")[: len(here.split(".")) - (node.level - 1)]
+                    base = ".".join(parts + ([node.module] if node.module else []))
+                else:
+                    base = node.module or ""
+                waits = [base] if base in is_package else []
+            else:
+                continue
+            if any(w in above for w in waits):
+                found.append(f"{m}:{node.lineno} {ast.unparse(node)}")
+    return found
+
+
+def test_no_module_of_reference_imports_its_own_package():
+    found = imports_of_own_package(REPO)
+    assert not found, ("imports that wait for their own package (use `from .module import name`):\n"
+                       + "\n".join(found))
+
+
+def test_the_own_package_check_can_fail(tmp_path):
+    pkg = tmp_path / "reference"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("from . import a\nfrom .a import f\n")           # its own: allowed
+    (pkg / "a.py").write_text("from .sub import b\nfrom .sub.b import g\n\ndef f():\n    from . import sub\n")
+    (pkg / "sub" / "__init__.py").write_text("from . import b\n")
+    (pkg / "sub" / "b.py").write_text("import reference.a\nfrom .. import a\nfrom ..a import f\n")
+    assert imports_of_own_package(tmp_path) == ["reference.a:5 from . import sub", "reference.sub.b:1 import reference.a",
+                                                "reference.sub.b:2 from .. import a"]
+
+
+def test_reference_imports_from_two_threads_at_once():
+    """A fresh interpreter with localmodel loaded (a study's worker plugin loads it): one
+    thread imports ``reference`` while another imports ``reference.tiers`` (what
+    unpickling a Reference does) the moment the package is in ``sys.modules``."""
+    probe = """
+import importlib, sys, threading
+import localmodel
+errors = []
+def enter(name, after=None):
+    while after and after not in sys.modules:
+        pass
+    try:
+        importlib.import_module(name)
+    except Exception as e:
+        errors.append(f"{name}: {type(e).__name__}: {e}")
+other = threading.Thread(target=enter, args=("reference.tiers", "reference"))
+other.start()
+enter("reference")
+other.join()
+print(errors)
+"""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=REPO, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
 
 
 # ---- What importing loads -------------------------------------------------------------------------
