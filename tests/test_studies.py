@@ -403,6 +403,66 @@ def test_a_worker_killed_mid_study_is_replaced_and_the_study_completes_identical
     assert results(tmp_path / "dask") == results(tmp_path / "serial")
 
 
+def _refuse_references(times: int) -> None:
+    """On a worker: the next ``times`` References that reach it fail to unpickle (an
+    ImportError, as when its import of reference failed), then they are read again."""
+    from reference import Reference
+
+    left = [times]
+
+    def refuse(self, state):
+        left[0] -= 1
+        if left[0] <= 0:
+            del Reference.__setstate__
+        raise ImportError("this worker cannot read a Reference (the test's doing)")
+
+    Reference.__setstate__ = refuse
+
+
+def _accept_references() -> None:
+    from reference import Reference
+
+    if "__setstate__" in Reference.__dict__:
+        del Reference.__setstate__
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("refused", [1, 100])
+def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_for(dask_client, tmp_path, monkeypatch,
+                                                                                 refused):
+    """Worker b cannot unpickle the reference worker a rendered: once (a later attempt
+    runs), or always (the evaluation fails). Dask would leave the evaluation waiting on b
+    for ever (dask/distributed#4439); the study gives each such attempt up and reports it.
+    (After a failed read Dask puts the connection back without its reply, so the fetch
+    after it may fail too: the once-refused case may take two of its three attempts.)"""
+    import dask
+
+    from compare.studies import execute as study_execute
+
+    monkeypatch.setattr(study_execute, "STUCK_CHECK_S", 0.5)
+    path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
+                                        'scene = "seed-example-2"\nedit = { "camera.width" = 24, "camera.height" = 24 }\n')
+    a, b = sorted(dask_client.scheduler_info()["workers"])
+    place = lambda key: [a] if str(key).startswith(("reference", "given")) else [b]
+    dask_client.run(_refuse_references, refused, workers=[b])
+    try:
+        with dask.annotate(workers=place, allow_other_workers=False):
+            summary = run_study(path, tmp_path / "out", client=dask_client, retries=2, cache_dir=False, progress=False,
+                                log=None)
+    finally:
+        dask_client.run(_accept_references, workers=[b])
+    (ev,) = [f for f in summary["failures"] if f["task"].startswith("evaluate")]
+    assert "cannot read a Reference" in ev["errors"][0], ev
+    assert all(f"worker {b} could not fetch its reference" in e and "given up" in e for e in ev["errors"]), ev
+    if refused == 1:
+        assert summary["tasks"] == {"total": 2, "computed": 2, "reused": 0, "failed": 0, "retried": 1}
+        assert 1 <= len(ev["errors"]) <= 2 and not ev["final"]
+    else:
+        assert summary["tasks"] == {"total": 2, "computed": 1, "reused": 0, "failed": 1, "retried": 0}
+        assert len(ev["errors"]) == 3 and ev["final"]
+        assert "Failures" in read(tmp_path / "out" / "index.html")
+
+
 @pytest.mark.slow
 def test_a_task_that_keeps_failing_is_retried_reported_and_run_again_next_time(dask_client, tmp_path):
     # A mesh the study was planned with, gone before the workers read it: the reference task raises.

@@ -22,6 +22,10 @@ from .worker import default_workers, ensure_variant, execute, resolve_variant, w
 
 __all__ = ["Outcome", "run_study", "served_dashboard"]
 
+STUCK_CHECK_S = 5.0
+"""Seconds without a finished task after which a study on Dask asks its workers for tasks
+that will never run (:func:`worker.stuck_tasks`), and again after as many more."""
+
 @dataclass
 class Outcome:
     records: dict = field(default_factory=dict)      # key → stored record
@@ -148,10 +152,41 @@ def _serial(plan: Plan, todo: list, store: ResultStore, out: Outcome, given: dic
 
 
 
+def _stuck(client, dkeys: list) -> dict:
+    """Dask key → ``(worker address, dependency key, error)`` for each of ``dkeys`` that
+    its worker will never run (:func:`worker.stuck_tasks`); {} when the workers cannot be
+    asked now (they are asked again at the next check)."""
+    if not dkeys:
+        return {}
+    try:
+        answers = client.run(worker.stuck_tasks, dkeys)
+    except Exception:  # noqa: BLE001  (a worker gone or busy: the next check asks again)
+        return {}
+    return {key: (address, dep, error) for address, stuck in answers.items() for key, (dep, error) in stuck.items()}
+
+
+def _completed(ac, on_quiet: Callable[[], None]):
+    """The futures of ``ac`` as they complete; ``on_quiet()`` is called each time none has
+    completed for :data:`STUCK_CHECK_S` seconds."""
+    quiet_since = time.monotonic()
+    while not ac.is_empty():
+        if ac.has_ready():
+            yield next(ac)
+            quiet_since = time.monotonic()
+        elif time.monotonic() - quiet_since >= STUCK_CHECK_S:
+            on_quiet()
+            quiet_since = time.monotonic()
+        else:
+            time.sleep(0.02)
+
+
 def _dask(plan: Plan, todo: list, store: ResultStore, out: Outcome, given: dict, retries: int, cache_dir, trace,
           bar: _Bar, client) -> None:
     """Every task on a Dask cluster: references first, each evaluation submitted when its
-    references are there; results gathered as they complete and stored by the client."""
+    references are there; results gathered as they complete and stored by the client. An
+    attempt that its worker will never run (a reference that could not reach it) is given
+    up and reported after :data:`STUCK_CHECK_S` quiet seconds: a study finishes or fails,
+    it does not wait for ever."""
     from distributed import as_completed
 
     token = os.urandom(4).hex()
@@ -201,8 +236,34 @@ def _dask(plan: Plan, todo: list, store: ResultStore, out: Outcome, given: dict,
                 finish(t)
                 bar.update(1, failed=len(out.failed))
 
-    for fut in ac:
-        _, task = futures.pop(fut.key)
+    def failed_attempt(task, err):
+        out.failures.setdefault(task.key, []).append(err)
+        if attempts[task.key] <= retries:
+            submit(task)               # a new attempt, reported
+        else:
+            out.failed[task.key] = err
+            finish(task)
+            bar.update(1, failed=len(out.failed))
+            if task.kind == "reference":
+                fail_dependents(task.key)
+
+    def give_up_stuck():
+        """Cancel the attempts that will never run (their worker gave up fetching one of
+        their references) and count each as a failed attempt: a new one if retries are
+        left, else the task fails. Dask itself would leave them waiting for ever."""
+        for dkey, (address, dep, error) in _stuck(client, list(futures)).items():
+            fut, task = futures.pop(dkey)
+            fut.cancel()                   # comes back from `ac` cancelled, and is skipped
+            ref = dask_keys.get(dep, str(dep))
+            failed_attempt(task, f"worker {address} could not fetch its reference {ref[:12]} from another worker "
+                                 f"({error or 'no error text'}); Dask would have left the task waiting, so this "
+                                 f"attempt was given up")
+
+    for fut in _completed(ac, give_up_stuck):
+        entry = futures.pop(fut.key, None)
+        if entry is None:                  # an attempt given up by give_up_stuck
+            continue
+        task = entry[1]
         ok = False
         if fut.status == "finished":
             try:
@@ -233,16 +294,8 @@ def _dask(plan: Plan, todo: list, store: ResultStore, out: Outcome, given: dict,
             finish(task)
             bar.update(1, **({"failed": len(out.failed)} if out.failed else {}))
         else:
-            out.failures.setdefault(task.key, []).append(err)
-            if attempts[task.key] <= retries:
-                submit(task)               # a new attempt, reported
-            else:
-                out.failed[task.key] = err
-                finish(task)
-                bar.update(1, failed=len(out.failed))
-                if task.kind == "reference":
-                    fail_dependents(task.key)
-        del fut
+            failed_attempt(task, err)
+        del fut, entry
     for k, t in waiting.items():              # cannot happen unless a dependency never ran
         out.failed[k] = "not run: its references were not available"
     ref_futures.clear()

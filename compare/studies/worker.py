@@ -14,7 +14,8 @@ import subprocess
 import sys
 import time
 
-__all__ = ["VARIANTS", "default_workers", "ensure_variant", "execute", "resolve_variant", "worker_plugin"]
+__all__ = ["VARIANTS", "default_workers", "ensure_variant", "execute", "resolve_variant", "stuck_tasks",
+           "worker_plugin"]
 
 VARIANTS = ("llvm_ad_rgb", "cuda_ad_rgb", "auto")
 
@@ -125,6 +126,26 @@ def given(result: dict) -> dict:
     """A finished reference loaded from the results folder, as a task result (its data
     lives in the task graph, so Dask can restore it if the worker holding it dies)."""
     return result
+
+
+def stuck_tasks(keys, dask_worker=None) -> dict:
+    """Of the Dask ``keys``, those this worker holds that will never run, each with
+    ``(dependency key, its error)``: they wait for a dependency this worker gave up
+    fetching from another one (it did not deserialize here, for instance).
+
+    Dask marks such a dependency ``error`` on this worker alone. The scheduler keeps it in
+    memory on the other worker and the task as processing here, so nothing runs it again
+    (dask/distributed#4439). Run by ``client.run``, which passes ``dask_worker``."""
+    out = {}
+    for key in keys:
+        ts = dask_worker.state.tasks.get(key)
+        if ts is None or ts.state != "waiting":
+            continue
+        for dep in ts.dependencies:
+            if dep.state == "error":
+                out[key] = (dep.key, dep.exception_text or "")
+                break
+    return out
 
 
 def _cuda_available_local() -> bool:
