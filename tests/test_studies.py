@@ -443,7 +443,9 @@ def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_f
     path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
                                         'scene = "seed-example-2"\nedit = { "camera.width" = 24, "camera.height" = 24 }\n')
     a, b = sorted(dask_client.scheduler_info()["workers"])
-    place = lambda key: [a] if str(key).startswith(("reference", "given")) else [b]
+    def place(key):
+        return [a] if str(key).startswith(("reference", "given")) else [b]
+
     dask_client.run(_refuse_references, refused, workers=[b])
     try:
         with dask.annotate(workers=place, allow_other_workers=False):
