@@ -91,24 +91,38 @@ def pareto_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_me
 
 def near_front(rows: Sequence[dict], cost: str = COST, error: str = "de2000_mean",
                work: Sequence[str] = WORK) -> list[bool]:
-    """Per row, whether its cost decides something the page says: it is on the Pareto front
-    (:func:`pareto_front`), or its time is tied with a front row's (:func:`rows_tied`),
-    so that a tighter interval could move it onto the front or change a front row's ties.
+    """Per row, whether a tighter interval of its cost could change what the page says:
+    it and a row of the Pareto front (:func:`pareto_front`; the row itself or another) are
+    tied (:func:`rows_tied`) while their medians are not, so that narrower intervals could
+    untie them, and with that move a row onto or off the front or change the front's ties.
 
-    A row that is off the front and tied with none of it is far from the front: a row
-    that is not tied with it dominates it, and only a narrower interval of a front row
-    could change that, which those rows' own measurement decides. The stopping rule of
-    OpenGL's timing (:func:`compare.timing.time_opengl_rows`) measures such rows less.
+    Where two medians are themselves within the tie margin, the rows are tied however
+    many runs are taken; where the intervals do not tie, a narrower one cannot tie them.
+    Either way that pair is settled. A row all of whose pairs with the front are settled
+    is measured no more by the stopping rule of OpenGL's timing
+    (:func:`compare.timing.time_opengl_rows`).
 
     >>> rows = [{"mode": "a", "level": 1, "ms": 1.0, "ms_ci": [0.9, 1.1], "e": 1.0},
     ...         {"mode": "b", "level": 1, "ms": 5.0, "ms_ci": [4.0, 6.0], "e": 2.0},
-    ...         {"mode": "c", "level": 1, "ms": 1.1, "ms_ci": [1.0, 1.2], "e": 3.0}]
-    >>> near_front(rows, "ms", "e", work=())    # b is dominated by a, far in time; c is tied with a
-    [True, False, True]
+    ...         {"mode": "c", "level": 1, "ms": 1.1, "ms_ci": [1.0, 1.2], "e": 3.0},
+    ...         {"mode": "d", "level": 1, "ms": 1.6, "ms_ci": [1.0, 2.4], "e": 4.0}]
+    >>> near_front(rows, "ms", "e", work=())    # a front; b far; c tied with a at its median; d undecided
+    [True, False, False, True]
     """
     front = pareto_front(rows, cost, error, work)
     keys = {(r["mode"], r.get("level")) for r in front}
-    return [(r["mode"], r.get("level")) in keys or any(rows_tied(r, f, cost) for f in front) for r in rows]
+    on_front = [(r["mode"], r.get("level")) in keys for r in rows]
+
+    def undecided(a: dict, b: dict) -> bool:
+        return rows_tied(a, b, cost) and not tied([a[cost], a[cost]], [b[cost], b[cost]])
+
+    near = [False] * len(rows)
+    for i, r in enumerate(rows):
+        for j, o in enumerate(rows):
+            if i != j and (on_front[i] or on_front[j]) and undecided(r, o):
+                near[i] = True
+                break
+    return near
 
 
 def equal_quality(rows: Sequence[dict], thresholds: Sequence[float] = (1.0, 2.3), error: str = "de2000_mean",

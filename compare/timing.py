@@ -169,13 +169,13 @@ def time_opengl_rows(rows: Sequence[dict], configs: Sequence[tuple], error: str 
     that asks only what the report uses.
 
     First :data:`GL_FRAMES` frames of each (the fewest a 95 % interval of a median needs).
-    Then the rows whose time decides something on the page, the front of error against
-    OpenGL's time and the rows tied with it (:func:`compare.rows.near_front` on these
-    first intervals), get more frames, as :func:`time_opengl` measures, until their
-    interval is tight or the cap. A row far from the front stops at its first frames: its
-    interval, from order statistics of those frames, is as honest as any and only wider,
-    and no tighter one could put it on the front. Each row says why it stopped
-    (``opengl_stop``: "converged", "capped" or "far from the front").
+    Then the rows for which a tighter interval could change the front of error against
+    OpenGL's time or its ties (:func:`compare.rows.near_front` on these first intervals:
+    tied with a front row while their medians are apart) get more frames, as
+    :func:`time_opengl` measures, until their interval is tight or the cap. Every other row
+    stops at its first frames: its interval, from order statistics of those frames, is as
+    honest as any and only wider, and no tighter one would change the page. Each row says
+    why it stopped (``opengl_stop``: "converged", "capped" or "settled").
     """
     if not opengl_status()[0]:
         return
@@ -190,7 +190,7 @@ def time_opengl_rows(rows: Sequence[dict], configs: Sequence[tuple], error: str 
             if more is not None:
                 fields[k] = _gl_fields(first[k][0] + more[0], more[1])
         else:
-            fields[k]["opengl_stop"] = "far from the front"
+            fields[k]["opengl_stop"] = "settled"
             fields[k]["opengl_capped"] = False
     for row, f in zip(rows, fields):
         row.update(f or {})

@@ -240,32 +240,32 @@ def test_the_reports_opengl_time_is_a_median_with_its_interval(mode):
 
 
 @needs_gl
-def test_opengl_timing_stops_early_only_far_from_the_front():
-    """compare.timing.time_opengl_rows: a configuration dominated by a cheaper, more
-    accurate one and not tied with it in time keeps its first GL_FRAMES frames (its
-    interval honest, only wider); the front's row is measured as time_opengl measures."""
+def test_opengl_timing_measures_more_only_where_a_tighter_interval_could_change_the_front(monkeypatch):
+    """compare.timing.time_opengl_rows: rows whose pairs with the front are settled keep
+    their first GL_FRAMES frames (the interval honest, only wider); rows tied with the front
+    while their medians are apart get more frames, as time_opengl measures them."""
     from compare import timing as ours
     from compare.rows import near_front
 
     coarse = localmodel.load_scene("seed-example-2", slices=8, stacks=8)
     fine = localmodel.load_scene("seed-example-2", slices=300, stacks=300)       # ~180k triangles: far dearer
-    configs = [(coarse, None, "gouraud"), (fine, None, "gouraud")]
-    rows = [{"mode": "gouraud", "level": 8, "de2000_mean": 1.0},                  # cheaper and better: the front
+    rows = [{"mode": "gouraud", "level": 8, "de2000_mean": 1.0},
             {"mode": "gouraud", "level": 300, "de2000_mean": 5.0}]
-    ours.time_opengl_rows(rows, configs)
-    front, far = rows
-    assert far["opengl_ms"] > 2 * front["opengl_ms"]                             # not tied: the case is as meant
-    assert near_front(rows, "opengl_ms") == [True, False]
-    assert far["opengl_stop"] == "far from the front" and far["opengl_runs"] == ours.GL_FRAMES
-    assert not far["opengl_capped"]
-    lo, hi = far["opengl_ms_ci"]
-    assert 0 < lo <= far["opengl_ms"] <= hi
-    assert front["opengl_stop"] in ("converged", "capped") and front["opengl_runs"] >= ours.GL_FRAMES
-    assert front["opengl_capped"] == (front["opengl_stop"] == "capped")
-
-    rows[1]["de2000_mean"] = 0.5                  # now the dear one is more accurate: both are on the front
+    ours.time_opengl_rows(rows, [(coarse, None, "gouraud"), (fine, None, "gouraud")])
+    assert rows[1]["opengl_ms"] > 2 * rows[0]["opengl_ms"]                      # not tied: the case is as meant
+    assert near_front(rows, "opengl_ms") == [False, False]
     for r in rows:
-        for k in [k for k in r if k.startswith("opengl_")]:
-            del r[k]
-    ours.time_opengl_rows(rows, configs)
-    assert all(r["opengl_stop"] in ("converged", "capped") for r in rows)
+        assert r["opengl_stop"] == "settled" and r["opengl_runs"] == ours.GL_FRAMES and not r["opengl_capped"]
+        lo, hi = r["opengl_ms_ci"]
+        assert 0 < lo <= r["opengl_ms"] <= hi
+
+    # The same configuration twice, the second less accurate: with no tie margin their
+    # overlapping intervals tie them while their medians differ, so both are measured on.
+    monkeypatch.setenv("SHADECMP_TIE_MARGIN", "0")
+    rows = [{"mode": "gouraud", "level": 8, "de2000_mean": 1.0},
+            {"mode": "gouraud", "level": 9, "de2000_mean": 2.0}]
+    ours.time_opengl_rows(rows, [(coarse, None, "gouraud"), (coarse, None, "gouraud")])
+    if rows[0]["opengl_ms_ci"][1] >= rows[1]["opengl_ms_ci"][0] and rows[1]["opengl_ms_ci"][1] >= \
+            rows[0]["opengl_ms_ci"][0]:                                       # (their intervals overlap: tied)
+        assert all(r["opengl_stop"] in ("converged", "capped") and r["opengl_runs"] > ours.GL_FRAMES for r in rows)
+        assert all(r["opengl_capped"] == (r["opengl_stop"] == "capped") for r in rows)

@@ -90,14 +90,14 @@ def time_cell(row: dict, key: str):
     ci = row.get(f"{key}_ci")
     suffix = interval_text(ci) if ci else None
     capped = row.get("capped" if key != "opengl_ms" else "opengl_capped")
-    far = key == "opengl_ms" and row.get("opengl_stop") == "far from the front"
+    settled = key == "opengl_ms" and row.get("opengl_stop") == "settled"
     if capped:
         suffix = (suffix or "") + " capped"
     title = "median [95 % confidence interval]"
     if capped:
         title += " (the run cap was reached first)"
-    elif far:
-        title += f" from {row.get('opengl_runs')} frames: far from the front, no tighter interval could put it there"
+    elif settled:
+        title += f" from {row.get('opengl_runs')} frames: no tighter interval would change the front or its ties"
     return {"value": row[key], "suffix": suffix, "title": title}
 
 
