@@ -46,6 +46,10 @@ GL_FRAMES, GL_MAX_FRAMES, GL_MAX_SECONDS = 6, 30, 1.5
 """OpenGL's frames are dearer (a software rasteriser's frame of 319k triangles takes a
 tenth of a second): at least 6 (the fewest a 95 % interval of a median needs), at most 30
 or 1.5 s."""
+GL_FIRST_FRAMES = 10
+"""The frames of every configuration of a sweep before the stopping rule asks which need
+more (:func:`time_opengl_rows`): 10, whose 95 % interval is [x₍₂₎, x₍₉₎], where 6 frames'
+is their whole range [x₍₁₎, x₍₆₎], which ties nearly everything on a loaded machine."""
 
 
 def budget(default: float = MAX_SECONDS) -> float:
@@ -168,7 +172,7 @@ def time_opengl_rows(rows: Sequence[dict], configs: Sequence[tuple], error: str 
     row (``rows``: the configurations' rows, with ``error`` measured), by a stopping rule
     that asks only what the report uses.
 
-    First :data:`GL_FRAMES` frames of each (the fewest a 95 % interval of a median needs).
+    First :data:`GL_FIRST_FRAMES` frames of each.
     Then the rows for which a tighter interval could change the front of error against
     OpenGL's time or its ties (:func:`compare.rows.near_front` on these first intervals:
     tied with a front row while their medians are apart) get more frames, as
@@ -179,7 +183,7 @@ def time_opengl_rows(rows: Sequence[dict], configs: Sequence[tuple], error: str 
     """
     if not opengl_status()[0]:
         return
-    first = [_gl_frames(scene, mode, more=False) for scene, _, mode in configs]
+    first = [_gl_frames(scene, mode, more=False, frames=GL_FIRST_FRAMES) for scene, _, mode in configs]
     fields = [_gl_fields(*m) if m is not None else None for m in first]
     drawn = [k for k, f in enumerate(fields) if f is not None]
     near = near_front([rows[k] | fields[k] for k in drawn], "opengl_ms", error)
@@ -196,9 +200,10 @@ def time_opengl_rows(rows: Sequence[dict], configs: Sequence[tuple], error: str 
         row.update(f or {})
 
 
-def _gl_frames(scene: lm.Scene, mode: str, before: Sequence[float] = (), more: bool = True):
+def _gl_frames(scene: lm.Scene, mode: str, before: Sequence[float] = (), more: bool = True,
+               frames: int = GL_FRAMES):
     """``(ms, clock)``: frames of one set-up (:func:`compare.opengl.time_frames`, one
-    warm-up), :data:`GL_FRAMES` of them less those ``before``, and with ``more`` until
+    warm-up), ``frames`` of them (default :data:`GL_FRAMES`) less those ``before``, and with ``more`` until
     the interval over ``before`` and these is tight, :data:`GL_MAX_FRAMES` frames or
     :func:`budget` (:data:`GL_MAX_SECONDS`) seconds; None where GL cannot draw the
     configuration.
@@ -220,7 +225,7 @@ def _gl_frames(scene: lm.Scene, mode: str, before: Sequence[float] = (), more: b
                 and time.perf_counter() - t0 < budget(GL_MAX_SECONDS))
 
     try:
-        samples, about = opengl.time_frames(scene, mode, frames=max(1, GL_FRAMES - len(before)), warmup=1,
+        samples, about = opengl.time_frames(scene, mode, frames=max(1, frames - len(before)), warmup=1,
                                             method="glFinish wall time" if software else "auto", more=go_on)
     except (ValueError, RuntimeError):        # a configuration GL cannot draw (e.g. beyond GL_MAX_LIGHTS)
         return None

@@ -242,7 +242,7 @@ def test_the_reports_opengl_time_is_a_median_with_its_interval(mode):
 @needs_gl
 def test_opengl_timing_measures_more_only_where_a_tighter_interval_could_change_the_front(monkeypatch):
     """compare.timing.time_opengl_rows: rows whose pairs with the front are settled keep
-    their first GL_FRAMES frames (the interval honest, only wider); rows tied with the front
+    their first GL_FIRST_FRAMES frames (the interval honest, only wider); rows tied with the front
     while their medians are apart get more frames, as time_opengl measures them."""
     from compare import timing as ours
     from compare.rows import near_front
@@ -255,7 +255,7 @@ def test_opengl_timing_measures_more_only_where_a_tighter_interval_could_change_
     assert rows[1]["opengl_ms"] > 2 * rows[0]["opengl_ms"]                      # not tied: the case is as meant
     assert near_front(rows, "opengl_ms") == [False, False]
     for r in rows:
-        assert r["opengl_stop"] == "settled" and r["opengl_runs"] == ours.GL_FRAMES and not r["opengl_capped"]
+        assert r["opengl_stop"] == "settled" and r["opengl_runs"] == ours.GL_FIRST_FRAMES and not r["opengl_capped"]
         lo, hi = r["opengl_ms_ci"]
         assert 0 < lo <= r["opengl_ms"] <= hi
 
@@ -267,5 +267,5 @@ def test_opengl_timing_measures_more_only_where_a_tighter_interval_could_change_
     ours.time_opengl_rows(rows, [(coarse, None, "gouraud"), (coarse, None, "gouraud")])
     if rows[0]["opengl_ms_ci"][1] >= rows[1]["opengl_ms_ci"][0] and rows[1]["opengl_ms_ci"][1] >= \
             rows[0]["opengl_ms_ci"][0]:                                       # (their intervals overlap: tied)
-        assert all(r["opengl_stop"] in ("converged", "capped") and r["opengl_runs"] > ours.GL_FRAMES for r in rows)
+        assert all(r["opengl_stop"] in ("converged", "capped") and r["opengl_runs"] > ours.GL_FIRST_FRAMES for r in rows)
         assert all(r["opengl_capped"] == (r["opengl_stop"] == "capped") for r in rows)
