@@ -216,6 +216,8 @@ class VisibilityBuffer:
         submitted, clipped, rasterized and covering a sample, candidate samples, fragments
         per triangle, the capacities it ran with and its re-runs); None for ray casting.
 
+    Notes
+    -----
     A rasterization pass launched with capacities (:mod:`localmodel.raster.capacity`) and
     not waited for ends when something reads it: :func:`~localmodel.shading.shade` at the
     end of its own work, or any attribute above. That end reads the pass's counts once and,
