@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import textwrap
 import threading
 import time
 
@@ -318,35 +319,58 @@ def test_the_dashboard_address_is_printed_only_when_the_scheduler_serves_one(ser
     from compare.studies.execute import served_dashboard
 
     _, serial_out, _ = serial
-    for k, address in enumerate((None, "127.0.0.1:0")):
+    # Without a dashboard, in a fresh interpreter: once any scheduler of a process has served
+    # Dask's dashboard, its pages are registered for the process, and every later scheduler
+    # there answers /status too (Dask's own state, which a test run in random order shares).
+    out = tmp_path / "out0"
+    shutil.copytree(serial_out, out)
+    probe = textwrap.dedent(f"""
+        import json, urllib.error, urllib.request
+        import distributed
+        from compare.studies.execute import run_study
         cluster = distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
-                                           dashboard_address=address)
+                                           dashboard_address=None)
         try:
-            port = cluster.scheduler.http_server.port
-            out = tmp_path / f"out{k}"
-            shutil.copytree(serial_out, out)
+            try:
+                urllib.request.urlopen(f"http://127.0.0.1:{{cluster.scheduler.http_server.port}}/status", timeout=5)
+                code = 200
+            except urllib.error.HTTPError as e:
+                code = e.code
             lines = []
-            summary = run_study(small_file, out, scheduler=cluster.scheduler_address, cache_dir=False,
-                                progress=False, report=False, log=lines.append)
-            assert summary["tasks"]["reused"] == SMALL_TASKS
-            shown = [line for line in lines if line.startswith("Dask dashboard")]
-            if address is None:
-                with pytest.raises(urllib.error.HTTPError) as e:            # the port answers, /status does not
-                    urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=5)
-                assert e.value.code == 404
-                assert shown == [] and summary["dashboard"] is None
-            else:
-                link = f"http://127.0.0.1:{port}/status"
-                assert urllib.request.urlopen(link, timeout=5).status == 200
-                placeholder = importlib.util.find_spec("bokeh") is None     # Dask's page asking for bokeh
-                assert shown == [f"Dask dashboard: {link}"
-                                 + (" (Dask's placeholder page: the scheduler needs bokeh for its dashboard)"
-                                    if placeholder else "")]
-                assert summary["dashboard"] == link
-                with distributed.Client(cluster.scheduler_address) as client:
-                    assert served_dashboard(client)[0] == link
+            summary = run_study({str(small_file)!r}, {str(out)!r}, scheduler=cluster.scheduler_address,
+                                cache_dir=False, progress=False, report=False, log=lines.append)
+            print(json.dumps({{"code": code, "reused": summary["tasks"]["reused"], "dashboard": summary["dashboard"],
+                              "shown": [x for x in lines if x.startswith("Dask dashboard")]}}))
         finally:
             cluster.close()
+    """)
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-3000:]
+    fresh = json.loads(p.stdout.strip().splitlines()[-1])
+    assert fresh["code"] == 404                                    # the port answers, /status does not
+    assert fresh["reused"] == SMALL_TASKS and fresh["shown"] == [] and fresh["dashboard"] is None
+    cluster = distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
+                                       dashboard_address="127.0.0.1:0")
+    try:
+        port = cluster.scheduler.http_server.port
+        out = tmp_path / "out1"
+        shutil.copytree(serial_out, out)
+        lines = []
+        summary = run_study(small_file, out, scheduler=cluster.scheduler_address, cache_dir=False,
+                            progress=False, report=False, log=lines.append)
+        assert summary["tasks"]["reused"] == SMALL_TASKS
+        shown = [line for line in lines if line.startswith("Dask dashboard")]
+        link = f"http://127.0.0.1:{port}/status"
+        assert urllib.request.urlopen(link, timeout=5).status == 200
+        placeholder = importlib.util.find_spec("bokeh") is None     # Dask's page asking for bokeh
+        assert shown == [f"Dask dashboard: {link}"
+                         + (" (Dask's placeholder page: the scheduler needs bokeh for its dashboard)"
+                            if placeholder else "")]
+        assert summary["dashboard"] == link
+        with distributed.Client(cluster.scheduler_address) as client:
+            assert served_dashboard(client)[0] == link
+    finally:
+        cluster.close()
 
 
 @pytest.mark.slow

@@ -24,9 +24,11 @@ __all__ = ["RUN_FIELDS", "TIMING_FIELDS", "aggregate", "machines", "rows", "stud
 STUDY_METRICS = tuple(m.name for m in METRICS.values() if m.scalar)
 
 TIMING_FIELDS = ("first_s", "kernel_ms", "kernel_ms_ci", "host_ms", "host_ms_ci", "shade_ms", "shade_ms_ci",
-                 "runs", "capped", "visibility_s", "setup_s", "frame_ms", "frame_ms_ci", "opengl_ms", "opengl_ms_ci",
-                 "opengl_runs", "opengl_capped", "opengl_stop", "seconds")
-"""Result fields that are measured times: they differ between runs of the same task."""
+                 "runs", "capped", "launches", "visibility_s", "setup_s", "frame_ms", "frame_ms_ci", "opengl_ms",
+                 "opengl_ms_ci", "opengl_runs", "opengl_capped", "opengl_stop", "seconds")
+"""Result fields that are measured times, or depend on what the process ran before (a
+call's kernel ``launches``: a frame's capacities come from the previous frame of the same
+structure): they differ between runs of the same task."""
 
 RUN_FIELDS = ("host", "hardware", "pid", "worker", "threads", "reused", "attempts", "finished")
 """Result fields that say where and when a task ran: they differ between runs too."""
