@@ -65,7 +65,7 @@ spp = 1024
 
 [[scenes]]
 scene = "seed-example-2"
-edit = { "camera.width" = 64, "camera.height" = 64 }
+edit = { "camera.width" = 128, "camera.height" = 128 }
 grid = { spin_angle = [0, 90] }
 """
 
@@ -397,14 +397,15 @@ def test_a_worker_killed_mid_study_is_replaced_and_the_study_completes_identical
     killed = {}
 
     def killer():
-        # wait until a physical reference has been running on a worker for 0.3 s, then kill that process
+        # wait until a physical reference has been running on a worker for 0.1 s, then kill that process
+        # (128² rays × 1024 paths: about a second on a warm worker, so that it is seen running)
         deadline = time.time() + 120
         while time.time() < deadline and not killed:
             lines = trace_lines(trace)
             ended = {(e["key"], e["pid"]) for e in lines if e["event"] == "end"}
             for e in lines:
                 if (e["event"] == "start" and e["kind"] == "reference" and e["tier"] == "physical"
-                        and (e["key"], e["pid"]) not in ended and time.time() - e["time"] > 0.3):
+                        and (e["key"], e["pid"]) not in ended and time.time() - e["time"] > 0.1):
                     os.kill(e["pid"], signal.SIGKILL)
                     killed.update(key=e["key"], pid=e["pid"])
                     return
