@@ -467,7 +467,9 @@ def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_f
     monkeypatch.setattr(study_execute, "STUCK_CHECK_S", 0.5)
     path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
                                         'scene = "seed-example-2"\nedit = { "camera.width" = 24, "camera.height" = 24 }\n')
+    dask_client.restart()           # fresh workers: no connection left half-read by an earlier refusal
     a, b = sorted(dask_client.scheduler_info()["workers"])
+
     def place(key):
         return [a] if str(key).startswith(("reference", "given")) else [b]
 
@@ -478,6 +480,7 @@ def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_f
                                 log=None)
     finally:
         dask_client.run(_accept_references, workers=[b])
+        dask_client.restart()       # and none left for the tests after this one
     (ev,) = [f for f in summary["failures"] if f["task"].startswith("evaluate")]
     assert "cannot read a Reference" in ev["errors"][0], ev
     assert all(f"worker {b} could not fetch its reference" in e and "given up" in e for e in ev["errors"]), ev
