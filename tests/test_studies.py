@@ -121,9 +121,8 @@ def serial(tmp_path_factory, small_file):
     return summary, str(root / "out"), str(root / "trace.jsonl")
 
 
-@pytest.fixture(scope="module")
-def dask_client(tmp_path_factory):
-    """A LocalCluster of 2 worker processes with one thread each, closed at the end."""
+def _local_cluster():
+    """A LocalCluster of 2 worker processes with one thread each and a client on it, closed at the end."""
     distributed = pytest.importorskip("distributed")
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                        env={"SHADECMP_VARIANT": "llvm_ad_rgb"})
@@ -133,6 +132,19 @@ def dask_client(tmp_path_factory):
     finally:
         client.close(timeout=30)
         cluster.close(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    """The module's cluster, shared by the studies that leave its workers as they found them."""
+    yield from _local_cluster()
+
+
+@pytest.fixture
+def own_dask_client():
+    """A cluster for one test whose workers it breaks. (Restarting the shared one instead
+    timed out once in CI: two nannies not back within Dask's 120 s.)"""
+    yield from _local_cluster()
 
 
 # ---- The study file ----------------------------------------------------------------------
@@ -453,8 +465,8 @@ def _accept_references() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("refused", [1, 100])
-def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_for(dask_client, tmp_path, monkeypatch,
-                                                                                 refused):
+def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_for(own_dask_client, tmp_path,
+                                                                                 monkeypatch, refused):
     """Worker b cannot unpickle the reference worker a rendered: once (a later attempt
     runs), or always (the evaluation fails). Dask would leave the evaluation waiting on b
     for ever (dask/distributed#4439); the study gives each such attempt up and reports it.
@@ -462,12 +474,13 @@ def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_f
     after it may fail too: the once-refused case may take two of its three attempts.)"""
     import dask
 
+    dask_client = own_dask_client   # fresh workers: no connection left half-read by an earlier refusal
+
     from compare.studies import execute as study_execute
 
     monkeypatch.setattr(study_execute, "STUCK_CHECK_S", 0.5)
     path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
                                         'scene = "seed-example-2"\nedit = { "camera.width" = 24, "camera.height" = 24 }\n')
-    dask_client.restart()           # fresh workers: no connection left half-read by an earlier refusal
     a, b = sorted(dask_client.scheduler_info()["workers"])
 
     def place(key):
@@ -480,7 +493,6 @@ def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_f
                                 log=None)
     finally:
         dask_client.run(_accept_references, workers=[b])
-        dask_client.restart()       # and none left for the tests after this one
     (ev,) = [f for f in summary["failures"] if f["task"].startswith("evaluate")]
     assert "cannot read a Reference" in ev["errors"][0], ev
     assert all(f"worker {b} could not fetch its reference" in e and "given up" in e for e in ev["errors"]), ev
