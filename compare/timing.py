@@ -29,12 +29,12 @@ from __future__ import annotations
 import os
 import platform
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import localmodel as lm
 from localmodel._platform import VARIANT, dr
 
-from .rows import near_front, pareto_front, row_label
+from .rows import near_front
 from .stats import MAX_RUNS, MAX_SECONDS, converged, median_ci, summary
 from .work import frame_flops
 from .doctor import cpu_count, cpu_name, diagnose
@@ -50,8 +50,6 @@ GL_FIRST_FRAMES = 10
 """The frames of every configuration of a sweep before the stopping rule asks which need
 more (:func:`time_opengl_rows`): 10, whose 95 % interval is [x₍₂₎, x₍₉₎], where 6 frames'
 is their whole range [x₍₁₎, x₍₆₎], which ties nearly everything on a loaded machine."""
-GL_ASK_EVERY = 5.0
-"""The experiment's cadence: ask again once the frames since the last answer took 5× the answer."""
 
 
 def budget(default: float = MAX_SECONDS) -> float:
@@ -171,61 +169,50 @@ def time_opengl(scene: lm.Scene, mode: str) -> dict | None:
 
 def time_opengl_rows(rows: Sequence[dict], configs: Sequence[tuple], error: str = "de2000_mean") -> None:
     """OpenGL's frame time of every configuration ``(scene, vis, mode)`` of a sweep, into its
-    row, by a sequential stopping rule (an experiment, measured and reverted: see
-    docs/performance.md).
+    row (``rows``: the configurations' rows, with ``error`` measured), by a stopping rule
+    that asks only what the report uses.
 
-    First :data:`GL_FIRST_FRAMES` frames of each. Then the rows near the front
-    (:func:`compare.rows.near_front` on the intervals so far) get more frames, front rows
-    first, until their interval is tight, the cap, or the question is decided: asked again
-    before each row and, while it is measured, once its frames since the last answer took
-    :data:`GL_ASK_EVERY` times as long as that answer.
+    First :data:`GL_FIRST_FRAMES` frames of each.
+    Then the rows for which a tighter interval could change the front of error against
+    OpenGL's time or its ties (:func:`compare.rows.near_front` on these first intervals:
+    tied with a front row while their medians are apart) get more frames, as
+    :func:`time_opengl` measures, until their interval is tight or the cap. Every other row
+    stops at its first frames: its interval, from order statistics of those frames, is as
+    honest as any and only wider, and no tighter one would change the page. Each row says
+    why it stopped (``opengl_stop``: "converged", "capped" or "settled").
     """
     if not opengl_status()[0]:
         return
     first = [_gl_frames(scene, mode, more=False, frames=GL_FIRST_FRAMES) for scene, _, mode in configs]
     fields = [_gl_fields(*m) if m is not None else None for m in first]
     drawn = [k for k, f in enumerate(fields) if f is not None]
-
-    def trial(k: int | None = None, f: dict | None = None) -> list[dict]:
-        return [rows[i] | (f if i == k else fields[i]) for i in drawn]
-
-    near = near_front(trial(), "opengl_ms", error)
-    front = {row_label(r) for r in pareto_front(trial(), "opengl_ms", error)}
-    order = sorted((n for n, is_near in enumerate(near) if is_near),
-                   key=lambda n: row_label(rows[drawn[n]]) not in front)
-    settled = {drawn[n] for n, is_near in enumerate(near) if not is_near}
-    for n in order:
-        k = drawn[n]
-        if not near_front(trial(), "opengl_ms", error)[n]:
-            settled.add(k)
-            continue
-        scene, _, mode = configs[k]
-        clock, since, answer_ms, still = first[k][1], [0.0], [0.0], [True]
-
-        def go_on(ms: Sequence[float], k=k, n=n) -> bool:
-            since[0] += ms[-1]
-            if since[0] < GL_ASK_EVERY * answer_ms[0]:
-                return True
-            t0 = time.perf_counter()
-            still[0] = near_front(trial(k, _gl_fields(ms, clock)), "opengl_ms", error)[n]
-            answer_ms[0], since[0] = (time.perf_counter() - t0) * 1e3, 0.0
-            return still[0]
-
-        more = _gl_frames(scene, mode, before=first[k][0], still=go_on)
-        if more is not None:
-            fields[k] = _gl_fields(first[k][0] + more[0], more[1])
-            if fields[k]["opengl_stop"] == "capped" and not still[0]:
-                settled.add(k)
-    for k in settled:
-        fields[k]["opengl_stop"] = "settled"
-        fields[k]["opengl_capped"] = False
+    near = near_front([rows[k] | fields[k] for k in drawn], "opengl_ms", error)
+    for k, is_near in zip(drawn, near):
+        if is_near:
+            scene, _, mode = configs[k]
+            more = _gl_frames(scene, mode, before=first[k][0])
+            if more is not None:
+                fields[k] = _gl_fields(first[k][0] + more[0], more[1])
+        else:
+            fields[k]["opengl_stop"] = "settled"
+            fields[k]["opengl_capped"] = False
     for row, f in zip(rows, fields):
         row.update(f or {})
 
 
 def _gl_frames(scene: lm.Scene, mode: str, before: Sequence[float] = (), more: bool = True,
-               frames: int = GL_FRAMES, still: Callable[[Sequence[float]], bool] | None = None):
-    """``(ms, clock)``: as before, and also stopping when ``still(ms)`` says no."""
+               frames: int = GL_FRAMES):
+    """``(ms, clock)``: frames of one set-up (:func:`compare.opengl.time_frames`, one
+    warm-up), ``frames`` of them (default :data:`GL_FRAMES`) less those ``before``, and with ``more`` until
+    the interval over ``before`` and these is tight, :data:`GL_MAX_FRAMES` frames or
+    :func:`budget` (:data:`GL_MAX_SECONDS`) seconds; None where GL cannot draw the
+    configuration.
+
+    The clock is ``glFinish`` wall time on a software rasteriser (llvmpipe): its
+    ``GL_TIME_ELAPSED`` query spans only the rasteriser threads and leaves out the vertex
+    stage (fixed-function lighting, the vertex shader), so it would understate GL's frame
+    (``compare/opengl/timing.py``); elsewhere the timer query where the context has one.
+    """
     from . import opengl          # PyOpenGL: the optional gl extra
 
     renderer = opengl.info()["renderer"].lower()
@@ -235,7 +222,7 @@ def _gl_frames(scene: lm.Scene, mode: str, before: Sequence[float] = (), more: b
     def go_on(samples: Sequence[float]) -> bool:
         ms = list(before) + [s * 1e3 for s in samples]
         return (more and not converged(ms, GL_FRAMES) and len(ms) < GL_MAX_FRAMES
-                and time.perf_counter() - t0 < budget(GL_MAX_SECONDS) and (still is None or still(ms)))
+                and time.perf_counter() - t0 < budget(GL_MAX_SECONDS))
 
     try:
         samples, about = opengl.time_frames(scene, mode, frames=max(1, frames - len(before)), warmup=1,
