@@ -85,7 +85,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from localmodel._platform import dr, mi
 
@@ -367,7 +366,11 @@ class _Objective:
 def _bounded_least_squares(G: np.ndarray, h: np.ndarray) -> np.ndarray:
     """argmin of pᵀGp − 2pᵀh over p ∈ [0, 1]ᵏ (G = AᵀA, h = Aᵀb of min ‖Ap − b‖²), by
     ``scipy.optimize.lsq_linear`` on the k × k system L p ≈ L⁻ᵀh, G = LᵀL (Cholesky, with a
-    relative ridge of 1e-12 for a basis that vanishes on the grid)."""
+    relative ridge of 1e-12 for a basis that vanishes on the grid). scipy.optimize is
+    imported here, on the first fit: it takes longer to import (0.5–0.9 s) than the rest
+    of ``reference``, and a report whose fits are cached needs none."""
+    from scipy.optimize import lsq_linear
+
     k = len(h)
     ridge = 1e-12 * max(float(np.trace(G)) / k, 1e-300)
     L = np.linalg.cholesky(G + ridge * np.eye(k)).T          # G ≈ LᵀL, L upper triangular

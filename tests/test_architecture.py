@@ -266,11 +266,11 @@ print(errors)
 
 # ---- What importing loads -------------------------------------------------------------------------
 
-def loaded_after(code: str) -> list[str]:
-    """The renderers (and plotting, colour science) in ``sys.modules`` after ``code`` runs in
-    a fresh interpreter: the same Python, this checkout first on the path."""
+def loaded_after(code: str, modules: tuple[str, ...] = RENDERERS) -> list[str]:
+    """The ``modules`` (default: the renderers, plotting, colour science) in ``sys.modules``
+    after ``code`` runs in a fresh interpreter: the same Python, this checkout first on the path."""
     probe = (f"import sys\n{code}\n"
-             f"print(','.join(m for m in {RENDERERS!r} if m in sys.modules))")
+             f"print(','.join(m for m in {modules!r} if m in sys.modules))")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=REPO, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -303,6 +303,15 @@ def test_the_metric_registry_rows_and_stats_load_no_renderer():
 def test_the_probe_sees_a_renderer_when_one_is_loaded():
     """The import checks can fail: the probe reports what the code loaded."""
     assert "colour" in loaded_after("import compare.metrics\ncompare.metrics.SRGB_COLOURSPACE")
+
+
+def test_a_report_loads_scipy_optimize_only_to_fit_a_material():
+    """scipy.optimize takes longer to import than the rest of ``reference``; a warm report
+    (its fits cached) needs none of it, a fit does."""
+    assert loaded_after("import reference, compare.analysis, compare.report", ("scipy.optimize",)) == []
+    assert loaded_after("import reference.fitting as f, numpy as np\n"
+                        "f._bounded_least_squares(np.eye(2), np.array([0.5, 2.0]))", ("scipy.optimize",)) \
+        == ["scipy.optimize"]
 
 
 def test_shadecmp_scenes_loads_no_renderer():
