@@ -5,7 +5,8 @@ this tree against another checkout, side by side in one run.
 
 Each run is a fresh ``python -m compare.cli`` process with ``PYTHONPATH`` at its tree (so a
 baseline checkout needs no install of its own, only this environment's dependencies), and
-its own reference cache: a **cold** run starts from an empty cache, the **warm** runs reuse
+its own reference cache (``imports``: a fresh ``python -c`` of :data:`IMPORTS`, as often as
+``--help``): a **cold** run starts from an empty cache, the **warm** runs reuse
 the cache the cold run filled (the report's main job as a user repeats it). Runs of the two
 trees alternate, round after round, so that a change of the machine's load reaches both
 alike. Printed: each run's seconds, then per measure the median with its range and the
@@ -27,10 +28,15 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parents[1]
 
 
-def run(tree: Path, args: list[str], cache: str, out: str | None = None) -> float:
+IMPORTS = "import reference, compare.analysis, compare.report"
+"""What a report imports before its work starts (the ``imports`` measure)."""
+
+
+def run(tree: Path, args: list[str], cache: str, out: str | None = None, code: str | None = None) -> float:
     env = dict(os.environ, PYTHONPATH=str(tree), SHADECMP_CACHE=cache)
     env.pop("SHADECMP_TIMING_BUDGET", None)
-    cmd = [sys.executable, "-m", "compare.cli", *args] + (["-o", out] if out else [])
+    cmd = ([sys.executable, "-c", code] if code is not None else
+           [sys.executable, "-m", "compare.cli", *args] + (["-o", out] if out else []))
     t = time.perf_counter()
     p = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     seconds = time.perf_counter() - t
@@ -65,6 +71,7 @@ def main() -> None:
     for k in range(a.help_reps):
         for name, tree in trees.items():
             times.setdefault(("--help", name), []).append(run(tree, ["--help"], str(work / f"cache-{name}")))
+            times.setdefault(("imports", name), []).append(run(tree, [], str(work / f"cache-{name}"), code=IMPORTS))
 
     print()
     for measure in dict.fromkeys(m for m, _ in times):
