@@ -456,13 +456,6 @@ def _refuse_references(times: int) -> None:
     Reference.__setstate__ = refuse
 
 
-def _accept_references() -> None:
-    from reference import Reference
-
-    if "__setstate__" in Reference.__dict__:
-        del Reference.__setstate__
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("refused", [1, 100])
 def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_for(own_dask_client, tmp_path,
@@ -474,9 +467,9 @@ def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_f
     after it may fail too: the once-refused case may take two of its three attempts.)"""
     import dask
 
-    dask_client = own_dask_client   # fresh workers: no connection left half-read by an earlier refusal
-
     from compare.studies import execute as study_execute
+
+    dask_client = own_dask_client   # fresh workers, none left half-read for a later test: the cluster ends here
 
     monkeypatch.setattr(study_execute, "STUCK_CHECK_S", 0.5)
     path = write(tmp_path / "one.toml", 'modes = ["phong"]\ntessellation = [6]\nruns = 1\n[[scenes]]\n'
@@ -487,12 +480,9 @@ def test_a_task_whose_reference_cannot_reach_its_worker_is_given_up_not_waited_f
         return [a] if str(key).startswith(("reference", "given")) else [b]
 
     dask_client.run(_refuse_references, refused, workers=[b])
-    try:
-        with dask.annotate(workers=place, allow_other_workers=False):
-            summary = run_study(path, tmp_path / "out", client=dask_client, retries=2, cache_dir=False, progress=False,
-                                log=None)
-    finally:
-        dask_client.run(_accept_references, workers=[b])
+    with dask.annotate(workers=place, allow_other_workers=False):
+        summary = run_study(path, tmp_path / "out", client=dask_client, retries=2, cache_dir=False, progress=False,
+                            log=None)
     (ev,) = [f for f in summary["failures"] if f["task"].startswith("evaluate")]
     assert "cannot read a Reference" in ev["errors"][0], ev
     assert all(f"worker {b} could not fetch its reference" in e and "given up" in e for e in ev["errors"]), ev
