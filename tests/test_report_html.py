@@ -178,6 +178,19 @@ def test_the_default_payload_is_deflated_half_floats_of_the_linear_pixels(tmp_pa
     assert (tmp_path / "images" / "phong.js").stat().st_size < raw / 2
 
 
+def test_the_payloads_zlib_level_changes_its_size_never_its_pixels():
+    from compare.report.html import DEFLATE_LEVEL, viewer_payload
+
+    phong = synthetic_images()[0]
+    sizes = {}
+    for level in (0, 1, DEFLATE_LEVEL, 9):
+        payload = viewer_payload(phong, level=level)
+        np.testing.assert_array_equal(inflate_pixels(payload), phong.astype(np.float16))
+        sizes[level] = len(payload["data"])
+    assert sizes[0] > sizes[1] >= sizes[DEFLATE_LEVEL] >= sizes[9]            # stored, then deflated harder
+    assert viewer_payload(phong) == viewer_payload(phong, level=DEFLATE_LEVEL)
+
+
 def test_every_src_and_href_is_a_local_file_or_data_url(report_dir):
     page = parse(report_dir / "index.html")
     assert len(page.links) >= 10

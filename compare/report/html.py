@@ -210,8 +210,14 @@ def _slug(text: str) -> str:
 
 PIXEL_TYPES = {"float16": "<f2", "float32": "<f4"}
 
+DEFLATE_LEVEL = 6
+"""zlib level of the viewer's payloads: 6, zlib's default. On seed-example-2's report images
+level 9 took 5.3× as long (0.61 against 0.11 s for 9 images of 500²) for 7 % fewer bytes
+(``python benchmarks/viewer_payload.py``): half a second of every report, for about 0.5 %
+of its folder."""
 
-def viewer_payload(linear: np.ndarray, pixel_type: str = "float16") -> dict:
+
+def viewer_payload(linear: np.ndarray, pixel_type: str = "float16", level: int = DEFLATE_LEVEL) -> dict:
     """One viewer image as plain JSON data: ``{width, height, type, encoding:
     "deflate-planes", data}``.
 
@@ -222,7 +228,8 @@ def viewer_payload(linear: np.ndarray, pixel_type: str = "float16") -> dict:
     what the browser's ``DecompressionStream("deflate")`` reads) and base64-encoded. The
     split and the differences make smooth images compress about a third better than the
     plain values. float16 keeps about 3 significant digits (largest finite value 65504;
-    NaN stays NaN); float32 keeps every bit of a float32 image."""
+    NaN stays NaN); float32 keeps every bit of a float32 image. ``level``: zlib's
+    compression level (0–9), which changes the size, never the pixels."""
     if pixel_type not in PIXEL_TYPES:
         raise ValueError(f"pixel_type: expected one of {', '.join(PIXEL_TYPES)}, got {pixel_type!r}")
     lin = np.asarray(linear)
@@ -232,7 +239,7 @@ def viewer_payload(linear: np.ndarray, pixel_type: str = "float16") -> dict:
     split = np.ascontiguousarray(planes.reshape(-1).view(np.uint8).reshape(-1, size).T).reshape(-1)
     delta = np.diff(split, prepend=np.uint8(0))                 # uint8 arithmetic: mod 256
     return {"width": w, "height": h, "type": pixel_type, "encoding": "deflate-planes",
-            "data": base64.b64encode(zlib.compress(delta.tobytes(), 9)).decode("ascii")}
+            "data": base64.b64encode(zlib.compress(delta.tobytes(), level)).decode("ascii")}
 
 
 def decode_payload(payload: dict) -> np.ndarray:
