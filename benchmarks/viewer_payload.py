@@ -3,8 +3,8 @@ side by side in one process.
 
     python benchmarks/viewer_payload.py [--scene NAME] [--levels 6 9] [--rounds N]
 
-The images are a report's: each mode of SCENE rendered at the scene's own size, 16×16 and
-its finest default level (flat, gouraud and phong), linear RGB. Each round encodes every
+The images are a report's kind: each mode (flat, gouraud, phong) of SCENE at its coarsest
+and finest default levels and at its own, linear RGB at the scene's size. Each round encodes every
 image at each level, the levels' order alternating from round to round. Printed per level:
 the median seconds of a round with its range, and the bytes of the base64 data; then the
 median of the per-round ratios of the second level's seconds to the first's with its 95 %

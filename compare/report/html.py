@@ -211,8 +211,8 @@ def _slug(text: str) -> str:
 PIXEL_TYPES = {"float16": "<f2", "float32": "<f4"}
 
 DEFLATE_LEVEL = 6
-"""zlib level of the viewer's payloads: 6, zlib's default. On seed-example-2's report images
-level 9 took 5.3× as long (0.61 against 0.11 s for 9 images of 500²) for 7 % fewer bytes
+"""zlib level of the viewer's payloads: 6, zlib's default. On nine images of seed-example-2
+(500²) level 9 took 5.3× as long (0.61 against 0.11 s) for 7 % fewer bytes
 (``python benchmarks/viewer_payload.py``): half a second of every report, for about 0.5 %
 of its folder."""
 
