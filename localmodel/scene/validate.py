@@ -359,15 +359,17 @@ def _transform(r: _Reader, key: str) -> tuple:
 
 
 _SHAPES = {
-    "sphere": {"radius": 1.0, "slices": 16, "stacks": 16},
-    "torus": {"inner": 0.3, "outer": 0.6, "sides": 16, "rings": 16},
-    "cube": {"size": 1.0, "divisions": 1},
-    "teapot": {"size": 1.0, "grid": teapot_data.GLUT_GRID},
-    "disk": {"radius": 1.0, "slices": 16, "loops": 1},
-    "cylinder": {"radius": 1.0, "height": 1.0, "slices": 16, "stacks": 1},
-    "rectangle": {"width": 1.0, "height": 1.0, "divisions": 1},
+    "sphere": {"radius": 1.0, "slices": (16, 3), "stacks": (16, 2)},
+    "torus": {"inner": 0.3, "outer": 0.6, "sides": (16, 3), "rings": (16, 3)},
+    "cube": {"size": 1.0, "divisions": (1, 1)},
+    "teapot": {"size": 1.0, "grid": (teapot_data.GLUT_GRID, 2)},
+    "disk": {"radius": 1.0, "slices": (16, 3), "loops": (1, 1)},
+    "cylinder": {"radius": 1.0, "height": 1.0, "slices": (16, 3), "stacks": (1, 1)},
+    "rectangle": {"width": 1.0, "height": 1.0, "divisions": (1, 1)},
     "mesh": {},
 }
+"""Each shape's parameters, read in this order: a float is a length's default (> 0), a pair
+an integer's default and its least value."""
 _MESH_KEYS = ["path", "usemtl", "positions", "normals", "faces", "triangles", "surface"]
 _OBJECT_KEYS = ["shape", "transform", "lit", "color", "material", "back", "vertex_normals", "reference", "physical"]
 
@@ -384,35 +386,14 @@ def _object(source: str, path: str, d: Any, options: Options, base_dir: str | No
     r = _Reader(source, path, d, _OBJECT_KEYS + extra)
     params: dict[str, float] = {}
     positive = lambda v: None if v > 0 else "must be > 0"  # noqa: E731
-    if shape == "sphere":
-        params["radius"] = r.number("radius", 1.0, positive)
-        params["slices"] = r.integer("slices", 16, 3)
-        params["stacks"] = r.integer("stacks", 16, 2)
-    elif shape == "torus":
-        params["inner"] = r.number("inner", 0.3, positive)
-        params["outer"] = r.number("outer", 0.6, positive)
-        params["sides"] = r.integer("sides", 16, 3)
-        params["rings"] = r.integer("rings", 16, 3)
-    elif shape == "cube":
-        params["size"] = r.number("size", 1.0, positive)
-        if r.has("divisions"):      # GLUT's cube has none: only a cube that asks for it is refined
-            params["divisions"] = r.integer("divisions", 1, 1)
-    elif shape == "disk":
-        params["radius"] = r.number("radius", 1.0, positive)
-        params["slices"] = r.integer("slices", 16, 3)
-        params["loops"] = r.integer("loops", 1, 1)
-    elif shape == "cylinder":
-        params["radius"] = r.number("radius", 1.0, positive)
-        params["height"] = r.number("height", 1.0, positive)
-        params["slices"] = r.integer("slices", 16, 3)
-        params["stacks"] = r.integer("stacks", 1, 1)
-    elif shape == "rectangle":
-        params["width"] = r.number("width", 1.0, positive)
-        params["height"] = r.number("height", 1.0, positive)
-        params["divisions"] = r.integer("divisions", 1, 1)
-    elif shape == "teapot":
-        params["size"] = r.number("size", 1.0, positive)
-        params["grid"] = r.integer("grid", teapot_data.GLUT_GRID, 2)
+    for key, default in _SHAPES[shape].items():
+        if shape == "cube" and key == "divisions" and not r.has(key):
+            continue                # GLUT's cube has none: only a cube that asks for it is refined
+        if isinstance(default, float):
+            params[key] = r.number(key, default, positive)
+        else:
+            params[key] = r.integer(key, *default)
+    if shape == "teapot":
         count = teapot_data.PATCH_COUNT * params["grid"] ** 2
         if count > MAX_MESH_VERTICES:
             r.fail("grid", f"grid = {params['grid']} gives {count} vertices; at most {MAX_MESH_VERTICES} "
