@@ -630,6 +630,19 @@ def idiff_program():
     return shutil.which("idiff") or shutil.which("idiff", path=os.path.dirname(sys.executable))
 
 
+@pytest.fixture
+def idiff(tmp_path):
+    """OpenImageIO's idiff, with ``t.exr`` and ``r.exr`` (:func:`three_bad_pixels`, float32)
+    written in ``tmp_path`` for it and shadecmp diff to read."""
+    program = idiff_program()
+    if program is None:
+        pytest.skip("OpenImageIO's idiff is not installed (pip install openimageio)")
+    test, ref = three_bad_pixels()
+    save_image(tmp_path / "t.exr", test.astype(np.float32))
+    save_image(tmp_path / "r.exr", ref.astype(np.float32))
+    return program
+
+
 @pytest.mark.parametrize("options", [
     (), ("--fail", "0.01"), ("--fail", "0.01", "--warn", "1e-4"), ("--fail", "0.01", "--allowfailures", "2"),
     ("--fail", "0.01", "--allowfailures", "3"), ("--fail", "0.01", "--hardfail", "0.1", "--allowfailures", "3"),
@@ -637,19 +650,13 @@ def idiff_program():
     ("--fail", "0.01", "--failpercent", "1", "--warn", "1e-4", "--warnpercent", "2"),
     ("--fail", "0.01", "--failpercent", "2", "--hardfail", "0.1"), ("-q",),
     ("-q", "--fail", "0.01", "--failpercent", "1.2", "--warn", "1e-4")])
-def test_exit_status_quiet_output_and_worst_pixel_agree_with_idiff(tmp_path, options):
+def test_exit_status_quiet_output_and_worst_pixel_agree_with_idiff(tmp_path, idiff, options):
     """The same files through OpenImageIO's idiff (its PyPI wheel's program, the test
     extra) and shadecmp diff: the same exit status; with -q the same stdout (none) and
     stderr; otherwise idiff's "Max error" line (position, channel, values per channel) and
     its counts. Both images are float32 EXR, so both programs read the same values."""
-    program = idiff_program()
-    if program is None:
-        pytest.skip("OpenImageIO's idiff is not installed (pip install openimageio)")
-    test, ref = three_bad_pixels()
-    save_image(tmp_path / "t.exr", test.astype(np.float32))
-    save_image(tmp_path / "r.exr", ref.astype(np.float32))
     idiff_args = [("-" + o.lstrip("-")) if o.startswith("-") else o for o in options]
-    theirs = subprocess.run([program, *idiff_args, "t.exr", "r.exr"], cwd=tmp_path, capture_output=True, text=True)
+    theirs = subprocess.run([idiff, *idiff_args, "t.exr", "r.exr"], cwd=tmp_path, capture_output=True, text=True)
     ours = run("t.exr", "r.exr", *options, cwd=tmp_path)
     assert ours.returncode == theirs.returncode, (theirs.stdout, ours.stdout)
     if "-q" in options:
@@ -664,17 +671,11 @@ def test_exit_status_quiet_output_and_worst_pixel_agree_with_idiff(tmp_path, opt
             assert re.search(rf"  {count[0]} pixels \([^)]*\) over {re.escape(count[1])} ", ours.stdout), ours.stdout
 
 
-def test_the_one_departure_from_idiff_a_warning_without_failures_is_a_warning(tmp_path):
+def test_the_one_departure_from_idiff_a_warning_without_failures_is_a_warning(tmp_path, idiff):
     """idiff (2.3.19 on) passes the threshold tests whenever the fail count is at most
     -allowfailures, also at its default 0: an image with pixels over -warn and none over
     -fail then passes. shadecmp keeps the warning (the allowance needs N >= 1)."""
-    program = idiff_program()
-    if program is None:
-        pytest.skip("OpenImageIO's idiff is not installed (pip install openimageio)")
-    test, ref = three_bad_pixels()
-    save_image(tmp_path / "t.exr", test.astype(np.float32))
-    save_image(tmp_path / "r.exr", ref.astype(np.float32))
-    theirs = subprocess.run([program, "-fail", "0.6", "-warn", "1e-4", "t.exr", "r.exr"], cwd=tmp_path,
+    theirs = subprocess.run([idiff, "-fail", "0.6", "-warn", "1e-4", "t.exr", "r.exr"], cwd=tmp_path,
                             capture_output=True, text=True)
     assert theirs.returncode == EXIT_PASS
     assert run("t.exr", "r.exr", "--fail", "0.6", "--warn", "1e-4", cwd=tmp_path).returncode == EXIT_WARN
