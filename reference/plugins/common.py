@@ -86,3 +86,10 @@ def gl_material_props(plugin: str, props, diffuse: Sequence[float], lobe: str) -
     if not (shininess >= 0.0 and math.isfinite(shininess)):
         raise ValueError(f"{plugin}: 'shininess' must be finite and >= 0, got {shininess}")
     return d, s, shininess, lobe, prop_bool(props, "two_sided", False)
+
+
+def gl_reflection_flags(two_sided: bool) -> list:
+    """The components of a GL material's BSDF, ``[diffuse, glossy]`` reflection flags, on
+    the front side, and on the back side too when ``two_sided``."""
+    sides = mi.BSDFFlags.FrontSide | (mi.BSDFFlags.BackSide if two_sided else mi.BSDFFlags.Empty)
+    return [mi.BSDFFlags.DiffuseReflection | sides, mi.BSDFFlags.GlossyReflection | sides]

@@ -38,7 +38,7 @@ import numpy as np
 
 from localmodel._platform import dr, mi
 
-from .common import gl_material_props, mean3, pow0
+from .common import gl_material_props, gl_reflection_flags, mean3, pow0
 
 __all__ = ["GLPhongBSDF", "clamp_energy"]
 
@@ -156,13 +156,8 @@ class GLPhongBSDF(mi.BSDF):
         self.specular = dr.opaque(mi.Color3f, s)
         self.shininess = dr.opaque(mi.Float, shininess)
 
-        sides = mi.BSDFFlags.FrontSide
-        if self.two_sided:
-            sides = sides | mi.BSDFFlags.BackSide
-        diffuse_flags = mi.BSDFFlags.DiffuseReflection | sides
-        glossy_flags = mi.BSDFFlags.GlossyReflection | sides
-        self.m_components = [diffuse_flags, glossy_flags]
-        self.m_flags = diffuse_flags | glossy_flags
+        self.m_components = gl_reflection_flags(self.two_sided)
+        self.m_flags = self.m_components[0] | self.m_components[1]
 
     # ---- internals (all Dr.Jit, local frame) ----
 

@@ -43,7 +43,7 @@ import math
 
 from localmodel._platform import dr, mi
 
-from .common import gl_material_props, pow0, prop_vec3
+from .common import gl_material_props, gl_reflection_flags, pow0, prop_vec3
 
 __all__ = ["GLTermsBSDF"]
 
@@ -101,10 +101,7 @@ class GLTermsBSDF(mi.BSDF):
         self.diffuse = dr.opaque(mi.Color3f, d)
         self.specular = dr.opaque(mi.Color3f, s)
         self.shininess = dr.opaque(mi.Float, shininess)
-        sides = mi.BSDFFlags.FrontSide
-        if self.two_sided:
-            sides = sides | mi.BSDFFlags.BackSide
-        self.m_components = [mi.BSDFFlags.DiffuseReflection | sides, mi.BSDFFlags.GlossyReflection | sides]
+        self.m_components = gl_reflection_flags(self.two_sided)
         self.m_flags = self.m_components[0] | self.m_components[1]
 
     def _terms(self, si, wo, active):
