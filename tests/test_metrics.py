@@ -14,7 +14,9 @@ import colour
 import flip_evaluator
 import numpy as np
 import pytest
+from colour_by_hand import de2000_by_hand
 
+from compare.metrics import colour_difference as cd
 from compare.metrics import (
     SRGB_COLOURSPACE,
     compared_mask,
@@ -434,3 +436,32 @@ def test_relative_map_is_signed_luminance_error():
     assert np.all(relative[:2] < 0) and np.all(relative[2:] > 0)
     # Grey: Y = the grey value (the matrix's middle row sums to 1)
     assert abs(relative[0, 0] - (0.5 - 0.6) / (0.6 + 0.01)) < 1e-9
+
+
+@pytest.mark.parametrize("n", [1, cd.MIN_BLOCK - 1, 2 * cd.MIN_BLOCK + 1, 5 * cd.MIN_BLOCK + 3])
+def test_de2000_in_blocks_on_threads_gives_the_bits_of_one_call(n, monkeypatch):
+    rng = np.random.default_rng(n)
+    a, b = rng.uniform(0, 1.5, (n, 3)), rng.uniform(0, 1.5, (n, 3))
+    monkeypatch.setattr(cd, "cpu_count", lambda: 4)          # four blocks where n allows, on any machine
+    blocks = cd._blocks(n)
+    assert len(blocks) == max(1, min(4, n // cd.MIN_BLOCK))
+    assert blocks[0].start == 0 and blocks[-1].stop == n
+    assert all(x.stop == y.start for x, y in zip(blocks, blocks[1:]))
+    threaded = cd.delta_E_CIE2000(a, b)
+    with colour.domain_range_scale("reference"):              # one call over the whole array
+        whole = np.asarray(colour.delta_E(cd.RGB_to_Lab(a), cd.RGB_to_Lab(b), method="CIE 2000"))
+    assert threaded.shape == (n,) and threaded.dtype == np.float64
+    np.testing.assert_array_equal(threaded, whole)
+    np.testing.assert_allclose(threaded, de2000_by_hand(a, b), rtol=1e-9, atol=1e-12)
+    image = cd.delta_E_CIE2000(a[: n - n % 7].reshape(7, -1, 3), b[: n - n % 7].reshape(7, -1, 3))
+    np.testing.assert_array_equal(image.ravel(), whole[: n - n % 7])
+
+
+def test_de2000_keeps_a_scale_the_caller_set_and_computes_in_the_reference_scale():
+    a, b = np.full((3 * cd.MIN_BLOCK, 3), 0.2), np.full((3 * cd.MIN_BLOCK, 3), 0.3)
+    want = cd.delta_E_CIE2000(a, b)
+    with colour.domain_range_scale("1"):
+        got = cd.delta_E_CIE2000(a, b)
+        assert colour.get_domain_range_scale() == "1"
+    np.testing.assert_array_equal(got, want)
+

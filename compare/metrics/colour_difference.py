@@ -9,6 +9,12 @@ colour-science takes about a second and a half to import, so it is imported when
 difference is first computed (:func:`colour_science`): the metric registry, ``shadecmp
 --help`` and a report's wording do not load it.
 
+Every step is per pixel, so :func:`delta_E_CIE2000` splits a large array into blocks of
+rows that threads compute at once (numpy leaves the interpreter lock in its loops), one
+block per core this process may use, each at least :data:`MIN_BLOCK` pixels: the values are
+the bits one call over the whole array gives (tested). The call returns when every block
+is done, so no colour difference ever runs beside a timed section.
+
 References
 ----------
 -   IEC. (1999). IEC 61966-2-1:1999 - Multimedia systems and equipment - Colour
@@ -23,15 +29,23 @@ References
 from __future__ import annotations
 
 import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..doctor import cpu_count
 from .constants import JND_CIEDE2000
 from .inputs import Pair
 
-__all__ = ["colour_science", "sRGB_colourspace", "CCS_whitepoint_D65", "RGB_to_Lab", "delta_E_CIE2000",
+__all__ = ["MIN_BLOCK", "colour_science", "sRGB_colourspace", "CCS_whitepoint_D65", "RGB_to_Lab", "delta_E_CIE2000",
            "RGB_luminance", "de2000_pixels", "de2000_mean", "de2000_p95", "de2000_above_jnd",
            "relative_luminance_error", "relative_pixels"]
+
+
+MIN_BLOCK = 8192
+"""The fewest pixels a thread of :func:`delta_E_CIE2000` takes: below about this, starting
+a block costs more than its share of the work saves."""
 
 
 def colour_science():
@@ -69,16 +83,59 @@ def RGB_to_Lab(RGB: np.ndarray) -> np.ndarray:
     """Linear sRGB (white = 1), (..., 3) -> CIE L*a*b* (D65, 2 degree observer), L* in [0, 100]."""
     colour = colour_science()
     with colour.domain_range_scale("reference"):
-        XYZ = colour.RGB_to_XYZ(RGB, sRGB_colourspace(), apply_cctf_decoding=False)
-        return colour.XYZ_to_Lab(XYZ, CCS_whitepoint_D65())
+        return _Lab(colour, RGB)
 
 
 def delta_E_CIE2000(RGB_a: np.ndarray, RGB_b: np.ndarray) -> np.ndarray:
-    """CIEDE2000 ΔE00 between two linear sRGB arrays (..., 3) (Sharma et al. 2005)."""
+    """CIEDE2000 ΔE00 between two linear sRGB arrays (..., 3) (Sharma et al. 2005), float64
+    of their shape less the last axis; large arrays in blocks of rows computed by threads
+    (module docstring)."""
+    a, b = np.broadcast_arrays(np.asarray(RGB_a, dtype=np.float64), np.asarray(RGB_b, dtype=np.float64))
+    shape = a.shape[:-1]
+    a, b = a.reshape(-1, 3), b.reshape(-1, 3)
+    blocks = _blocks(len(a))
     colour = colour_science()
+    # colour's domain-range scale is one global of the process: set once here, not per thread.
     with colour.domain_range_scale("reference"):
-        return np.asarray(colour.delta_E(RGB_to_Lab(RGB_a), RGB_to_Lab(RGB_b), method="CIE 2000"),
-                          dtype=np.float64)
+        if len(blocks) == 1:
+            return _delta_E(colour, a, b).reshape(shape)
+        out = np.empty(len(a))
+
+        def one(block: slice) -> None:
+            out[block] = _delta_E(colour, a[block], b[block])
+
+        list(_pool().map(one, blocks))
+    return out.reshape(shape)
+
+
+def _delta_E(colour, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """ΔE00 of (N, 3) linear sRGB rows, under the caller's domain-range scale."""
+    return np.asarray(colour.delta_E(_Lab(colour, a), _Lab(colour, b), method="CIE 2000"), dtype=np.float64)
+
+
+def _Lab(colour, RGB: np.ndarray) -> np.ndarray:
+    XYZ = colour.RGB_to_XYZ(RGB, sRGB_colourspace(), apply_cctf_decoding=False)
+    return colour.XYZ_to_Lab(XYZ, CCS_whitepoint_D65())
+
+
+def _blocks(n: int) -> list[slice]:
+    """``n`` rows as at most one block per core, each at least :data:`MIN_BLOCK` rows (one
+    block when ``n`` is small)."""
+    k = max(1, min(cpu_count(), n // MIN_BLOCK))
+    edges = np.linspace(0, n, k + 1).round().astype(int)
+    return [slice(int(lo), int(hi)) for lo, hi in zip(edges[:-1], edges[1:])]
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool() -> ThreadPoolExecutor:
+    """The threads of :func:`delta_E_CIE2000`, started on first use in each process (a
+    forked child has none of its parent's threads), idle between calls."""
+    pid = os.getpid()
+    if pid not in _POOLS:
+        _POOLS[pid] = ThreadPoolExecutor(max_workers=cpu_count(), thread_name_prefix="shadecmp-de2000")
+    return _POOLS[pid]
 
 
 def RGB_luminance(RGB: np.ndarray) -> np.ndarray:
