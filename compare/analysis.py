@@ -43,7 +43,8 @@ from reference.decomposition import LUMINANCE
 from reference.scene_file import is_file_scene
 
 from .comparison import ComparisonSettings, SceneComparison
-from .metrics import METRICS, compared_mask, error_maps, metrics, metrics_and_maps, pixel_errors, silhouette
+from .metrics import (METRICS, compared_mask, error_maps, finite_pixels, metrics, metrics_and_maps, pixel_errors,
+                      silhouette)
 from .rows import coarse_level, crossover, debiased_rmse, equal_quality, pareto_front
 from .stability import stability, stability_table
 from .timing import environment, first_shade, opengl_status, time_modes, time_opengl_rows
@@ -377,7 +378,7 @@ def _regions(scene: lm.Scene, exact: Reference) -> dict[str, np.ndarray]:
 
 def _compared(a: Reference, b: Reference) -> np.ndarray:
     return (compared_mask(a.coverage, b.coverage, a.image, a.objects, b.objects)
-            & np.isfinite(b.image).all(axis=2))
+            & finite_pixels(b.image))
 
 
 def model_error(exact: Reference, physical: Reference, clamped: bool = True) -> dict:

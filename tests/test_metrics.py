@@ -21,6 +21,7 @@ from compare.metrics import (
     SRGB_COLOURSPACE,
     compared_mask,
     error_maps,
+    finite_pixels,
     metrics,
     metrics_and_maps,
     silhouette,
@@ -465,3 +466,17 @@ def test_de2000_keeps_a_scale_the_caller_set_and_computes_in_the_reference_scale
         assert colour.get_domain_range_scale() == "1"
     np.testing.assert_array_equal(got, want)
 
+
+def test_finite_pixels_is_every_channel_finite():
+    rng = np.random.default_rng(3)
+    for channels in (1, 3, 4):
+        a = rng.uniform(-1, 1, (5, 7, channels))
+        a[rng.random(a.shape) < 0.2] = np.nan
+        a[rng.random(a.shape) < 0.1] = -np.inf
+        a[2, 3] = 1e308                        # finite, large: a sum over channels would overflow
+        want = np.array([[all(np.isfinite(a[i, j, c]) for c in range(channels)) for j in range(7)]
+                         for i in range(5)])
+        got = finite_pixels(a)
+        assert got.dtype == np.bool_ and got.shape == (5, 7)
+        np.testing.assert_array_equal(got, want)
+        assert got[2, 3]

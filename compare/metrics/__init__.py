@@ -71,7 +71,7 @@ from __future__ import annotations
 from .colour_difference import CCS_whitepoint_D65, sRGB_colourspace
 from .compute import error_maps, measure, metrics, metrics_and_maps, pixel_errors
 from .constants import EPSILON, JND_CIEDE2000, SIGNIFICANCE_SIGMAS
-from .inputs import Pair, as_image
+from .inputs import Pair, as_image, finite_pixels
 from .registry import METRICS, Metric, metric_label
 from .silhouettes import compared_mask, silhouette
 
@@ -87,6 +87,7 @@ __all__ = [
     "as_image",
     "compared_mask",
     "error_maps",
+    "finite_pixels",
     "measure",
     "metric_label",
     "metrics",

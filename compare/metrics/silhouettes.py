@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .inputs import as_rgb
+from .inputs import as_rgb, finite_pixels
 
 __all__ = ["silhouette", "compared_mask"]
 
@@ -113,7 +113,7 @@ def compared_mask(coverage, reference_coverage, reference, objects=None, referen
     if r.shape[:2] != c.shape:
         raise ValueError(f"reference: expected shape {c.shape + (3,)} (the coverage's H, W), "
                          f"found {r.shape}")
-    mask = (c >= 1.0) & (c_r >= 1.0) & np.all(np.isfinite(r), axis=2)
+    mask = (c >= 1.0) & (c_r >= 1.0) & finite_pixels(r)
     if objects is not None and reference_objects is not None:
         o, o_r = np.asarray(objects), np.asarray(reference_objects)
         mask &= (o == o_r) & (o >= 0)

@@ -104,7 +104,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..metrics import METRICS, as_image, pixel_errors
+from ..metrics import METRICS, as_image, finite_pixels, pixel_errors
 from .ztest import DEFAULT_ALPHA, DEFAULT_PASS_RATE, DEFAULT_Z_BOUND, ZTestResult, z_test
 
 __all__ = ["CHANNEL_NAMES", "DEFAULT_THRESHOLD", "EXIT_FAIL", "EXIT_FILE", "EXIT_PASS", "EXIT_SIZE", "EXIT_WARN", "STATUS",
@@ -381,8 +381,8 @@ def diff_images(image, reference, *, metric: str = "rmse", fail: float | None = 
     region = np.ones((H, W), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     if region.shape != (H, W):
         raise ValueError(f"mask: expected shape {(H, W)}, found {region.shape}")
-    finite_x = np.all(np.isfinite(x), axis=2)
-    finite_r = np.all(np.isfinite(r), axis=2)
+    finite_x = finite_pixels(x)
+    finite_r = finite_pixels(r)
     m = region & finite_x & finite_r
     undefined = region & ~finite_x & ~finite_r
     mismatch = region & (finite_x ^ finite_r)

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..metrics import as_image
+from ..metrics import as_image, finite_pixels
 
 __all__ = ["DEFAULT_ALPHA", "DEFAULT_PASS_RATE", "DEFAULT_Z_BOUND", "ZERO_VARIANCE_RTOL", "VarianceError",
            "ZTestResult", "pvalue_display", "z_test"]
@@ -227,7 +227,7 @@ def z_test(image, reference, variance, test_variance=None, *, alpha: float = DEF
     if x.shape != r.shape:
         raise ValueError(f"image and reference differ in shape: image {x.shape}, reference {r.shape}")
 
-    finite = np.all(np.isfinite(x), axis=2) & np.all(np.isfinite(r), axis=2)
+    finite = finite_pixels(x) & finite_pixels(r)
     m = finite if mask is None else (np.asarray(mask, dtype=bool) & finite)
 
     def as_variance(name, v):
