@@ -217,18 +217,17 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
         first, colour = first_shade(scene, vis, mode, precision)
         img = lm.resolve(vis, colour)
         if keep_images:
-            m, maps[mode] = metrics_and_maps(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
+            m, maps[mode] = metrics_and_maps(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip,
+                                             regions=regions or {})
         else:
-            m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip)
+            m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip, regions=regions or {})
         row = {"scene": scene.name, "mode": mode, "level": scene_level(scene),
                "reference": ref.tier, "precision": precision, "samples": samples,
                **work_counts(scene, vis, mode, precision), "first_s": first, **_errors(m),
                "silhouette_pixels": sil["mismatch_pixels"], "silhouette_share": sil["mismatch_share"],
                "object_edge_pixels": sil["object_mismatch_pixels"]}
-        for name, region in (regions or {}).items():
-            sub = mask & region
-            if sub.any():
-                rm = metrics(img, ref.image, ref.variance, sub, clamped=clamped, flip=False, ssim=False)
+        for name, rm in m["regions"].items():
+            if rm is not None:
                 row[f"{name}_rmse"], row[f"{name}_de2000_mean"] = rm["rmse"], rm["de2000_mean"]
                 row[f"{name}_pixels"] = rm["pixels"]
         rows.append(row)

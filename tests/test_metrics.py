@@ -480,3 +480,44 @@ def test_finite_pixels_is_every_channel_finite():
         assert got.dtype == np.bool_ and got.shape == (5, 7)
         np.testing.assert_array_equal(got, want)
         assert got[2, 3]
+
+
+def test_a_region_measured_from_the_image_pair_equals_measuring_it_alone():
+    rng = np.random.default_rng(5)
+    reference = rng.uniform(0, 1, (23, 31, 3))
+    reference[0, :4] = np.nan                                   # undefined, never compared
+    image = np.clip(reference + rng.normal(0, 0.05, reference.shape), 0, None)
+    image[0, :4] = 0.3
+    variance = rng.uniform(0, 1e-3, reference.shape)
+    mask = rng.random((23, 31)) < 0.8
+    region = np.zeros((23, 31), bool)
+    region[5:17, 3:20] = True
+    empty = np.zeros((23, 31), bool)
+    empty[0, :4] = True                                         # only undefined pixels
+    for clamped in (True, False):
+        got = metrics(image, reference, variance, mask, clamped=clamped, flip=False, ssim=False,
+                      regions={"r": region, "empty": empty, "all": np.ones((23, 31), bool)})
+        alone = metrics(image, reference, variance, mask & region, clamped=clamped, flip=False, ssim=False)
+        assert got["regions"]["r"] == alone                     # exactly: the same per-pixel values
+        assert got["regions"]["empty"] is None
+        assert got["regions"]["all"] == {k: v for k, v in got.items() if k != "regions"}
+        assert got["regions"]["r"]["pixels"] == int((mask & region & np.isfinite(reference).all(axis=2)).sum())
+    assert "regions" not in metrics(image, reference, variance, mask)
+    m, maps = metrics_and_maps(image, reference, variance, mask, flip=False, ssim=False, regions={"r": region})
+    alone = metrics(image, reference, variance, mask & region, flip=False, ssim=False)
+    assert m["regions"]["r"] == alone and np.nanmean(maps["de2000"][mask & region]) == alone["de2000_mean"]
+    with pytest.raises(ValueError, match="region: expected a bool array of shape"):
+        metrics(image, reference, regions={"r": region[:, :5]})
+
+
+def test_the_regions_reuse_the_images_per_pixel_colour_difference(monkeypatch):
+    calls = []
+    real = cd.delta_E_CIE2000
+    monkeypatch.setattr(cd, "delta_E_CIE2000", lambda a, b: calls.append(len(a)) or real(a, b))
+    image, reference = two_pixel_case()
+    regions = {"left": np.zeros((4, 4), bool), "top": np.zeros((4, 4), bool)}
+    regions["left"][:, :2] = True
+    regions["top"][:2] = True
+    result = metrics(image, reference, flip=False, ssim=False, regions=regions)
+    assert calls == [16]                                    # once, over every compared pixel
+    assert result["regions"]["top"]["de2000_mean"] > 0 and result["regions"]["left"]["pixels"] == 8

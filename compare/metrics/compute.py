@@ -23,7 +23,8 @@ _OPTIONAL = {"flip_mean": "flip", "ssim": "ssim"}
 
 
 def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
-            eps: float = EPSILON, peak: float | None = None, flip: bool = True, ssim: bool = True) -> dict:
+            eps: float = EPSILON, peak: float | None = None, flip: bool = True, ssim: bool = True,
+            regions: dict | None = None) -> dict:
     """
     Compare an image with its reference over the compared pixels.
 
@@ -52,6 +53,9 @@ def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
         Compute FLIP (the slowest metric, ~0.4 s for 500 x 500) and SSIM (~0.1 s);
         *False* leaves ``flip_mean`` / ``ssim`` and their constants *None* (the
         report's sweeps).
+    regions
+        Optional named (H, W) bool masks (e.g. a highlight): each gets the metrics, without
+        FLIP and SSIM, over the compared pixels it holds, under ``"regions"``.
 
     Returns
     -------
@@ -83,6 +87,10 @@ def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
           ``ssim_win_size``, ``flip_ppd``, ``flip_tonemapper``,
           ``flip_start_exposure``, ``flip_stop_exposure``, ``flip_num_exposures``
           (FLIP's automatic HDR exposure range; *None* in LDR).
+        - ``regions`` (only when ``regions`` is given): name -> what ``metrics(...,
+          mask=mask & region, flip=False, ssim=False)`` returns, from the per-pixel values
+          already computed (:meth:`~compare.metrics.inputs.Pair.within`); *None* for a
+          region that holds no compared pixel.
 
     Raises
     ------
@@ -128,20 +136,21 @@ def metrics(image, reference, variance=None, mask=None, *, clamped: bool = True,
     0.0125
     """
     p = Pair.compared(image, reference, mask, variance, clamped=clamped, eps=eps, peak=peak)
-    return _scalars(p, flip, ssim)
+    return _scalars(p, flip, ssim, regions)
 
 
 def metrics_and_maps(image, reference, variance=None, mask=None, *, clamped: bool = True, eps: float = EPSILON,
-                     peak: float | None = None, flip: bool = True, ssim: bool = True) -> tuple[dict, dict]:
+                     peak: float | None = None, flip: bool = True, ssim: bool = True,
+                     regions: dict | None = None) -> tuple[dict, dict]:
     """``(metrics(...), error_maps(...))`` of one pair from one validation, each per-pixel
     quantity computed once: the maps are the very CIEDE2000 and FLIP values the means are
     taken of (what the report shows beside its tables). Parameters as :func:`metrics`;
     ``flip`` also decides the FLIP map."""
     p = Pair.compared(image, reference, mask, variance, clamped=clamped, eps=eps, peak=peak)
-    return _scalars(p, flip, ssim), _maps(p, flip)
+    return _scalars(p, flip, ssim, regions), _maps(p, flip)
 
 
-def _scalars(p: Pair, flip: bool, ssim: bool) -> dict:
+def _scalars(p: Pair, flip: bool, ssim: bool, regions: dict | None = None) -> dict:
     p.peak                                               # a bad peak fails before anything is computed
     asked = {"flip": flip, "ssim": ssim}
     out: dict = {"pixels": p.N}
@@ -151,6 +160,9 @@ def _scalars(p: Pair, flip: bool, ssim: bool) -> dict:
     out["max_error_pixel"] = max_error_pixel(p)
     out.update(significance(p))
     out["constants"] = _constants(p, flip=flip, ssim=ssim)
+    if regions is not None:
+        subs = {name: p.within(region) for name, region in regions.items()}
+        out["regions"] = {name: _scalars(sub, False, False) if sub.N else None for name, sub in subs.items()}
     return out
 
 

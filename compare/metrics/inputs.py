@@ -179,6 +179,29 @@ class Pair:
             self._memo["peak"] = peak
         return self._memo["peak"]
 
+    PER_PIXEL = ("de2000", "abs_error")
+    """The keys of :meth:`memo` whose values are per compared pixel, (N,) in row-major
+    order: what :meth:`within` keeps."""
+
+    def within(self, region) -> Pair:
+        """This pair over ``region`` ((H, W) bool) of its compared pixels: the pair
+        :meth:`compared` would build with ``mask & region``, which takes the per-pixel
+        values computed so far (:data:`PER_PIXEL`) instead of computing them again, and
+        validates nothing again. It may hold no pixel (``N == 0``). Raises ValueError for a
+        region of another shape or dtype."""
+        region = np.asarray(region)
+        if region.dtype != np.bool_ or region.shape != self.m.shape:
+            raise ValueError(f"region: expected a bool array of shape {self.m.shape}, found "
+                             f"{region.dtype} {region.shape}")
+        held = region[self.m]                        # (N,): which compared pixels the region holds
+        sub = Pair.__new__(Pair)
+        sub.x, sub.r, sub.m, sub.variance = self.x, self.r, self.m & region, self.variance
+        sub.clamped, sub.eps, sub._peak = self.clamped, self.eps, self._peak
+        sub.N = int(held.sum())
+        sub.xs, sub.rs, sub.d = self.xs[held], self.rs[held], self.d[held]
+        sub._memo = {k: v[held] for k, v in self._memo.items() if k in self.PER_PIXEL}
+        return sub
+
     def memo(self, key: str, compute):
         """``compute()`` once per pair (what several metrics share: ``key`` names it)."""
         if key not in self._memo:

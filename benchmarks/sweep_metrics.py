@@ -1,0 +1,123 @@
+"""A report's metrics of its tessellation sweep alone, this tree against another checkout,
+side by side in one run.
+
+    python benchmarks/sweep_metrics.py [--baseline DIR] [--scene NAME] [--rounds N] [--pairs N]
+
+Each run is a fresh process with ``PYTHONPATH`` at its tree. It renders the report's sweep
+of SCENE (every mode at every default level, against the exact tier, untimed), then times
+what the report computes of each image there: ``compare.metrics.metrics`` without FLIP and
+SSIM over the compared pixels, with the highlight region's metrics (``regions=``, or in a
+tree before it a second call over the region), ``--rounds`` times over
+all images, after one round untimed (colour-science's import and first calls). The two
+trees' processes alternate, ``--pairs`` of each, so that a change of the machine's load
+reaches both alike. Printed: each process's median round, then per tree the median over
+its rounds with their range, and the median of the per-process ratios of this tree's
+median round to the baseline's with its 95 % interval (order statistics). The metrics'
+values are the same in both trees (checked). On a shared machine read the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+
+
+def child(scene_name: str, rounds: int) -> dict:
+    """The measurement in this process (the tree on ``sys.path``)."""
+    import localmodel as lm
+    from compare.analysis import _regions, default_levels, with_level
+    from compare.metrics import compared_mask, metrics
+    from reference import render as render_reference
+
+    scene = lm.load_scene(scene_name)
+    ref = render_reference(scene, "exact")
+    regions = _regions(scene, ref)
+    pairs = []
+    for level in default_levels(scene):
+        s = with_level(scene, level)
+        vis = lm.visibility(s)
+        mask = compared_mask(vis.coverage, ref.coverage, ref.image, vis.objects, ref.objects)
+        for mode in lm.MODES:
+            pairs.append((lm.resolve(vis, lm.shade(s, vis, mode)), mask))
+
+    clamped = scene.options.clamp
+    together = "regions" in inspect.signature(metrics).parameters     # a tree before metrics(regions=)
+
+    def one_round() -> list:
+        out = []
+        for img, mask in pairs:
+            if together:
+                m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=False, ssim=False,
+                            regions=regions)
+                subs = [m["regions"][name] for name in regions]
+            else:
+                m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=False, ssim=False)
+                subs = [metrics(img, ref.image, ref.variance, mask & region, clamped=clamped, flip=False,
+                                ssim=False) if (mask & region).any() else None for region in regions.values()]
+            out += [m["de2000_mean"], *(None if x is None else x["de2000_mean"] for x in subs)]
+        return out
+
+    values = one_round()
+    seconds = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        one_round()
+        seconds.append(time.perf_counter() - t0)
+    return {"seconds": seconds, "images": len(pairs), "pixels": int(sum(m.sum() for _, m in pairs)),
+            "values": values}
+
+
+def run(tree: Path, scene: str, rounds: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", "--scene", scene,
+                        "--rounds", str(rounds)], env=env, cwd=tree, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SystemExit(f"the run in {tree} exited {p.returncode}:\n{p.stderr[-2000:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--baseline", type=Path, help="another checkout of shadecmp (e.g. a git worktree of main)")
+    ap.add_argument("--scene", default="seed-example-2")
+    ap.add_argument("--rounds", type=int, default=5, help="timed rounds per process (default 5)")
+    ap.add_argument("--pairs", type=int, default=6, help="processes per tree (default 6)")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.child:
+        print(json.dumps(child(a.scene, a.rounds)))
+        return
+    from compare.stats import median_ci
+
+    trees = {"this": HERE} | ({"baseline": a.baseline.resolve()} if a.baseline else {})
+    got: dict[str, list[dict]] = {name: [] for name in trees}
+    for k in range(a.pairs):
+        for name, tree in (trees.items() if k % 2 == 0 else reversed(trees.items())):
+            m = run(tree, a.scene, a.rounds)
+            got[name].append(m)
+            print(f"process {k + 1}  {name:8s} median round {statistics.median(m['seconds']):.3f} s "
+                  f"({m['images']} images, {m['pixels']} compared pixels)", flush=True)
+    print()
+    for name, ms in got.items():
+        s = [x for m in ms for x in m["seconds"]]
+        print(f"{name:8s} median round {statistics.median(s):.3f} s [{min(s):.3f}, {max(s):.3f}]")
+    if "baseline" in got:
+        same = all(t["values"] == b["values"] for t, b in zip(got["this"], got["baseline"]))
+        ratios = [statistics.median(t["seconds"]) / statistics.median(b["seconds"])
+                  for t, b in zip(got["this"], got["baseline"])]
+        med, lo, hi = median_ci(ratios)
+        print(f"this ÷ baseline: {med:.2f} [{lo:.2f}, {hi:.2f}] over {len(ratios)} pairs of processes; "
+              f"values {'the same' if same else 'DIFFER'}")
+
+
+if __name__ == "__main__":
+    main()
