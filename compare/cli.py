@@ -224,6 +224,9 @@ def cmd_approve(args) -> int:
 # ---- report ---------------------------------------------------------------------------------
 
 def cmd_report(args) -> int:
+    from .report import drawing
+
+    drawing.start()          # the figures' server imports matplotlib on another core meanwhile
     import localmodel
     from localmodel._files import check_owned, check_replaceable, unique_names
 
@@ -259,6 +262,7 @@ def cmd_report(args) -> int:
         check_owned(root, html.INDEX_FILES)
 
     # ---- Compute one comparison per scene, present each ----
+    drawing.ready()          # its imports done, it sits idle: nothing of it runs beside a timed section
     t0 = time.perf_counter()
     comparisons, pages = [], []
     for scene, folder in zip(scenes, folders):

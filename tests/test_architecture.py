@@ -316,3 +316,10 @@ def test_a_report_loads_scipy_optimize_only_to_fit_a_material():
 
 def test_shadecmp_scenes_loads_no_renderer():
     assert loaded_after(_main("scenes")) == []
+
+
+def test_the_report_package_loads_matplotlib_only_to_draw():
+    """``shadecmp report`` starts its drawing server before matplotlib is loaded here
+    (compare.report.drawing); a figure, or ``compare.report.plots``, loads it."""
+    assert loaded_after("import compare.report, compare.report.drawing", ("matplotlib",)) == []
+    assert loaded_after("import compare.report\ncompare.report.plots", ("matplotlib",)) == ["matplotlib"]

@@ -67,3 +67,42 @@ def test_a_file_error_in_a_worker_reaches_this_process_whole(tmp_path):
     (tmp_path / "maps").write_text("a file where the maps' folder would be")
     with pytest.raises(OSError):
         drawing.draw(str(tmp_path), figures, maps, arrays, processes=2)
+
+
+def _preloaded(conn) -> None:
+    """In a worker forked from the server: what it held before this function imported anything."""
+    import sys
+
+    conn.send(sorted(m for m in drawing.PRELOAD + ("matplotlib",) if m in sys.modules))
+    conn.close()
+
+
+def _cpu_ticks(pid: int) -> int:
+    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])                        # utime + stime
+
+
+@pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(), reason="no forkserver here")
+def test_once_ready_the_drawing_server_has_imported_its_preload_and_sits_idle(monkeypatch):
+    """What ``shadecmp report`` relies on before it times anything: after ready(), the
+    server's imports are done (a worker forked from it already holds matplotlib and the
+    plots), no worker is left, and the server uses no CPU."""
+    import multiprocessing.forkserver as forkserver
+    import os
+    import time
+
+    monkeypatch.setenv(drawing.ENV, "2")
+    drawing.start()
+    drawing.ready()
+    assert multiprocessing.active_children() == []
+    server = forkserver._forkserver._forkserver_pid
+    if os.path.exists(f"/proc/{server}/stat"):
+        before = _cpu_ticks(server)
+        time.sleep(0.5)
+        assert _cpu_ticks(server) == before
+    here, there = multiprocessing.Pipe()
+    worker = multiprocessing.get_context("forkserver").Process(target=_preloaded, args=(there,))
+    worker.start()
+    held = here.recv()
+    worker.join()
+    assert held == sorted(drawing.PRELOAD + ("matplotlib",))

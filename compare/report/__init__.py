@@ -22,10 +22,20 @@ from collections.abc import Sequence
 from localmodel._files import build_folder, ensure_folder
 
 from ..comparison import SceneComparison, StudyComparison
-from . import build, exr, html, plots, study_page
+from . import build, exr, html, study_page
 from .drawing import draw
 
 __all__ = ["write_scene", "write_study", "write_index", "draw", "build", "html", "plots"]
+
+
+def __getattr__(name: str):
+    """``compare.report.plots`` (matplotlib) is imported on first use: ``shadecmp report``
+    starts its drawing server before it loads matplotlib (:mod:`compare.report.drawing`)."""
+    if name == "plots":
+        import importlib
+
+        return importlib.import_module(f"{__name__}.plots")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def write_scene(comparison: SceneComparison, folder: str | os.PathLike) -> str:

@@ -15,24 +15,34 @@ that :func:`compare.analysis.compare_scene` (or a study) has finished computing:
 worker exists while a time is measured, and none is started before (the pool is made here,
 not kept). The forkserver's own server process outlives the first page, blocked on its
 socket: it uses no CPU until the next page asks it for workers.
+
+``shadecmp report`` starts that server first (:func:`start`), so that its imports run on
+another core while the command does its own, and waits for it (:func:`ready`) before it
+computes anything: the server has then imported what it preloads and sits blocked on its
+socket, so that nothing of it runs beside a timed section either. This module imports
+:mod:`compare.report.plots` (and with it matplotlib) only where it draws, so that the
+command can start the server before importing matplotlib itself.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
 import os
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 
-from . import plots
-
-__all__ = ["draw", "workers"]
+__all__ = ["draw", "workers", "start", "ready"]
 
 ENV = "SHADECMP_DRAW_WORKERS"
 """Worker processes for the figures (0 or 1: draw in this process)."""
 
 MIN_JOBS = 6
 """Below this many figures, one process draws them (a worker's start costs about one)."""
+
+PRELOAD = ("compare.report.plots", __name__)
+"""What the forkserver's server imports once, before it forks a worker: matplotlib, the
+plots and this module."""
 
 
 def workers() -> int:
@@ -61,15 +71,44 @@ def draw(folder: str, figures: Sequence[dict] = (), maps: Sequence[dict] = (), a
         for job in jobs:
             _draw_one(job)
         return
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload([__name__])
-    with ProcessPoolExecutor(min(n, len(jobs)), mp_context=context) as pool:
+    with ProcessPoolExecutor(min(n, len(jobs)), mp_context=_context()) as pool:
         for done in [pool.submit(_draw_one, job) for job in jobs]:
             done.result()
 
 
+def start() -> None:
+    """Start the forkserver's server now and return at once: its process imports
+    :data:`PRELOAD` (about a second) while this one goes on. Call :func:`ready` before
+    anything is timed. Nothing happens where one process draws (:func:`workers`)."""
+    if workers() > 1:
+        _context()
+        multiprocessing.forkserver.ensure_running()
+
+
+def ready() -> None:
+    """Return once the server :func:`start` began (or a new one) has imported
+    :data:`PRELOAD`: a worker forked from it has run and exited. From then on the server is
+    blocked on its socket and uses no CPU until :func:`draw` asks it for workers."""
+    if workers() > 1:
+        worker = _context().Process(target=_nothing, name="shadecmp-draw-ready")
+        worker.start()
+        worker.join()
+
+
+def _context():
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(PRELOAD))
+    return context
+
+
+def _nothing() -> None:
+    """What :func:`ready`'s worker runs."""
+
+
 def _draw_one(job: tuple) -> str:
     """One figure or map (a job of :func:`draw`); returns its path."""
+    from . import plots                      # matplotlib: imported where a figure is drawn (module docstring)
+
     kind, folder, spec, values = job
     path = os.path.join(folder, spec["file"])
     if kind == "figure":
