@@ -40,7 +40,7 @@ def child(report: str, out: str) -> dict:
     start, ready = getattr(drawing, "start", None), getattr(drawing, "ready", None)
     if start:
         start()
-    import compare.analysis  # noqa: F401
+    import compare.analysis
     import compare.report
     import reference  # noqa: F401
 
