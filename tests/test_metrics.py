@@ -521,3 +521,10 @@ def test_the_regions_reuse_the_images_per_pixel_colour_difference(monkeypatch):
     result = metrics(image, reference, flip=False, ssim=False, regions=regions)
     assert calls == [16]                                    # once, over every compared pixel
     assert result["regions"]["top"]["de2000_mean"] > 0 and result["regions"]["left"]["pixels"] == 8
+
+
+def test_de2000_takes_rgb_triples_only():
+    with pytest.raises(ValueError, match=r"shape \(\.\.\., 3\), found \(6, 2\)"):
+        cd.delta_E_CIE2000(np.zeros((6, 2)), np.ones((6, 2)))
+    assert cd.delta_E_CIE2000(np.ones(3), np.ones(3)).shape == ()
+    np.testing.assert_array_equal(cd.delta_E_CIE2000(np.full((2, 3), 0.5), np.array([0.5, 0.5, 0.5])), [0.0, 0.0])

@@ -91,6 +91,8 @@ def delta_E_CIE2000(RGB_a: np.ndarray, RGB_b: np.ndarray) -> np.ndarray:
     of their shape less the last axis; large arrays in blocks of rows computed by threads
     (module docstring)."""
     a, b = np.broadcast_arrays(np.asarray(RGB_a, dtype=np.float64), np.asarray(RGB_b, dtype=np.float64))
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"delta_E_CIE2000: expected linear sRGB arrays of shape (..., 3), found {a.shape}")
     shape = a.shape[:-1]
     a, b = a.reshape(-1, 3), b.reshape(-1, 3)
     blocks = _blocks(len(a))

@@ -18,6 +18,7 @@ Errors say what was expected, where, and what was found.
 
 from __future__ import annotations
 
+import copy
 import functools
 
 import numpy as np
@@ -194,10 +195,8 @@ class Pair:
             raise ValueError(f"region: expected a bool array of shape {self.m.shape}, found "
                              f"{region.dtype} {region.shape}")
         held = region[self.m]                        # (N,): which compared pixels the region holds
-        sub = Pair.__new__(Pair)
-        sub.x, sub.r, sub.m, sub.variance = self.x, self.r, self.m & region, self.variance
-        sub.clamped, sub.eps, sub._peak = self.clamped, self.eps, self._peak
-        sub.N = int(held.sum())
+        sub = copy.copy(self)                        # the images, variance and options
+        sub.m, sub.N = self.m & region, int(held.sum())
         sub.xs, sub.rs, sub.d = self.xs[held], self.rs[held], self.d[held]
         sub._memo = {k: v[held] for k, v in self._memo.items() if k in self.PER_PIXEL}
         return sub
