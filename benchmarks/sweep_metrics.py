@@ -1,13 +1,17 @@
-"""A report's metrics of its tessellation sweep alone, this tree against another checkout,
-side by side in one run.
+"""A report's metrics alone, of its tessellation sweep or of the modes at the scene's own
+level, this tree against another checkout, side by side in one run.
 
-    python benchmarks/sweep_metrics.py [--baseline DIR] [--scene NAME] [--rounds N] [--pairs N]
+    python benchmarks/sweep_metrics.py [--baseline DIR] [--scene NAME] [--part sweep|scene]
+                                       [--rounds N] [--pairs N]
 
 Each run is a fresh process with ``PYTHONPATH`` at its tree. It renders the report's sweep
 of SCENE (every mode at every default level, against the exact tier, untimed), then times
 what the report computes of each image there: ``compare.metrics.metrics`` without FLIP and
 SSIM over the compared pixels, with the highlight region's metrics (``regions=``, or in a
-tree before it a second call over the region), ``--rounds`` times over
+tree before it a second call over the region); with ``--part scene``, what the report
+computes at the scene's own level instead, ``evaluate_modes(..., keep_images=True,
+timed=False)`` of the three modes with FLIP, SSIM and the error maps (its visibility and
+warm first shades included, a few ms), ``--rounds`` times over
 all images, after one round untimed (colour-science's import and first calls). The two
 trees' processes alternate, ``--pairs`` of each, so that a change of the machine's load
 reaches both alike. Printed: each process's median round, then per tree the median over
@@ -31,10 +35,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parents[1]
 
 
-def child(scene_name: str, rounds: int) -> dict:
+def child(scene_name: str, rounds: int, part: str = "sweep") -> dict:
     """The measurement in this process (the tree on ``sys.path``)."""
     import localmodel as lm
-    from compare.analysis import _regions, default_levels, with_level
+    from compare.analysis import _regions, default_levels, evaluate_modes, with_level
     from compare.metrics import compared_mask, metrics
     from reference import render as render_reference
 
@@ -42,7 +46,7 @@ def child(scene_name: str, rounds: int) -> dict:
     ref = render_reference(scene, "exact")
     regions = _regions(scene, ref)
     pairs = []
-    for level in default_levels(scene):
+    for level in default_levels(scene) if part == "sweep" else ():
         s = with_level(scene, level)
         vis = lm.visibility(s)
         mask = compared_mask(vis.coverage, ref.coverage, ref.image, vis.objects, ref.objects)
@@ -52,7 +56,11 @@ def child(scene_name: str, rounds: int) -> dict:
     clamped = scene.options.clamp
     together = "regions" in inspect.signature(metrics).parameters     # a tree before metrics(regions=)
 
-    def one_round() -> list:
+    def scene_round() -> list:
+        rows, _ = evaluate_modes(scene, ref, lm.MODES, regions=regions, keep_images=True, timed=False)
+        return [[r[k] for k in ("de2000_mean", "flip_mean", "ssim", "highlight_de2000_mean")] for r in rows]
+
+    def sweep_round() -> list:
         out = []
         for img, mask in pairs:
             if together:
@@ -66,6 +74,7 @@ def child(scene_name: str, rounds: int) -> dict:
             out += [m["de2000_mean"], *(None if x is None else x["de2000_mean"] for x in subs)]
         return out
 
+    one_round = scene_round if part == "scene" else sweep_round
     values = one_round()
     seconds = []
     for _ in range(rounds):
@@ -76,10 +85,10 @@ def child(scene_name: str, rounds: int) -> dict:
             "values": values}
 
 
-def run(tree: Path, scene: str, rounds: int) -> dict:
+def run(tree: Path, scene: str, rounds: int, part: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", "--scene", scene,
-                        "--rounds", str(rounds)], env=env, cwd=tree, capture_output=True, text=True)
+                        "--rounds", str(rounds), "--part", part], env=env, cwd=tree, capture_output=True, text=True)
     if p.returncode != 0:
         raise SystemExit(f"the run in {tree} exited {p.returncode}:\n{p.stderr[-2000:]}")
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -89,12 +98,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--baseline", type=Path, help="another checkout of shadecmp (e.g. a git worktree of main)")
     ap.add_argument("--scene", default="seed-example-2")
+    ap.add_argument("--part", choices=("sweep", "scene"), default="sweep",
+                    help="the sweep's metrics (default) or the modes at the scene's own level")
     ap.add_argument("--rounds", type=int, default=5, help="timed rounds per process (default 5)")
     ap.add_argument("--pairs", type=int, default=6, help="processes per tree (default 6)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
-        print(json.dumps(child(a.scene, a.rounds)))
+        print(json.dumps(child(a.scene, a.rounds, a.part)))
         return
     from compare.stats import median_ci
 
@@ -102,7 +113,7 @@ def main() -> None:
     got: dict[str, list[dict]] = {name: [] for name in trees}
     for k in range(a.pairs):
         for name, tree in (trees.items() if k % 2 == 0 else reversed(trees.items())):
-            m = run(tree, a.scene, a.rounds)
+            m = run(tree, a.scene, a.rounds, a.part)
             got[name].append(m)
             print(f"process {k + 1}  {name:8s} median round {statistics.median(m['seconds']):.3f} s "
                   f"({m['images']} images, {m['pixels']} compared pixels)", flush=True)

@@ -528,3 +528,40 @@ def test_de2000_takes_rgb_triples_only():
         cd.delta_E_CIE2000(np.zeros((6, 2)), np.ones((6, 2)))
     assert cd.delta_E_CIE2000(np.ones(3), np.ones(3)).shape == ()
     np.testing.assert_array_equal(cd.delta_E_CIE2000(np.full((2, 3), 0.5), np.array([0.5, 0.5, 0.5])), [0.0, 0.0])
+
+
+def _three_images():
+    rng = np.random.default_rng(11)
+    reference = rng.uniform(0.05, 0.9, (240, 320, 3))
+    return reference, [np.clip(reference + rng.normal(0, s, reference.shape), 0, 1) for s in (0.02, 0.05, 0.1)]
+
+
+def test_images_measured_together_on_threads_get_the_values_measured_in_turn():
+    from compare.analysis import measure_all
+
+    reference, images = _three_images()
+
+    def measure(img):
+        m, maps = metrics_and_maps(img, reference, flip=True, ssim=True)
+        return m, {k: v.tobytes() for k, v in maps.items()}
+
+    assert measure_all(measure, images, together=True) == measure_all(measure, images, together=False)
+
+
+def test_colour_differences_on_several_threads_keep_the_reference_scale_while_the_caller_has_another():
+    """colour's domain-range scale is one global: threads that set and restore it at once
+    must not leave one of them computing under the caller's scale."""
+    from compare.analysis import measure_all
+
+    reference, images = _three_images()
+    want = [cd.delta_E_CIE2000(img, reference) for img in images]
+    previous = colour.get_domain_range_scale()
+    colour.set_domain_range_scale("1")
+    try:
+        for _ in range(20):                 # a race: more rounds, more chances to lose it
+            got = measure_all(lambda img: cd.delta_E_CIE2000(img, reference), images, together=True)
+            for g, w in zip(got, want):
+                np.testing.assert_array_equal(g, w)
+        assert colour.get_domain_range_scale() == "1"
+    finally:
+        colour.set_domain_range_scale(previous)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -46,6 +47,11 @@ __all__ = ["MIN_BLOCK", "colour_science", "sRGB_colourspace", "CCS_whitepoint_D6
 MIN_BLOCK = 8192
 """The fewest pixels a thread of :func:`delta_E_CIE2000` takes: below about this, starting
 a block costs more than its share of the work saves."""
+
+_SCALE = threading.Lock()
+"""Held while colour's domain-range scale is set: the scale is one global of the process,
+and two threads setting and restoring it at once could leave one of them computing under a
+caller's other scale."""
 
 
 def colour_science():
@@ -82,7 +88,7 @@ def sRGB_colourspace():
 def RGB_to_Lab(RGB: np.ndarray) -> np.ndarray:
     """Linear sRGB (white = 1), (..., 3) -> CIE L*a*b* (D65, 2 degree observer), L* in [0, 100]."""
     colour = colour_science()
-    with colour.domain_range_scale("reference"):
+    with _SCALE, colour.domain_range_scale("reference"):
         return _Lab(colour, RGB)
 
 
@@ -98,7 +104,7 @@ def delta_E_CIE2000(RGB_a: np.ndarray, RGB_b: np.ndarray) -> np.ndarray:
     blocks = _blocks(len(a))
     colour = colour_science()
     # colour's domain-range scale is one global of the process: set once here, not per thread.
-    with colour.domain_range_scale("reference"):
+    with _SCALE, colour.domain_range_scale("reference"):
         if len(blocks) == 1:
             return _delta_E(colour, a, b).reshape(shape)
         out = np.empty(len(a))
