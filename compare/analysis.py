@@ -194,6 +194,9 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
                    opengl: bool = False, timed: bool = True):
     """Render, time and measure each mode against ``reference``.
 
+    Every mode is shaded first (its first run timed with nothing beside it), then the
+    images are measured (:func:`measure_all`: together on threads when FLIP and SSIM are
+    asked for), then, with ``timed``, the modes are timed.
     Each row has the mode's work counts (:func:`compare.work.work_counts`), its first run,
     its time (:func:`compare.timing.time_modes`: kernel, host and whole-call ms with their
     intervals, the modes measured interleaved; ``runs`` fixes the number of warm calls
