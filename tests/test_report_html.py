@@ -360,6 +360,9 @@ def pixel(driver, row, col):
 
 
 def current(driver):
+    """The label shown and the flip buttons pressed, once the image shown is drawn (its label
+    says "(loading…)" until then, as long as the machine takes to decode it)."""
+    drawn(driver)
     pressed = driver.execute_script(
         "return Array.from(document.querySelectorAll('button.flip[aria-pressed=true] .flip-label')).map(e => e.textContent)")
     label = driver.find_element("id", "viewer-current").text
