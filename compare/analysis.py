@@ -30,7 +30,6 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from importlib import resources
 
 import numpy as np
@@ -48,7 +47,6 @@ from .metrics import (METRICS, compared_mask, error_maps, finite_pixels, metrics
                       silhouette)
 from .rows import coarse_level, crossover, debiased_rmse, equal_quality, pareto_front
 from .stability import stability, stability_table
-from .doctor import cpu_count
 from .timing import environment, first_shade, opengl_status, time_modes, time_opengl_rows
 from .work import work_counts
 
@@ -194,9 +192,6 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
                    opengl: bool = False, timed: bool = True):
     """Render, time and measure each mode against ``reference``.
 
-    Every mode is shaded first (its first run timed with nothing beside it), then the
-    images are measured (:func:`measure_all`: together on threads when FLIP and SSIM are
-    asked for), then, with ``timed``, the modes are timed.
     Each row has the mode's work counts (:func:`compare.work.work_counts`), its first run,
     its time (:func:`compare.timing.time_modes`: kernel, host and whole-call ms with their
     intervals, the modes measured interleaved; ``runs`` fixes the number of warm calls
@@ -218,20 +213,14 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
     sil = silhouette(vis.coverage, ref.coverage, vis.objects, ref.objects)
     clamped = scene.options.clamp
     rows, images, maps, configs = [], {}, {}, []
-    shaded = [(mode, *first_shade(scene, vis, mode, precision)) for mode in modes]     # each first run, timed alone
-
-    def measure(img):
+    for mode in modes:
+        first, colour = first_shade(scene, vis, mode, precision)
+        img = lm.resolve(vis, colour)
         if keep_images:
-            return metrics_and_maps(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip,
-                                    regions=regions or {})
-        return metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip,
-                       regions=regions or {}), None
-
-    shown = [lm.resolve(vis, colour) for _, _, colour in shaded]
-    measured = measure_all(measure, shown, together=flip)
-    for (mode, first, _), img, (m, mode_maps) in zip(shaded, shown, measured):
-        if keep_images:
-            maps[mode] = mode_maps
+            m, maps[mode] = metrics_and_maps(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip,
+                                             regions=regions or {})
+        else:
+            m = metrics(img, ref.image, ref.variance, mask, clamped=clamped, flip=flip, ssim=flip, regions=regions or {})
         row = {"scene": scene.name, "mode": mode, "level": scene_level(scene),
                "reference": ref.tier, "precision": precision, "samples": samples,
                **work_counts(scene, vis, mode, precision), "first_s": first, **_errors(m),
@@ -251,19 +240,6 @@ def evaluate_modes(scene: lm.Scene, reference: Reference, modes: Sequence[str] =
     else:
         extras["configs"] = configs
     return rows, extras
-
-
-def measure_all(measure: Callable, images: Sequence, together: bool) -> list:
-    """``[measure(image) for image in images]``, with ``together`` on one thread per image
-    (at most the cores): FLIP, SSIM and CIEDE2000 of one mode then run while another's
-    wait, as SSIM's filters and numpy's loops leave the interpreter lock (FLIP does not).
-    Without FLIP and SSIM (a sweep) the images are measured in turn: CIEDE2000 already
-    shares each image among the cores. Returns when all are measured, so that nothing runs
-    beside a timed section."""
-    if not together or len(images) < 2 or cpu_count() < 2:
-        return [measure(img) for img in images]
-    with ThreadPoolExecutor(min(len(images), cpu_count()), thread_name_prefix="shadecmp-measure") as pool:
-        return list(pool.map(measure, images))
 
 
 def time_rows(rows: Sequence[dict], configs: Sequence[tuple], precision: str = "float32", runs: int | None = None,

@@ -536,32 +536,25 @@ def _three_images():
     return reference, [np.clip(reference + rng.normal(0, s, reference.shape), 0, 1) for s in (0.02, 0.05, 0.1)]
 
 
-def test_images_measured_together_on_threads_get_the_values_measured_in_turn():
-    from compare.analysis import measure_all
-
-    reference, images = _three_images()
-
-    def measure(img):
-        m, maps = metrics_and_maps(img, reference, flip=True, ssim=True)
-        return m, {k: v.tobytes() for k, v in maps.items()}
-
-    assert measure_all(measure, images, together=True) == measure_all(measure, images, together=False)
-
-
-def test_colour_differences_on_several_threads_keep_the_reference_scale_while_the_caller_has_another():
+def test_colour_differences_on_several_threads_keep_the_reference_scale_while_the_caller_has_another(monkeypatch):
     """colour's domain-range scale is one global: threads that set and restore it at once
-    must not leave one of them computing under the caller's scale."""
-    from compare.analysis import measure_all
+    could leave one of them computing under the caller's scale. Every block is computed
+    with the scale's lock held (a race made visible), and the values are the same."""
+    from concurrent.futures import ThreadPoolExecutor
 
     reference, images = _three_images()
     want = [cd.delta_E_CIE2000(img, reference) for img in images]
+    held, real = [], cd._delta_E
+    monkeypatch.setattr(cd, "_delta_E", lambda *args: held.append(cd._SCALE.locked()) or real(*args))
     previous = colour.get_domain_range_scale()
     colour.set_domain_range_scale("1")
     try:
-        for _ in range(20):                 # a race: more rounds, more chances to lose it
-            got = measure_all(lambda img: cd.delta_E_CIE2000(img, reference), images, together=True)
+        for _ in range(3):
+            with ThreadPoolExecutor(2) as pool:
+                got = list(pool.map(lambda img: cd.delta_E_CIE2000(img, reference), images))
             for g, w in zip(got, want):
                 np.testing.assert_array_equal(g, w)
         assert colour.get_domain_range_scale() == "1"
     finally:
         colour.set_domain_range_scale(previous)
+    assert len(held) >= 2 * 3 * len(images) and all(held)
