@@ -29,7 +29,7 @@ import tempfile
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[1]
+from _trees import HERE, add_baseline, run_child, tree_paths
 
 
 def child(report: str, out: str) -> dict:
@@ -56,21 +56,11 @@ def child(report: str, out: str) -> dict:
     return {"seconds": (t1 - t0) + (t3 - t2), "imports": t1 - t0, "page": t3 - t2, "early": bool(start)}
 
 
-def run(tree: Path, report: str, out: str) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree))
-    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", "--report", report, "--out", out],
-                       env=env, cwd=tree, capture_output=True, text=True)
-    if p.returncode != 0:
-        raise SystemExit(f"the run in {tree} exited {p.returncode}:\n{p.stderr[-2000:]}")
-    return json.loads(p.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--baseline", type=Path, help="another checkout of shadecmp (e.g. a git worktree of main)")
+    add_baseline(ap)
     ap.add_argument("--report", help="a report's folder (results.json and images.exr)")
     ap.add_argument("--pairs", type=int, default=8, help="processes per tree (default 8)")
-    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
@@ -84,11 +74,11 @@ def main() -> None:
         subprocess.run([sys.executable, "-m", "compare.cli", "report", "seed-example-2", "-o", str(work / "made")],
                        env=dict(os.environ, PYTHONPATH=str(HERE)), cwd=HERE, check=True, capture_output=True)
         report = str(work / "made" / "seed-example-2")
-    trees = {"this": HERE} | ({"baseline": a.baseline.resolve()} if a.baseline else {})
+    trees = tree_paths(a.baseline)
     got: dict[str, list[dict]] = {name: [] for name in trees}
     for k in range(a.pairs):
         for name, tree in (trees.items() if k % 2 == 0 else reversed(trees.items())):
-            m = run(tree, report, str(work / f"{name}-{k}"))
+            m = run_child(__file__, tree, "--report", report, "--out", str(work / f"{name}-{k}"))
             got[name].append(m)
             print(f"pair {k + 1}  {name:8s} {m['seconds']:.2f} s (imports {m['imports']:.2f}, page "
                   f"{m['page']:.2f}; server started first: {m['early']})", flush=True)

@@ -18,15 +18,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
-import sys
 import time
 from collections import Counter
-from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[1]
+from _trees import add_baseline, run_child, tree_paths
 
 
 def child(scene_name: str) -> dict:
@@ -50,31 +46,20 @@ def child(scene_name: str) -> dict:
             "stops": dict(Counter(r.get("opengl_stop") for r in rows)), "rows": len(rows)}
 
 
-def run(tree: Path, scene: str) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree))
-    env.pop("SHADECMP_TIMING_BUDGET", None)
-    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", "--scene", scene], env=env,
-                       cwd=tree, capture_output=True, text=True)
-    if p.returncode != 0:
-        raise SystemExit(f"the run in {tree} exited {p.returncode}:\n{p.stderr[-2000:]}")
-    return json.loads(p.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--baseline", type=Path, help="another checkout of shadecmp (e.g. a git worktree of main)")
+    add_baseline(ap)
     ap.add_argument("--scene", default="seed-example-2")
     ap.add_argument("--reps", type=int, default=5, help="runs per tree (default 5)")
-    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         print(json.dumps(child(a.scene)))
         return
-    trees = {"this": HERE} | ({"baseline": a.baseline.resolve()} if a.baseline else {})
+    trees = tree_paths(a.baseline)
     got: dict[str, list[dict]] = {name: [] for name in trees}
     for k in range(a.reps):
         for name, tree in trees.items():
-            m = run(tree, a.scene)
+            m = run_child(__file__, tree, "--scene", a.scene)
             got[name].append(m)
             print(f"round {k + 1}  {name:8s} {m['seconds']:6.2f} s  {m['frames']:4d} frames  {m['stops']}",
                   flush=True)

@@ -25,14 +25,10 @@ from __future__ import annotations
 import argparse
 import inspect
 import json
-import os
 import statistics
-import subprocess
-import sys
 import time
-from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[1]
+from _trees import add_baseline, run_child, tree_paths
 
 
 def child(scene_name: str, rounds: int, part: str = "sweep") -> dict:
@@ -85,35 +81,25 @@ def child(scene_name: str, rounds: int, part: str = "sweep") -> dict:
             "values": values}
 
 
-def run(tree: Path, scene: str, rounds: int, part: str) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree))
-    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", "--scene", scene,
-                        "--rounds", str(rounds), "--part", part], env=env, cwd=tree, capture_output=True, text=True)
-    if p.returncode != 0:
-        raise SystemExit(f"the run in {tree} exited {p.returncode}:\n{p.stderr[-2000:]}")
-    return json.loads(p.stdout.strip().splitlines()[-1])
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--baseline", type=Path, help="another checkout of shadecmp (e.g. a git worktree of main)")
+    add_baseline(ap)
     ap.add_argument("--scene", default="seed-example-2")
     ap.add_argument("--part", choices=("sweep", "scene"), default="sweep",
                     help="the sweep's metrics (default) or the modes at the scene's own level")
     ap.add_argument("--rounds", type=int, default=5, help="timed rounds per process (default 5)")
     ap.add_argument("--pairs", type=int, default=6, help="processes per tree (default 6)")
-    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         print(json.dumps(child(a.scene, a.rounds, a.part)))
         return
     from compare.stats import median_ci
 
-    trees = {"this": HERE} | ({"baseline": a.baseline.resolve()} if a.baseline else {})
+    trees = tree_paths(a.baseline)
     got: dict[str, list[dict]] = {name: [] for name in trees}
     for k in range(a.pairs):
         for name, tree in (trees.items() if k % 2 == 0 else reversed(trees.items())):
-            m = run(tree, a.scene, a.rounds, a.part)
+            m = run_child(__file__, tree, "--scene", a.scene, "--rounds", str(a.rounds), "--part", a.part)
             got[name].append(m)
             print(f"process {k + 1}  {name:8s} median round {statistics.median(m['seconds']):.3f} s "
                   f"({m['images']} images, {m['pixels']} compared pixels)", flush=True)
