@@ -78,7 +78,8 @@ def _preloaded(conn) -> None:
 
 
 def _cpu_ticks(pid: int) -> int:
-    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
     return int(fields[11]) + int(fields[12])                        # utime + stime
 
 
