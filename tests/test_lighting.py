@@ -10,7 +10,6 @@ from localmodel.lighting import LightingSetup, light, precision_types
 
 from numpy_model import eye_lights, gl_light
 
-RNG = np.random.default_rng(7)
 
 
 def base_scene(**changes):
@@ -37,9 +36,11 @@ def base_scene(**changes):
     return lm.load_scene(d)
 
 
-def points(count=4000):
-    V = RNG.uniform([-2, -2, -6], [2, 2, -2], (count, 3))
-    n = RNG.normal(size=(count, 3))
+def points(count=4000, seed=7):
+    """The same points in every test, whatever order the tests run in."""
+    rng = np.random.default_rng(seed)
+    V = rng.uniform([-2, -2, -6], [2, 2, -2], (count, 3))
+    n = rng.normal(size=(count, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     return V, n
 
@@ -88,7 +89,7 @@ def test_light_matches_independent_numpy_evaluation(case, precision):
     scene = base_scene(**CASES[case])
     V, n = points()
     if case == "normalize_non_unit_normals":
-        n = n * RNG.uniform(0.2, 3.0, (len(n), 1))
+        n = n * np.random.default_rng(8).uniform(0.2, 3.0, (len(n), 1))
     ref_p, ref_s = gl_light(V, n, scene.objects[0].material, scene)
     p, s = evaluate(scene, V, n, precision)   # clamp off: the raw equation
     tol = 2e-5 if precision == "float32" else 1e-12
@@ -99,13 +100,16 @@ def test_light_matches_independent_numpy_evaluation(case, precision):
         assert s is None
 
 
-def test_clamp_limits_each_colour_to_unit_range():
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_clamp_limits_each_colour_to_unit_range(precision):
     scene = base_scene(**{"lights.0.diffuse": [5.0, -5.0, 5.0], "lights.0.specular": [4.0, -2.0, 3.0],
                           "options.clamp": True})
     V, n = points()
-    p, _ = evaluate(scene, V, n)
+    p, _ = evaluate(scene, V, n, precision)
     ref, _ = gl_light(V, n, scene.objects[0].material, scene)
-    np.testing.assert_allclose(p, np.clip(ref, 0, 1), atol=2e-6)
+    # float32: the raw equation's tolerance; the ±5 light colours cancel near 0, where 2e-6 was too tight
+    tol = 2e-5 if precision == "float32" else 1e-12
+    np.testing.assert_allclose(p, np.clip(ref, 0, 1), atol=tol)
     assert ref.max() > 1.5 and ref.min() < 0  # the case does exercise the clamp
 
 
