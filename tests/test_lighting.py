@@ -11,7 +11,6 @@ from localmodel.lighting import LightingSetup, light, precision_types
 from numpy_model import eye_lights, gl_light
 
 
-
 def base_scene(**changes):
     d = {
         "camera": {"width": 8, "height": 8},
