@@ -55,6 +55,15 @@ def modules(root: Path, packages=PACKAGES) -> dict[str, Path]:
     return out
 
 
+def from_base(here: str, node: ast.ImportFrom) -> str:
+    """The absolute module a ``from ... import`` names, resolved from ``here`` (the package
+    a relative import starts in)."""
+    if not node.level:
+        return node.module or ""
+    parts = here.split(".")[: len(here.split(".")) - (node.level - 1)]
+    return ".".join(parts + ([node.module] if node.module else []))
+
+
 def import_graph(root: Path, packages=PACKAGES) -> dict[str, set[str]]:
     """Module → the project modules it imports anywhere in its file (at the top, inside
     functions, under ``if``), an imported name resolved to the deepest module it names;
@@ -74,11 +83,7 @@ def import_graph(root: Path, packages=PACKAGES) -> dict[str, set[str]]:
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base_parts = here.split(".")[: len(here.split(".")) - (node.level - 1)]
-                    base = ".".join(base_parts + ([node.module] if node.module else []))
-                else:
-                    base = node.module or ""
+                base = from_base(here, node)
                 names = [base] + [f"{base}.{a.name}" for a in node.names]
             else:
                 continue
@@ -207,11 +212,7 @@ def imports_of_own_package(root: Path, packages=("reference",)) -> list[str]:
             if isinstance(node, ast.Import):
                 waits = [a.name.partition(".")[0] for a in node.names]
             elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    parts = here.split(".")[: len(here.split(".")) - (node.level - 1)]
-                    base = ".".join(parts + ([node.module] if node.module else []))
-                else:
-                    base = node.module or ""
+                base = from_base(here, node)
                 waits = [base] if base in is_package else []
             else:
                 continue
