@@ -32,6 +32,8 @@ import os
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 
+from ..doctor import cpu_count
+
 __all__ = ["draw", "workers", "start", "ready"]
 
 ENV = "SHADECMP_DRAW_WORKERS"
@@ -52,8 +54,7 @@ def workers() -> int:
         return 1
     if os.environ.get(ENV, "").strip():
         return max(1, int(os.environ[ENV]))
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(4, cpus))
+    return max(1, min(4, cpu_count()))
 
 
 def draw(folder: str, figures: Sequence[dict] = (), maps: Sequence[dict] = (), arrays: dict | None = None,

@@ -14,6 +14,8 @@ import subprocess
 import sys
 import time
 
+from ..doctor import cpu_count
+
 __all__ = ["VARIANTS", "default_workers", "ensure_variant", "execute", "resolve_variant", "stuck_tasks",
            "worker_plugin"]
 
@@ -186,8 +188,7 @@ def resolve_variant(requested: str = "llvm_ad_rgb", client=None) -> tuple[str, s
 def default_workers() -> int:
     """Worker processes for a LocalCluster on this machine: one per core, at most one per
     2 GiB of available memory, at least one."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    # (not compare.timing.cpu_count: that module imports localmodel, which fixes the variant)
+    cores = cpu_count()                 # compare.doctor's: the standard library only, no variant fixed
     try:
         import psutil
 
